@@ -229,3 +229,48 @@ def test_multi_sync_collector():
         assert torch.isfinite(batch["next", "reward"]).all()
     first = batches[0]
     assert not torch.equal(first[0]["pose"], first[1]["pose"])
+
+
+def _state_dependent_policy():
+    """Different robots pick different mixes, from what they see."""
+    return _policy(lambda obs: 40.0 * obs[..., :1] - 25.0 * obs[..., 2:3] + 0.3)
+
+
+@pytest.mark.parametrize("features,batch,steps", [("analytic", 4, 90), ("rendered", 2, 40)])
+def test_batched_env_replays_batch_one_envs_with_the_same_seeds(features, batch, steps):
+    """Robot r of a batch seeded s follows a batch-1 env seeded s + r exactly, through
+    partial resets (with a high gain and a loose threshold, episodes end by success at
+    different cycles for different robots), new starts, noise and slip."""
+    kwargs = dict(features=features, gain=1.0, success_threshold_px=8.0, max_steps=60, **SMALL)
+    policy = _state_dependent_policy()
+    env = make_env("random", seed=11, batch_size=batch, **kwargs)
+    try:
+        batched = env.rollout(steps, policy=policy, break_when_any_done=False)
+    finally:
+        env.close()
+    done = batched["next", "done"].squeeze(-1)
+    assert done.sum() >= batch and not torch.equal(done[0], done[1])  # resets at other times
+    for r in range(batch):
+        single = make_env("random", seed=11 + r, batch_size=1, **kwargs)
+        try:
+            alone = single.rollout(steps, policy=policy, break_when_any_done=False)[0]
+        finally:
+            single.close()
+        for key in alone.keys(include_nested=True, leaves_only=True):
+            torch.testing.assert_close(
+                batched[r][key], alone[key], rtol=0, atol=0, equal_nan=True,
+                msg=lambda m, key=key: f"{key}: {m}",
+            )
+
+
+def test_set_seed_returns_the_first_seed_no_robot_uses():
+    env = make_env("random", features="analytic", seed=0, batch_size=3, **SMALL)
+    try:
+        assert env.set_seed(5) == 8
+        assert env.set_seed(5, static_seed=True) == 5
+        poses = env.reset()["pose"]
+        # robot 2 of seed 5 is robot 0 of seed 7
+        env.set_seed(7)
+        assert torch.equal(env.reset()["pose"][0], poses[2])
+    finally:
+        env.close()

@@ -1,4 +1,4 @@
-"""The oracle bound: its tiled noise reproduces the evaluation's noise exactly, its schedule
+"""The oracle bound: its candidates see exactly the evaluation episode's noise, its schedule
 is at least as good as the best constant x on the same start and noise, and its cache is
 hit on the second run."""
 
@@ -12,7 +12,6 @@ from vbc_trl.evaluation import evaluate
 from vbc_trl.oracle import (
     GRID,
     OracleProblem,
-    TiledNoise,
     oracle_records,
     oracle_search,
     run_schedules,
@@ -31,11 +30,11 @@ def constants():
     return {x: out[f"{x:g}"] for x in GRID}
 
 
-def test_tiled_noise_reproduces_the_evaluation_episode(constants):
+def test_candidates_see_the_noise_of_the_evaluation_episode(constants):
     """Every candidate of a batch sees exactly the noise of evaluation episode i."""
     schedules = np.repeat(np.asarray(GRID)[:, None], 2, axis=1)
     for i in (0, 2):
-        problem = OracleProblem("random", SEED, EPISODES, i, None, {}, segment=30)
+        problem = OracleProblem("random", SEED, i, None, {}, segment=30)
         start = problem.start()
         np.testing.assert_allclose(start, constants[0.0][i].start_pose, atol=1e-6)  # float32 record
         outcome = run_schedules(problem, schedules, start)
@@ -67,14 +66,3 @@ def test_oracle_beats_or_ties_the_best_constant_and_is_cached(tmp_path, constant
     with pytest.raises(AssertionError, match="cache"):
         oracle_search(scenario="random", seed=SEED + 1, episodes=EPISODES, oracle_episodes=1,
                       cache_dir=tmp_path, **SMALL)
-
-
-def test_tiled_noise_refuses_draws_it_cannot_pair():
-    noise = TiledNoise(np.random.default_rng(0), episodes=4, episode=1, population=3)
-    draw = noise.standard_normal((3, 2))
-    np.testing.assert_array_equal(draw[0], draw[2])
-    np.testing.assert_array_equal(draw[1], np.random.default_rng(0).standard_normal((4, 2))[1])
-    with pytest.raises(RuntimeError, match="batch-shaped"):
-        noise.standard_normal((2,))
-    with pytest.raises(AttributeError, match="standard_normal only"):
-        noise.uniform(0, 1)

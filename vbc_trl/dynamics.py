@@ -2,8 +2,9 @@
 noise and wheel slip, as one small vectorised stage shared by every motion backend.
 
 Defaults follow a KUKA youBot omnidirectional base and a Kinect-class RGB-D camera; the
-sources and the choices they left open are listed in ``docs/dynamics.md``. Every draw uses the
-generator handed in, never global state.
+sources and the choices they left open are listed in ``docs/dynamics.md``. The stages draw no
+random numbers themselves: each cycle hands them standard normals (``CycleNoise``) from the
+robots' own streams (``vbc_trl.streams``), so their output is a function of their input.
 """
 
 from __future__ import annotations
@@ -50,6 +51,33 @@ class DynamicsConfig:
         return cls(inf, inf, inf, inf, 0, 0.0, 0.0, 0.0, 0.0)
 
 
+@dataclass(frozen=True)
+class CycleNoise:
+    """The standard normals of one control cycle for k robots of N markers: ``slip (k, 3)``,
+    ``extractor (k, N, 2)`` (analytic features only), ``pixel (k, N, 2)``, ``depth (k, N)``."""
+
+    slip: np.ndarray
+    extractor: np.ndarray
+    pixel: np.ndarray
+    depth: np.ndarray
+
+    @staticmethod
+    def width(num_markers: int) -> int:
+        """Normals per robot and cycle."""
+        return 3 + 5 * int(num_markers)
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray, num_markers: int) -> CycleNoise:
+        """Split rows ``(k, width)`` of a noise stream into the cycle's draws."""
+        k, n = rows.shape[0], int(num_markers)
+        return cls(
+            slip=rows[:, :3],
+            extractor=rows[:, 3 : 3 + 2 * n].reshape(k, n, 2),
+            pixel=rows[:, 3 + 2 * n : 3 + 4 * n].reshape(k, n, 2),
+            depth=rows[:, 3 + 4 * n :],
+        )
+
+
 class ActuationStage:
     """Turns commanded body twists ``(B, 3)`` into executed ones: saturation, acceleration
     limits against the last executed twist, then multiplicative wheel slip."""
@@ -65,7 +93,8 @@ class ActuationStage:
     def reset(self, mask: np.ndarray) -> None:
         self.previous[mask] = 0.0
 
-    def __call__(self, command: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def __call__(self, command: np.ndarray, slip_normals: np.ndarray) -> np.ndarray:
+        """Executed twists for ``command`` ``(B, 3)``; ``slip_normals`` ``(B, 3)``."""
         v = np.asarray(command, dtype=np.float64).copy()
         # Linear saturation scales (vx, vy) together so the direction is kept.
         speed = np.hypot(v[:, 0], v[:, 1])
@@ -76,7 +105,7 @@ class ActuationStage:
         v = np.clip(v, self.previous - step, self.previous + step)
         self.previous = v
         if self.config.slip_std > 0:
-            v = v * (1.0 + self.config.slip_std * rng.standard_normal(v.shape))
+            v = v * (1.0 + self.config.slip_std * slip_normals)
         return v
 
 
@@ -87,25 +116,28 @@ class SensorStage:
         self.config = config
         self._queue: deque | None = None
 
-    def reset(self, mask, s, depth, found, rng: np.random.Generator):
-        """Fill the delay line of the robots in ``mask`` with their first measurement (no
-        older one exists) and return what the controller sees now."""
+    def reset(self, robots: np.ndarray, s, depth, found, noise: CycleNoise):
+        """Fill the delay line of ``robots`` with their first measurement (no older one
+        exists) from the full-batch ``s, depth, found``; return what those robots see now,
+        ``(s[robots], depth[robots])`` with noise."""
         if self._queue is None:
             latency = int(self.config.latency_cycles)
             self._queue = deque((s.copy(), depth.copy(), found.copy()) for _ in range(latency))
         for qs, qd, qf in self._queue:
-            qs[mask], qd[mask], qf[mask] = s[mask], depth[mask], found[mask]
-        return self._noisy(s, depth, found, rng)
+            qs[robots], qd[robots], qf[robots] = s[robots], depth[robots], found[robots]
+        return self._noisy(s[robots], depth[robots], noise)
 
-    def __call__(self, s, depth, found, rng: np.random.Generator):
-        """Push the newest measurement; return the one the controller sees now."""
+    def __call__(self, s, depth, found, noise: CycleNoise):
+        """Push the newest measurement of every robot; return the one the controller sees
+        now, ``(s, depth, found)`` with noise on ``s`` and ``depth``."""
         self._queue.append((s, depth, found))
-        return self._noisy(*self._queue.popleft(), rng)
+        s, depth, found = self._queue.popleft()
+        return (*self._noisy(s, depth, noise), found)
 
-    def _noisy(self, s, depth, found, rng: np.random.Generator):
+    def _noisy(self, s, depth, noise: CycleNoise):
         c = self.config
         if c.pixel_noise_std > 0:
-            s = s + c.pixel_noise_std * rng.standard_normal(s.shape)
+            s = s + c.pixel_noise_std * noise.pixel
         if c.depth_noise_std > 0:
-            depth = depth + c.depth_noise_std * rng.standard_normal(depth.shape)
-        return s, depth, found
+            depth = depth + c.depth_noise_std * noise.depth
+        return s, depth

@@ -19,6 +19,9 @@ Rewards
     Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
     and pixels per second over the image diagonal; ``failure_reward`` (-10) replaces it on a
     failed step (a marker lost, or max steps reached).
+Seeding
+    Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
+    noise), so it replays a batch-1 env seeded ``seed + r``; ``set_seed`` returns ``seed + B``.
 Starting State
     A start drawn from the scenario (``envs/<name>.yaml``) that sees all markers with margin,
     or ``start_pose`` ``(B, 3)`` given in the reset tensordict.
@@ -114,6 +117,15 @@ class VisualServoEnv(EnvBase):
         )
 
     # -- seeding ---------------------------------------------------------------------------
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """Robot ``r`` draws from ``seed + r``. Returns ``seed + B``, the first seed none of
+        these robots uses, so envs seeded in a chain (the workers of a collector) never share
+        a stream; with ``static_seed`` returns ``seed``."""
+        self._set_seed(seed)
+        if seed is None or static_seed:
+            return seed
+        return int(seed) + self.batch_size[0]
+
     def _set_seed(self, seed: int | None) -> None:
         self.sim.seed(seed)
 

@@ -9,14 +9,10 @@ segment of each of the ``beam`` best schedules, completed by holding that value,
 schedule's own continuation or by 0, 0.5 or 1. A schedule is ranked by (converged first)
 convergence cycles, then velocity fluctuation. Analytic features only.
 
-Exact noise. The simulator draws all its noise from one generator in blocks whose leading
-axis is the batch, so robot ``b`` sees the ``b``-th row of every draw: in a batched env, two
-candidates at different positions would see different noise, and a ``B = 1`` env sees the
-noise of episode 0 only. Here every candidate of a search batch (``B = population``) sees
-exactly the noise of evaluation episode ``i``: the simulator's generator is replaced by
-``TiledNoise``, which draws each block with the evaluation's batch size ``episodes`` from the
-same seeded generator (after the same start draws), keeps row ``i`` and repeats it for every
-candidate. ``oracle_records`` replays the found schedules in an ordinary evaluation env and
+Exact noise. Robot ``i`` of an evaluation seeded ``seed`` draws its start and all its noise
+from the seed ``seed + i`` alone (``vbc_trl.streams``), so every candidate of a search batch
+(``B = population``) is given that seed and sees exactly the noise of evaluation episode
+``i``. ``oracle_records`` replays the found schedules in an ordinary evaluation env and
 checks that every episode reproduces the searched cycles, so a change in the simulator's
 draws cannot silently break the pairing.
 
@@ -50,31 +46,8 @@ BEAM = 4
 COMPLETIONS = (0.0, 0.5, 1.0)
 #: Cycles past the best schedule so far after which a candidate stops being simulated.
 SLACK_CYCLES = 40
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: per-robot noise streams
 DEFAULT_CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vbc-trl"
-
-
-class TiledNoise:
-    """Stands in for the simulator's ``numpy.random.Generator``: every
-    ``standard_normal((P, ...))`` draws ``(episodes, ...)`` from ``rng`` and returns row
-    ``episode`` repeated ``P`` times. Any other draw is refused, since it could not be
-    matched to the evaluation's stream."""
-
-    def __init__(self, rng: np.random.Generator, episodes: int, episode: int, population: int):
-        self.rng, self.episodes, self.episode, self.population = rng, episodes, episode, population
-
-    def standard_normal(self, size=None):
-        shape = tuple(np.atleast_1d(size)) if size is not None else ()
-        if not shape or shape[0] != self.population:
-            raise RuntimeError(
-                f"oracle: a noise draw of shape {shape} is not batch-shaped (population "
-                f"{self.population}); the tiled noise cannot reproduce it"
-            )
-        draw = self.rng.standard_normal((self.episodes, *shape[1:]))
-        return np.broadcast_to(draw[self.episode], shape).copy()
-
-    def __getattr__(self, name):
-        raise AttributeError(f"oracle: the tiled noise supports standard_normal only, not {name}")
 
 
 def applied_mix(x) -> np.ndarray:
@@ -87,12 +60,11 @@ def applied_mix(x) -> np.ndarray:
 
 @dataclass(frozen=True)
 class OracleProblem:
-    """Episode ``episode`` of an evaluation of ``episodes`` episodes with ``seed``; ``starts``
+    """Episode ``episode`` of an evaluation with ``seed``; ``starts``
     the evaluation's given starts (``None``: drawn from the scenario)."""
 
     scenario: str
     seed: int
-    episodes: int
     episode: int
     starts: np.ndarray | None
     overrides: Mapping
@@ -101,12 +73,16 @@ class OracleProblem:
     def start(self) -> np.ndarray:
         if self.starts is not None:
             return np.asarray(self.starts[self.episode], dtype=np.float64)
-        env = make_env(self.scenario, "analytic", self.seed, batch_size=1, **self.overrides)
+        env = make_env(self.scenario, "analytic", self.robot_seed, batch_size=1, **self.overrides)
         try:
-            drawn = [env.sim._draw_start() for _ in range(self.episodes)]
+            return env.sim.draw_start(0)
         finally:
             env.close()
-        return drawn[self.episode]
+
+    @property
+    def robot_seed(self) -> int:
+        """The seed of the evaluation's robot that runs this episode."""
+        return int(self.seed) + int(self.episode)
 
 
 @dataclass
@@ -135,10 +111,7 @@ def run_schedules(problem: OracleProblem, schedules: np.ndarray, start: np.ndarr
     env = make_env(problem.scenario, "analytic", problem.seed, batch_size=P, **problem.overrides)
     sim = env.sim
     try:
-        if problem.starts is None:  # the evaluation drew its starts first: consume the same draws
-            for _ in range(problem.episodes):
-                sim._draw_start()
-        sim.rng = TiledNoise(sim.rng, problem.episodes, problem.episode, P)
+        sim.seed_robots(np.full(P, problem.robot_seed))
         m = sim.reset(starts=np.tile(start, (P, 1)))
         mixes = applied_mix(schedules)
         limit = sim.config.max_steps if cap is None else min(cap, sim.config.max_steps)
@@ -287,7 +260,7 @@ def oracle_search(
             return {**cached, "cached": True, "cache_path": str(path)}
     per_episode = []
     for i in range(count):
-        problem = OracleProblem(scenario, int(seed), int(episodes), i, starts, overrides, int(segment))
+        problem = OracleProblem(scenario, int(seed), i, starts, overrides, int(segment))
         per_episode.append(search_schedule(problem, beam=int(beam), segments=int(segments)))
         if progress is not None:
             progress(1)

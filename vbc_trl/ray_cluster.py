@@ -266,7 +266,7 @@ class VbcRayCollector(RayCollector):
         self._stride = int(num_workers) * (self._max_restarts + 1)
         self._slots = list(range(int(num_workers)))
         self._spawn_args: list[tuple] = []
-        self._seed: int | None = None
+        self._next_seed: int | None = None  # the first seed no worker uses yet
         remote_config = {"num_cpus": float(cpus_per_worker), "num_gpus": 0}
         super().__init__(
             [create_env_fn] * int(num_workers), policy, frames_per_batch=frames_per_batch,
@@ -312,9 +312,11 @@ class VbcRayCollector(RayCollector):
         self._slots[index] = self.num_collectors + self._restarts - 1
         weights = ray.put(self.policy_weights.data)
         calls = [actor.update_policy_weights_.remote(policy_weights=weights)]
-        if self._seed is not None:
-            calls.append(actor.set_seed.remote(self._seed + 7919 * self._restarts))
-        ray.get(calls, timeout=START_TIMEOUT_S)
+        if self._next_seed is not None:
+            calls.append(actor.set_seed.remote(self._next_seed))
+        done = ray.get(calls, timeout=START_TIMEOUT_S)
+        if self._next_seed is not None:
+            self._next_seed = done[-1]
         self.worker_info[index] = _worker_info([actor], [index])[0]
 
     def _handle_death(self, index: int, err: BaseException) -> None:
@@ -356,8 +358,10 @@ class VbcRayCollector(RayCollector):
                 self._handle_death(pending[fut], err)
 
     def set_seed(self, seed: int, static_seed: bool = False) -> int:
-        self._seed = int(seed)
-        return super().set_seed(seed, static_seed)
+        """Seed the workers in a chain (each env returns the first seed it leaves unused); a
+        restarted worker continues the chain, so no two workers share a stream."""
+        self._next_seed = super().set_seed(seed, static_seed)
+        return self._next_seed
 
     # -- collection -----------------------------------------------------------------------
     def _relabel(self, td: TensorDictBase, index: int) -> TensorDictBase:

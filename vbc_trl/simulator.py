@@ -14,11 +14,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .dynamics import ActuationStage, DynamicsConfig, SensorStage
+from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, ContourExtractor, Features
 from .scenarios import Scenario, load_scenario
 from .scene import MARKER_COLOURS, CameraModel, PyBulletScene, camera_frame_points
 from .servo import check_gain, control_law
+from .streams import RobotStreams, robot_seeds
 
 FEATURE_MODES = ("rendered", "analytic")
 MOTION_BACKENDS = ("pybullet", "kinematic")
@@ -106,9 +107,10 @@ def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt: float, substeps: in
 
 
 class ServoSimulator:
-    """B robots servoing on the ceiling target of one scenario."""
+    """B robots servoing on the ceiling target of one scenario. Robot ``r`` draws its starts
+    and noise from its own streams, seeded ``seed + r`` (``vbc_trl.streams``)."""
 
-    def __init__(self, config: SimConfig, batch_size: int = 1, seed: int = 0) -> None:
+    def __init__(self, config: SimConfig, batch_size: int = 1, seed: int | None = 0) -> None:
         if int(batch_size) < 1:
             raise ValueError(f"batch_size={batch_size!r} is not allowed: must be >= 1")
         self.config = config
@@ -131,7 +133,8 @@ class ServoSimulator:
             ]
         self.actuation = ActuationStage(config.dynamics, B, config.control_period)
         self.sensor = SensorStage(config.dynamics)
-        self.rng = np.random.default_rng(seed)
+        self._num_markers = target.num_markers
+        self.streams = RobotStreams(robot_seeds(seed, B), CycleNoise.width(target.num_markers))
         self.last_rgb: list[np.ndarray | None] = [None] * B
         self.s_star = self._measure(self.scenario.goal[None], force_analytic=False).s[0]
         if not np.all(np.isfinite(self.s_star)):
@@ -143,9 +146,19 @@ class ServoSimulator:
         self.measurement: Measurement | None = None
 
     # -- seeding ---------------------------------------------------------------------------
-    def seed(self, seed: int) -> None:
-        """Fix every random draw of this simulator (starts, noise, slip)."""
-        self.rng = np.random.default_rng(seed)
+    def seed(self, seed: int | None) -> None:
+        """Fix every random draw (starts, noise, slip): robot ``r`` draws from ``seed + r``."""
+        self.streams.seed(robot_seeds(seed, self.batch_size))
+
+    def seed_robots(self, seeds) -> None:
+        """Seed each robot on its own, ``seeds`` ``(B,)``: a robot seeded ``k`` replays robot 0
+        of a simulator seeded ``k``."""
+        if len(seeds) != self.batch_size:
+            raise ValueError(f"{len(seeds)} seeds for {self.batch_size} robots: give one per robot")
+        self.streams.seed(seeds)
+
+    def _noise(self, robots: np.ndarray) -> CycleNoise:
+        return CycleNoise.from_rows(self.streams.noise(robots), self._num_markers)
 
     # -- features --------------------------------------------------------------------------
     def _measure(self, poses: np.ndarray, force_analytic: bool = False, robots=None) -> Features:
@@ -180,9 +193,11 @@ class ServoSimulator:
                 f"{self.config.start_margin_px:g} px inside the image: choose a start under the target"
             )
 
-    def _draw_start(self) -> np.ndarray:
+    def draw_start(self, robot: int) -> np.ndarray:
+        """The next start of robot ``robot`` that sees every marker with margin."""
+        rng = self.streams.start_generator(robot)
         for _ in range(1000):
-            pose = self.scenario.sample_start(self.rng)
+            pose = self.scenario.sample_start(rng)
             if self.visible_with_margin(pose[None])[0]:
                 return pose
         raise StartNotVisibleError(
@@ -201,22 +216,25 @@ class ServoSimulator:
                 self.check_start(starts[r])
                 self.pose[r] = starts[r]
             else:
-                self.pose[r] = self._draw_start()
+                self.pose[r] = self.draw_start(r)
             if self.scenes:
                 self.scenes[r].reset(self.pose[r])
         self.twist[mask] = 0.0
         self.cycle[mask] = 0
         self.hold[mask] = 0
         self.actuation.reset(mask)
-        fresh = self._fresh_features(idx)
-        s, depth, _ = self.sensor.reset(mask, fresh.s, fresh.depth, fresh.found, self.rng)
-        if self.measurement is not None:  # robots outside the mask keep what they saw
-            keep = ~mask
-            s[keep], depth[keep] = self.measurement.s[keep], self.measurement.depth[keep]
+        noise = self._noise(idx)
+        fresh = self._fresh_features(idx, noise.extractor)
+        if self.measurement is None:
+            s, depth = fresh.s.copy(), fresh.depth.copy()
+        else:  # robots outside the mask keep what they saw
+            s, depth = self.measurement.s.copy(), self.measurement.depth.copy()
+        s[idx], depth[idx] = self.sensor.reset(idx, fresh.s, fresh.depth, fresh.found, noise)
         return self._record(s, depth, fresh.found, mask)
 
-    def _fresh_features(self, idx: np.ndarray) -> Features:
-        """Full-batch features where only robots ``idx`` are re-measured."""
+    def _fresh_features(self, idx: np.ndarray, extractor_normals: np.ndarray) -> Features:
+        """Full-batch features where only robots ``idx`` are re-measured; in analytic mode
+        with the rendered extractor's error drawn from ``extractor_normals`` ``(len(idx), N, 2)``."""
         prev = self.measurement
         B, N = self.batch_size, self.scenario.target.num_markers
         if prev is None:
@@ -227,7 +245,7 @@ class ServoSimulator:
             f = self._measure(self.pose[idx], robots=idx)
             extractor_noise = self.config.dynamics.extractor_noise_px
             if self.config.features == "analytic" and extractor_noise > 0:
-                f.s = f.s + extractor_noise * self.rng.standard_normal(f.s.shape)
+                f.s = f.s + extractor_noise * extractor_normals
             s[idx], depth[idx], found[idx] = f.s, f.depth, f.found
         self._fresh = Features(s, depth, found)
         return self._fresh
@@ -244,15 +262,17 @@ class ServoSimulator:
                 m.s[ok], self.s_star, m.depth[ok], self.camera, mix[ok], cfg.gain,
                 depth_star=self.depth_star,
             )
-        self.twist = self.actuation(command, self.rng)
+        robots = np.arange(self.batch_size)
+        noise = self._noise(robots)
+        self.twist = self.actuation(command, noise.slip)
         if self.scenes:
             for r, scene in enumerate(self.scenes):
                 self.pose[r] = scene.apply_twist(self.twist[r])
         else:
             self.pose = integrate_twist(self.pose, self.twist, cfg.control_period, cfg.substeps)
         self.cycle += 1
-        fresh = self._fresh_features(np.arange(self.batch_size))
-        s, depth, found = self.sensor(fresh.s, fresh.depth, fresh.found, self.rng)
+        fresh = self._fresh_features(robots, noise.extractor)
+        s, depth, found = self.sensor(fresh.s, fresh.depth, fresh.found, noise)
         return self._record(s, depth, fresh.found, np.ones(self.batch_size, dtype=bool))
 
     def _record(self, s, depth, found, updated: np.ndarray) -> Measurement:

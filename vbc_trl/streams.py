@@ -1,0 +1,66 @@
+"""Per-robot random streams, so that a robot's episodes do not depend on the batch it runs in.
+
+Robot ``r`` of a simulator seeded with ``seed`` owns the seed ``seed + r`` and two generators
+spawned from it: one for its start poses, one for its noise. The noise stream hands out one
+fixed-width row of standard normals per control cycle (a reset or a step), whether or not the
+cycle uses every column. So a batch-1 simulator seeded ``seed + r`` replays robot ``r`` of a
+batch seeded ``seed`` draw for draw, an evaluation of 10 episodes is the prefix of one of 50,
+and a search can give many candidates exactly the noise of one episode by giving them all its
+seed. Rows are drawn per robot in blocks, so a batched step costs one gather, not B draws.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+#: Noise rows drawn at once per robot.
+BLOCK_ROWS = 64
+
+
+def robot_seeds(seed: int | None, batch_size: int) -> np.ndarray:
+    """Seeds of the robots of a batch seeded ``seed``: ``seed, seed + 1, ...``; ``None`` takes
+    a fresh seed from the operating system's entropy."""
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
+    if int(seed) < 0:
+        raise ValueError(f"seed={seed!r} is not allowed: must be >= 0")
+    return int(seed) + np.arange(int(batch_size), dtype=np.int64)
+
+
+class RobotStreams:
+    """The start and noise generators of B robots; see the module doc."""
+
+    def __init__(self, seeds: Sequence[int], noise_width: int) -> None:
+        self.noise_width = int(noise_width)
+        self.seed(seeds)
+
+    @property
+    def batch_size(self) -> int:
+        return len(self.seeds)
+
+    def seed(self, seeds: Sequence[int]) -> None:
+        """Restart every robot's streams from its seed in ``seeds`` (one per robot)."""
+        self.seeds = np.asarray(seeds, dtype=np.int64).reshape(-1).copy()
+        if (self.seeds < 0).any():
+            raise ValueError(f"robot seeds {self.seeds.tolist()} are not allowed: must be >= 0")
+        pairs = [np.random.SeedSequence(int(s)).spawn(2) for s in self.seeds]
+        self._starts = [np.random.Generator(np.random.PCG64(start)) for start, _ in pairs]
+        self._noise = [np.random.Generator(np.random.PCG64(noise)) for _, noise in pairs]
+        self._rows = np.empty((self.batch_size, BLOCK_ROWS, self.noise_width))
+        self._next_row = np.full(self.batch_size, BLOCK_ROWS)
+
+    def start_generator(self, robot: int) -> np.random.Generator:
+        """The generator robot ``robot`` draws its start poses from."""
+        return self._starts[robot]
+
+    def noise(self, robots: np.ndarray) -> np.ndarray:
+        """The next noise row of each robot in ``robots``: ``(len(robots), noise_width)``."""
+        robots = np.asarray(robots, dtype=np.int64)
+        for r in robots[self._next_row[robots] >= BLOCK_ROWS]:
+            self._rows[r] = self._noise[r].standard_normal((BLOCK_ROWS, self.noise_width))
+            self._next_row[r] = 0
+        rows = self._rows[robots, self._next_row[robots]]
+        self._next_row[robots] += 1
+        return rows
