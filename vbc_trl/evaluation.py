@@ -2,9 +2,11 @@
 ``EpisodeRecord`` per episode.
 
 Pairing: all episodes of a method run as one batched env (``batch_size = episodes``) built
-with the same seed, and every robot keeps stepping until the last one is done. The
-simulator draws the same noise shapes at every step whatever the policy does, so episode
-``i`` sees the same start, pixel noise, depth noise and slip under every method.
+with the same seed, and every robot keeps stepping until the last one is done. Episode ``i``
+is robot ``i``, which draws its start and one fixed row of noise per cycle from the seed
+``seed + i`` alone (``vbc_trl.streams``), whatever the policy does, so it sees the same
+start, pixel noise, depth noise and slip under every method, and the first 10 episodes of
+an evaluation of 50 are those of an evaluation of 10.
 
 Methods can run in worker processes (``workers > 1``): each worker builds its own env with
 the same seed and batch size, so the pairing is the same as in one process. A policy that
