@@ -379,7 +379,7 @@ def row_multisync2_batched(mode: str, seconds: float, batch: int) -> tuple[int, 
 
     workers = 2
     collector = MultiSyncCollector(
-        [_env_factory(mode, batch, seed=SEED + i) for i in range(workers)],
+        [_env_factory(mode, batch, seed=SEED + i * batch) for i in range(workers)],
         make_policy(),
         # total over the workers; each worker collects frames_per_batch / num_workers
         frames_per_batch=workers * batch * steps_per_batch(mode),

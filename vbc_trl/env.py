@@ -35,6 +35,7 @@ Arguments
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields
 
 import numpy as np
@@ -74,7 +75,7 @@ class VisualServoEnv(EnvBase):
         self.sim = ServoSimulator(config, batch_size=int(batch_size), seed=seed)
         self._num_markers = self.sim.scenario.target.num_markers
         self._scale = np.array([config.width, config.height], dtype=np.float64)
-        self._s_star = torch.as_tensor(self.sim.s_star, dtype=torch.float32, device=self.device)
+        self._s_star_rows = np.broadcast_to(self.sim.s_star, (int(batch_size), *self.sim.s_star.shape))
         self._previous_mean_error = np.zeros((int(batch_size), 2))
         self._previous_s = None
         self._make_specs()
@@ -115,6 +116,21 @@ class VisualServoEnv(EnvBase):
         self.done_spec = Composite(
             done=flag(1), terminated=flag(1), truncated=flag(1), shape=B, device=self.device
         )
+        # entries packed per dtype by _make_tensordict, in spec order; images stay apart;
+        # the reward comes last, so that a reset (no reward) packs a prefix
+        entries = [
+            (key, spec.dtype, tuple(spec.shape[len(B) :]))
+            for specs in (self.observation_spec, self.done_spec)
+            for key, spec in specs.items()
+            if key != "pixels"
+        ] + [("reward", f32, (1,))]
+        self._packing = {}
+        for dtype in dict.fromkeys(d for _, d, _ in entries):
+            start, group = 0, []
+            for key, _, shape in (e for e in entries if e[1] == dtype):
+                group.append((key, slice(start, start + math.prod(shape)), (B[0], *shape)))
+                start += math.prod(shape)
+            self._packing[_NUMPY_DTYPES[dtype]] = group
 
     # -- seeding ---------------------------------------------------------------------------
     def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
@@ -132,16 +148,14 @@ class VisualServoEnv(EnvBase):
     # -- observation and reward hooks ------------------------------------------------------
     def _mean_error(self, m: Measurement) -> np.ndarray:
         """Mean feature error along x and y, over the found markers, normalised by image size."""
-        found = m.found[..., None]
-        count = found.sum(axis=-2)
-        total = np.where(found, m.s - self.sim.s_star, 0.0).sum(axis=-2)
-        mean = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
-        return mean / self._scale
+        total = np.where(m.found[..., None], m.s - self.sim.s_star, 0.0).sum(axis=-2)
+        count = m.found.sum(axis=-1, keepdims=True)
+        return total / np.maximum(count, 1) / self._scale  # no marker found: zero
 
     def _compute_reward(self, m: Measurement, rate_px: np.ndarray) -> np.ndarray:
         """Eq. 17, per robot; failure steps get ``failure_reward``."""
-        e = np.nan_to_num(np.linalg.norm(m.s - self.sim.s_star, axis=-1), nan=0.0)
-        de = np.nan_to_num(np.linalg.norm(rate_px, axis=-1), nan=0.0)
+        e = _norm_or_zero(m.s - self.sim.s_star)
+        de = _norm_or_zero(rate_px)
         shaped = -self.reward_scale / 2.0 * (e + de).sum(-1) / (
             self._num_markers * self.sim.camera.diagonal
         )
@@ -149,37 +163,33 @@ class VisualServoEnv(EnvBase):
         return np.where(failed, self.failure_reward, shaped)
 
     def _make_tensordict(
-        self, m: Measurement, mix: np.ndarray, mean_error: np.ndarray, rate: np.ndarray
+        self, m: Measurement, mix: np.ndarray, mean_error: np.ndarray, rate: np.ndarray,
+        reward: np.ndarray | None = None,
     ) -> TensorDict:
-        obs = np.stack(
-            (mean_error[:, 0], rate[:, 0], mean_error[:, 1], rate[:, 1]), axis=-1
-        )
-        B = self.batch_size
-
-        def t(x, dtype=torch.float32):
-            return torch.as_tensor(np.asarray(x), dtype=dtype, device=self.device)
-
-        out = {
-            "observation": t(obs),
-            "s": t(m.s),
-            "s_star": self._s_star.expand(*B, *self._s_star.shape).clone(),
-            "depth": t(m.depth),
-            "found": t(m.found, torch.bool),
-            "pose": t(m.pose),
-            "twist": t(m.twist),
-            "mix": t(mix).reshape(*B, 1),
-            "error_px": t(m.error_px).reshape(*B, 1),
-            "cycle": t(m.cycle, torch.int64).reshape(*B, 1),
-            "success": t(m.success, torch.bool).reshape(*B, 1),
-            "lost": t(m.lost, torch.bool).reshape(*B, 1),
-        }
-        if self.record_images:
-            out["pixels"] = t(np.stack(self.sim.last_rgb), torch.uint8)
+        """The env's output. The entries of each dtype are packed into one numpy array,
+        converted once, and handed out as views of it (numpy views: cheaper than torch's)."""
+        B = self.batch_size[0]
         terminated = m.lost | m.success
-        out["terminated"] = t(terminated, torch.bool).reshape(*B, 1)
-        out["truncated"] = t(m.truncated, torch.bool).reshape(*B, 1)
-        out["done"] = t(terminated | m.truncated, torch.bool).reshape(*B, 1)
-        return TensorDict(out, batch_size=B, device=self.device)
+        values = {
+            "observation": np.stack(
+                (mean_error[:, 0], rate[:, 0], mean_error[:, 1], rate[:, 1]), axis=-1
+            ),
+            "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
+            "pose": m.pose, "twist": m.twist, "mix": mix, "error_px": m.error_px,
+            "cycle": m.cycle, "success": m.success, "lost": m.lost, "terminated": terminated,
+            "truncated": m.truncated, "done": terminated | m.truncated, "reward": reward,
+        }
+        out = {}
+        for dtype, group in self._packing.items():
+            if reward is None and group[-1][0] == "reward":
+                group = group[:-1]
+            packed = np.concatenate([values[key].reshape(B, -1) for key, _, _ in group], axis=1)
+            packed = packed.astype(dtype, copy=False)
+            for key, columns, shape in group:
+                out[key] = torch.from_numpy(packed[:, columns].reshape(shape))
+        if self.record_images:
+            out["pixels"] = torch.from_numpy(np.stack(self.sim.last_rgb))
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     # -- the EnvBase contract --------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -210,14 +220,20 @@ class VisualServoEnv(EnvBase):
         rate_px = (m.s - self._previous_s) / dt
         self._previous_mean_error = mean_error
         self._previous_s = m.s.copy()
-        out = self._make_tensordict(m, mix, mean_error, rate)
-        reward = self._compute_reward(m, rate_px)
-        out.set("reward", torch.as_tensor(reward, dtype=torch.float32).reshape(*self.batch_size, 1))
-        return out
+        return self._make_tensordict(m, mix, mean_error, rate, self._compute_reward(m, rate_px))
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.sim.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+_NUMPY_DTYPES = {torch.float32: np.float32, torch.bool: np.bool_, torch.int64: np.int64}
+
+
+def _norm_or_zero(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis, 0 where undefined (a lost marker's NaN)."""
+    norm = np.sqrt((v * v).sum(-1))
+    return np.where(np.isnan(norm), 0.0, norm)
 
 
 _ENV_ARGS = ("reward_scale", "failure_reward", "record_images", "device")
