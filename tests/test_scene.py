@@ -12,7 +12,15 @@ import pytest
 
 from vbc_trl import load_scenario
 from vbc_trl.features import ContourExtractor
-from vbc_trl.scene import MARKER_COLOURS, CameraModel, PyBulletScene, camera_frame_points
+from vbc_trl.scene import (
+    MARKER_COLOURS,
+    WINDOW_MARGIN_PX,
+    CameraModel,
+    PyBulletScene,
+    camera_frame_points,
+    image_window,
+    window_projection_matrix,
+)
 from vbc_trl.simulator import CAMERA_HEIGHT, integrate_twist
 
 SCENARIO = load_scenario("paper")
@@ -37,11 +45,11 @@ def random_visible_poses(camera, n, seed=0, margin_px=None):
     return np.array(poses)
 
 
-def centroid_offsets(width, height, n=40, seed=0):
+def centroid_offsets(width, height, n=40, seed=0, window="full"):
     """Rendered centroid minus our pinhole projection, ``(n, N, 2)`` px, and rendered depths."""
     camera = CameraModel(width=width, height=height)
     k = camera.intrinsics()
-    scene = PyBulletScene(TARGET, camera)
+    scene = PyBulletScene(TARGET, camera, window=window)
     try:
         offsets, depths = [], []
         for pose in random_visible_poses(camera, n, seed):
@@ -85,6 +93,186 @@ def test_rendered_centroids_match_the_projection(width, height):
     assert np.linalg.norm(bias_naive) > 0.5
     # rendered depth at the markers: ceiling height minus camera height
     np.testing.assert_allclose(depths, TARGET.ceiling_height - CAMERA_HEIGHT, atol=0.01)
+
+
+@pytest.mark.parametrize("window", ["target", "markers"])
+def test_windowed_render_centroids_match_the_projection(window):
+    offsets, depths, _ = centroid_offsets(320, 240, n=20, seed=3, window=window)
+    distance = np.linalg.norm(offsets, axis=-1)
+    assert distance.mean() < 0.5
+    assert distance.max() < 1.0
+    assert np.linalg.norm(offsets.reshape(-1, 2).mean(axis=0)) < 0.1
+    np.testing.assert_allclose(depths, TARGET.ceiling_height - CAMERA_HEIGHT, atol=0.01)
+
+
+def _draw(scene, pose, width, height, projection):
+    _, _, rgba, depth, _ = pybullet.getCameraImage(
+        width,
+        height,
+        viewMatrix=scene.view_matrix(pose),
+        projectionMatrix=projection,
+        renderer=pybullet.ER_TINY_RENDERER,
+        shadow=0,
+        lightAmbientCoeff=1.0,
+        lightDiffuseCoeff=0.0,
+        lightSpecularCoeff=0.0,
+        flags=pybullet.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=scene.client,
+    )
+    return np.asarray(rgba)[..., :3].reshape(height, width, 3), np.asarray(depth).reshape(
+        height, width
+    )
+
+
+@pytest.mark.parametrize(("width", "height"), [(160, 120), (320, 240)])
+def test_window_projection_renders_the_same_pixels_as_the_full_image(width, height):
+    """A sub-window rendered with the off-axis matrix is the same pixel grid: its pixels equal
+    the full image's, up to a rare pixel on a triangle edge (float rounding)."""
+    camera = CameraModel(width=width, height=height)
+    scene = PyBulletScene(TARGET, camera)
+    rng = np.random.default_rng(4)
+    projection = camera.projection_matrix()
+    try:
+        for pose in random_visible_poses(camera, 4, seed=5):
+            rgb, depth = _draw(scene, pose, width, height, projection)
+            for _ in range(3):
+                w, h = int(rng.integers(5, width)), int(rng.integers(5, height))
+                j0, i0 = int(rng.integers(0, width - w + 1)), int(rng.integers(0, height - h + 1))
+                window = (j0, i0, w, h)
+                sub_rgb, sub_depth = _draw(
+                    scene, pose, w, h, window_projection_matrix(projection, width, height, window)
+                )
+                differs = (sub_rgb != rgb[i0 : i0 + h, j0 : j0 + w]).any(-1)
+                assert differs.sum() <= 2, (pose, window, int(differs.sum()))
+                same = ~differs
+                np.testing.assert_allclose(
+                    sub_depth[same], depth[i0 : i0 + h, j0 : j0 + w][same], atol=1e-6
+                )
+    finally:
+        scene.close()
+
+
+def _poses_in_and_out_of_view(camera, n, seed):
+    """Random poses from the target being well inside the image to it being outside."""
+    rng = np.random.default_rng(seed)
+    centre = TARGET.markers_xy.mean(axis=0)
+    return [
+        np.array([*rng.uniform(centre - 1.0, centre + 1.0), rng.uniform(-np.pi, np.pi)])
+        for _ in range(n)
+    ]
+
+
+def test_image_window_holds_every_pixel_of_the_target():
+    """Even without its safety margin, the predicted window holds every pixel that the board
+    and markers (or the markers alone) cover, and is at most two pixels larger."""
+    camera = CameraModel(width=160, height=120)
+    k = camera.intrinsics()
+    scene = PyBulletScene(TARGET, camera)
+    seen = {"target": 0, "markers": 0, "none": 0, "tight": 0}
+    try:
+        for pose in _poses_in_and_out_of_view(camera, 60, seed=6):
+            rgb, _ = scene.render(pose)
+            covered = {
+                "target": (rgb != 255).any(-1),  # anything but the white background
+                "markers": (rgb < 100).any(-1),  # the marker colours each have a zero channel
+            }
+            for name, pixels in covered.items():
+                board = name == "target"
+                window = image_window(pose, TARGET, k, CAMERA_HEIGHT, board=board, margin_px=0)
+                if window is None:
+                    assert not pixels.any()
+                    seen["none"] += 1
+                    continue
+                j0, i0, w, h = window
+                inside = np.zeros_like(pixels)
+                inside[i0 : i0 + h, j0 : j0 + w] = True
+                assert not (pixels & ~inside).any(), (name, pose)
+                if not pixels.any():
+                    continue
+                seen[name] += 1
+                if j0 > 0 and i0 > 0 and j0 + w < k.width and i0 + h < k.height:
+                    # all of it in view: the window is tight
+                    ii, jj = np.nonzero(pixels)
+                    slack = [
+                        jj.min() - j0,
+                        ii.min() - i0,
+                        j0 + w - 1 - jj.max(),
+                        i0 + h - 1 - ii.max(),
+                    ]
+                    assert max(slack) <= 2, (name, pose, slack)
+                    seen["tight"] += 1
+                    padded = image_window(pose, TARGET, k, CAMERA_HEIGHT, board=board)
+                    m = WINDOW_MARGIN_PX
+                    pj0, pi0 = max(j0 - m, 0), max(i0 - m, 0)
+                    pj1, pi1 = min(j0 + w - 1 + m, k.width - 1), min(i0 + h - 1 + m, k.height - 1)
+                    assert padded == (pj0, pi0, pj1 - pj0 + 1, pi1 - pi0 + 1)
+    finally:
+        scene.close()
+    assert min(seen.values()) > 0, seen
+
+
+@pytest.mark.parametrize(("width", "height"), [(160, 120), (320, 240)])
+def test_windowed_render_matches_the_full_render(width, height):
+    """``window='target'`` gives the full image (up to a rare edge pixel); ``window='markers'``
+    the same features, over poses from fully visible to the target out of view."""
+    camera = CameraModel(width=width, height=height)
+    scenes = {w: PyBulletScene(TARGET, camera, window=w) for w in ("full", "target", "markers")}
+    found = 0
+    try:
+        for pose in _poses_in_and_out_of_view(camera, 25, seed=7):
+            full_rgb, full_depth = scenes["full"].render(pose)
+            rgb, depth = scenes["target"].render(pose)
+            differs = (rgb != full_rgb).any(-1)
+            assert differs.sum() <= 2, (pose, int(differs.sum()))
+            np.testing.assert_allclose(depth[~differs], full_depth[~differs], atol=1e-4)
+            f = EXTRACTOR.extract(full_rgb, full_depth)
+            for name in ("target", "markers"):
+                g = EXTRACTOR.extract(*scenes[name].render(pose))
+                np.testing.assert_array_equal(g.found, f.found)
+                np.testing.assert_allclose(g.s, f.s, atol=0.05)
+                np.testing.assert_allclose(g.depth, f.depth, atol=1e-3)
+            found += int(f.found.sum())
+    finally:
+        for scene in scenes.values():
+            scene.close()
+    assert 0 < found < 25 * TARGET.num_markers  # some markers seen, some lost
+
+
+def test_scene_without_board_sees_the_markers_on_the_background():
+    """``board=False``: no board pixels; the same markers found, centroids within 0.15 px of
+    the board scene's and as close to the projection."""
+    camera = CameraModel(width=160, height=120)
+    k = camera.intrinsics()
+    with_board = PyBulletScene(TARGET, camera)
+    scenes = [PyBulletScene(TARGET, camera, board=False, window=w) for w in ("full", "markers")]
+    try:
+        assert with_board.board_body is not None and scenes[0].board_body is None
+        offsets = []
+        for pose in random_visible_poses(camera, 15, seed=8):
+            f = EXTRACTOR.extract(*with_board.render(pose))
+            truth = k.project(camera_frame_points(pose, TARGET, CAMERA_HEIGHT))
+            for scene in scenes:
+                rgb, depth = scene.render(pose)
+                colours = {tuple(c) for c in np.unique(rgb.reshape(-1, 3), axis=0)}
+                assert colours <= {
+                    (255, 255, 255),
+                    *(tuple(c) for c in (MARKER_COLOURS * 255).astype(int)),
+                }
+                g = EXTRACTOR.extract(rgb, depth)
+                np.testing.assert_array_equal(g.found, f.found)
+                np.testing.assert_allclose(g.s, f.s, atol=0.15)
+                offsets.append(g.s - truth)
+        distance = np.linalg.norm(offsets, axis=-1)
+        assert distance.mean() < 0.5 and distance.max() < 1.0
+    finally:
+        with_board.close()
+        for scene in scenes:
+            scene.close()
+
+
+def test_unknown_render_window_is_rejected():
+    with pytest.raises(ValueError, match="window='roi' is not allowed"):
+        PyBulletScene(TARGET, CameraModel(width=160, height=120), window="roi")
 
 
 def test_kinematic_twin_follows_pybullet_under_reachable_twists():

@@ -5,7 +5,8 @@ Two extractors share one output type, ``Features``:
 * ``ContourExtractor`` reads a rendered RGB-D image with OpenCV: a colour threshold per
   marker, the largest outer contour, its image moments for the centroid and the median of the
   depth buffer inside it. A marker that is not found, or whose contour touches the image
-  border (it is leaving the image), counts as lost.
+  border (it is leaving the image), counts as lost. ``crop=True`` runs those passes on the
+  bounding box of the marker-coloured pixels only, with the same result.
 * ``AnalyticProjector`` projects the known marker centres through the same pinhole model, the
   fast path for training. A marker counts as lost once its disc would touch the border, so
   both extractors lose a marker at the same place.
@@ -40,13 +41,29 @@ class ContourExtractor:
 
     ``colours`` is ``(N, 3)`` in ``[0, 1]``; a pixel belongs to marker ``i`` when each channel
     lies within ``tolerance`` (0-255 scale) of its colour. ``min_area`` rejects specks.
+
+    ``crop=True`` first finds, in one threshold pass, every pixel that any marker's range could
+    hold (one with a channel at or below ``max_i min_c upper_i[c]``; the grey board and the white
+    background have none) and runs the per-marker passes on their bounding box plus one pixel
+    only. The features are the same as without it; it needs every marker colour to have a
+    channel at most ``254 - tolerance``.
     """
 
-    def __init__(self, colours: np.ndarray, *, tolerance: int = 60, min_area: float = 4.0) -> None:
+    def __init__(
+        self, colours: np.ndarray, *, tolerance: int = 60, min_area: float = 4.0, crop: bool = False
+    ) -> None:
         colours = np.asarray(colours, dtype=np.float64) * 255.0
         self._lower = np.clip(colours - tolerance, 0, 255).astype(np.uint8)
         self._upper = np.clip(colours + tolerance, 0, 255).astype(np.uint8)
         self.min_area = float(min_area)
+        self.crop = bool(crop)
+        # every pixel within a marker's range has some channel <= this
+        self._candidate_below = int(self._upper.min(axis=1).max()) + 1
+        if self.crop and self._candidate_below > 255:
+            raise ValueError(
+                f"crop=True is not allowed with these colours and tolerance={tolerance}: every "
+                f"marker colour needs a channel <= {254 - tolerance} (0-255 scale)"
+            )
 
     @property
     def num_markers(self) -> int:
@@ -59,6 +76,16 @@ class ContourExtractor:
         s = np.full((n, 2), np.nan)
         z = np.full(n, np.nan)
         found = np.zeros(n, dtype=bool)
+        ox = oy = 0
+        if self.crop:
+            t = self._candidate_below
+            background = cv2.inRange(rgb, (t, t, t), (255, 255, 255))
+            x, y, cw, ch = cv2.boundingRect(cv2.bitwise_not(background))
+            if cw == 0:
+                return Features(s, z, found)
+            ox, oy = max(x - 1, 0), max(y - 1, 0)
+            x1, y1 = min(x + cw + 1, w), min(y + ch + 1, h)
+            rgb, depth = rgb[oy:y1, ox:x1], depth[oy:y1, ox:x1]
         for i in range(n):
             mask = cv2.inRange(rgb, self._lower[i], self._upper[i])
             contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -66,12 +93,12 @@ class ContourExtractor:
                 continue
             contour = max(contours, key=cv2.contourArea)
             x0, y0, cw, ch = cv2.boundingRect(contour)
-            if x0 == 0 or y0 == 0 or x0 + cw == w or y0 + ch == h:
+            if x0 + ox == 0 or y0 + oy == 0 or x0 + ox + cw == w or y0 + oy + ch == h:
                 continue  # touching the border: part of the marker is outside the image
             m = cv2.moments(mask[y0 : y0 + ch, x0 : x0 + cw], binaryImage=True)
             if m["m00"] < self.min_area:
                 continue
-            s[i] = (x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"])
+            s[i] = (x0 + ox + m["m10"] / m["m00"], y0 + oy + m["m01"] / m["m00"])
             inside = mask[y0 : y0 + ch, x0 : x0 + cw] > 0
             z[i] = float(np.median(depth[y0 : y0 + ch, x0 : x0 + cw][inside]))
             found[i] = True
