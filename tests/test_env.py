@@ -274,3 +274,13 @@ def test_set_seed_returns_the_first_seed_no_robot_uses():
         assert torch.equal(env.reset()["pose"][0], poses[2])
     finally:
         env.close()
+
+
+def test_recorded_images_show_the_whole_target():
+    env = make_env("paper", features="rendered", record_images=True, **SMALL)
+    try:
+        assert env.config.render_window == "target"
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="render_window='markers' is not allowed"):
+        make_env("paper", features="rendered", record_images=True, render_window="markers")

@@ -241,3 +241,26 @@ def test_given_start_is_used():
     m = sim.reset(starts=start)
     np.testing.assert_array_equal(m.pose, start)
     np.testing.assert_allclose(m.s[0], _true_features(sim, start[0]), atol=1e-12)
+
+
+def test_windowed_rendering_and_cropped_extraction_see_what_the_full_image_sees():
+    """The default rendered path (marker window, cropped extraction) against the full
+    render and full-image extraction, over a rollout from random starts."""
+
+    def rollout(**options):
+        config = SimConfig(
+            scenario="random", features="rendered", motion="pybullet", width=160, height=120,
+            **options,
+        )
+        sim = ServoSimulator(config, batch_size=2, seed=4)
+        try:
+            return _rollout(sim, steps=10, mix=0.3)
+        finally:
+            sim.close()
+
+    assert _equal(rollout(), rollout(render_window="full", extractor_crop=False))
+
+
+def test_render_window_is_checked():
+    with pytest.raises(ValueError, match="render_window='all' is not allowed: choose one of full"):
+        SimConfig(render_window="all")

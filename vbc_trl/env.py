@@ -72,6 +72,11 @@ class VisualServoEnv(EnvBase):
         self.record_images = bool(record_images)
         if record_images and config.features != "rendered":
             raise ValueError("record_images=True needs features='rendered'")
+        if record_images and config.render_window == "markers":
+            raise ValueError(
+                "record_images=True with render_window='markers' is not allowed: the board would "
+                "be cut at the markers' window; use render_window='target' or 'full'"
+            )
         self.sim = ServoSimulator(config, batch_size=int(batch_size), seed=seed)
         self._num_markers = self.sim.scenario.target.num_markers
         self._scale = np.array([config.width, config.height], dtype=np.float64)
@@ -265,7 +270,8 @@ def make_env(
     """Build the env. ``overrides`` are ``SimConfig`` fields (``gain``, ``width``,
     ``dynamics`` as ``"on"``/``"off"``/dict, ``motion``, ...) or env arguments
     (``reward_scale``, ``failure_reward``, ``record_images``, ``device``). ``motion``
-    defaults to ``pybullet`` for rendered features and to the kinematic twin for analytic."""
+    defaults to ``pybullet`` for rendered features and to the kinematic twin for analytic;
+    ``render_window`` to ``markers``, or to ``target`` when images are recorded."""
     sim_fields = {f.name for f in fields(SimConfig)}
     unknown = set(overrides) - sim_fields - set(_ENV_ARGS)
     if unknown:
@@ -275,5 +281,7 @@ def make_env(
     if "dynamics" in overrides:
         overrides["dynamics"] = _dynamics_from(overrides["dynamics"])
     overrides.setdefault("motion", "pybullet" if features == "rendered" else "kinematic")
+    if env_kwargs.get("record_images"):  # recorded images show the whole target
+        overrides.setdefault("render_window", "target")
     config = SimConfig(scenario=scenario, features=features, **overrides)
     return VisualServoEnv(config, batch_size=batch_size, seed=seed, **env_kwargs)

@@ -17,7 +17,13 @@ import numpy as np
 from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, ContourExtractor, Features
 from .scenarios import Scenario, load_scenario
-from .scene import MARKER_COLOURS, CameraModel, PyBulletScene, camera_frame_points
+from .scene import (
+    MARKER_COLOURS,
+    RENDER_WINDOWS,
+    CameraModel,
+    PyBulletScene,
+    camera_frame_points,
+)
 from .servo import check_gain, control_law
 from .streams import RobotStreams, robot_seeds
 
@@ -45,6 +51,14 @@ class SimConfig:
     success_threshold_px: float = 2.0
     success_hold_cycles: int = 5
     start_margin_px: float = 10.0
+    #: How much of the image the renderer draws (``scene.RENDER_WINDOWS``): ``markers``, the
+    #: window of the marker discs, gives the same features as ``full`` for 2.6x less at
+    #: 320x240 but leaves the board cut off outside that window; ``target`` keeps the whole
+    #: image (``docs/rendered_path.md``).
+    render_window: str = "markers"
+    #: Run the per-marker OpenCV passes on the bounding box of marker-coloured pixels only
+    #: (same features).
+    extractor_crop: bool = True
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
 
     def __post_init__(self) -> None:
@@ -55,6 +69,11 @@ class SimConfig:
         if self.motion not in MOTION_BACKENDS:
             raise ValueError(
                 f"motion={self.motion!r} is not allowed: choose one of {', '.join(MOTION_BACKENDS)}"
+            )
+        if self.render_window not in RENDER_WINDOWS:
+            raise ValueError(
+                f"render_window={self.render_window!r} is not allowed: choose one of "
+                f"{', '.join(RENDER_WINDOWS)}"
             )
         if self.features == "rendered" and self.motion != "pybullet":
             raise ValueError("features='rendered' needs motion='pybullet' (a scene to render)")
@@ -121,13 +140,15 @@ class ServoSimulator:
         self.depth_star = target.ceiling_height - CAMERA_HEIGHT
         radius_px = target.marker_radius * self.camera.fx / self.depth_star
         self.projector = AnalyticProjector(self.camera, marker_radius_px=radius_px)
-        self.extractor = ContourExtractor(MARKER_COLOURS[: target.num_markers])
+        self.extractor = ContourExtractor(
+            MARKER_COLOURS[: target.num_markers], crop=config.extractor_crop
+        )
         self.scenes: list[PyBulletScene] = []
         if config.motion == "pybullet":
             self.scenes = [
                 PyBulletScene(
                     target, config.camera_model(), control_period=config.control_period,
-                    substeps=config.substeps,
+                    substeps=config.substeps, window=config.render_window,
                 )
                 for _ in range(B)
             ]
