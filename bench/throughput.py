@@ -68,8 +68,15 @@ WARMUP_S = 1.0
 SCENARIO = "paper"
 SEED = 0
 ROW_MARKER = "THROUGHPUT_ROW "
-CHECK_RATIO = 0.85  # rendered_320x240 collector_b1 / raw must stay above this
-TRAIN_CHECK_RATIO = 1.7  # analytic train_w2 / train_w1 must stay above this
+#: The targets of issue 6 and issue 3, each measured in one run: key of ``ratios`` -> minimum.
+TARGETS = {
+    "analytic multisync2_batched steps/s": 50_000,
+    "analytic multisync2_batched/gym_async2": 20.0,
+    "rendered_320x240 multisync2_batched/collector_batched": 1.8,
+    "rendered_320x240 multisync2_batched/gym_async2": 1.2,
+    "rendered_320x240 collector_b1/raw": 0.9,
+    "analytic train_w2/train_w1": 1.7,
+}
 DEFAULT_TRAIN_EPOCHS = 25
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RSS_POLL_S = 0.5
@@ -85,6 +92,19 @@ def default_batch(mode: str) -> int:
 
 def steps_per_batch(mode: str) -> int:
     return STEPS_PER_BATCH.get(mode, RENDERED_STEPS_PER_BATCH)
+
+
+#: ``--render-window``: how much of the image rendered modes draw (None: the SimConfig default)
+RENDER_WINDOW: str | None = None
+
+
+def sim_options(mode: str) -> dict:
+    """The ``SimConfig`` fields of ``mode`` besides the scenario and the features."""
+    _, motion, width, height = MODES[mode]
+    options = {"motion": motion, "width": width, "height": height}
+    if RENDER_WINDOW is not None and MODES[mode][0] == "rendered":
+        options["render_window"] = RENDER_WINDOW
+    return options
 
 
 # -- peak RSS ---------------------------------------------------------------------------------
@@ -168,17 +188,12 @@ class ServoGymEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, features="analytic", motion="kinematic", width=320, height=240, seed=0):
+    def __init__(self, features="analytic", options=None, seed=0):
         from vbc_trl.simulator import ServoSimulator, SimConfig
 
-        self.sim = ServoSimulator(
-            SimConfig(
-                scenario=SCENARIO, features=features, motion=motion, width=width, height=height
-            ),
-            batch_size=1,
-            seed=seed,
-        )
-        self.scale = np.array([width, height], dtype=np.float64)
+        config = SimConfig(scenario=SCENARIO, features=features, **(options or {}))
+        self.sim = ServoSimulator(config, batch_size=1, seed=seed)
+        self.scale = np.array([config.width, config.height], dtype=np.float64)
         self.dt = self.sim.config.control_period
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (4,), np.float32)
         self.action_space = gymnasium.spaces.Box(-np.inf, np.inf, (1,), np.float32)
@@ -221,16 +236,8 @@ class ServoGymEnv(gymnasium.Env):
 def _env_factory(mode: str, batch_size: int, seed: int = SEED):
     from vbc_trl.env import make_env
 
-    features, motion, width, height = MODES[mode]
     return functools.partial(
-        make_env,
-        SCENARIO,
-        features,
-        seed,
-        batch_size=batch_size,
-        motion=motion,
-        width=width,
-        height=height,
+        make_env, SCENARIO, MODES[mode][0], seed, batch_size=batch_size, **sim_options(mode)
     )
 
 
@@ -323,9 +330,8 @@ def row_raw(mode: str, seconds: float, batch: int) -> tuple[int, float, float]:
     from vbc_trl.mix import action_to_mix
     from vbc_trl.simulator import ServoSimulator, SimConfig
 
-    features, motion, width, height = MODES[mode]
     sim = ServoSimulator(
-        SimConfig(scenario=SCENARIO, features=features, motion=motion, width=width, height=height),
+        SimConfig(scenario=SCENARIO, features=MODES[mode][0], **sim_options(mode)),
         batch_size=1,
         seed=SEED,
     )
@@ -355,6 +361,8 @@ def _single_collector(mode: str, seconds: float, batch_size: int) -> tuple[int, 
         frames_per_batch=batch_size * steps_per_batch(mode),
         total_frames=-1,
         auto_register_policy_transforms=False,
+        device="cpu",  # env, policy and storage: no per-step device cast
+        trust_policy=True,  # the constant policy has no parameters to read a device from
     )
     try:
         n, elapsed = _timed_batches(iter(collector), seconds)
@@ -386,6 +394,8 @@ def row_multisync2_batched(mode: str, seconds: float, batch: int) -> tuple[int, 
         total_frames=-1,
         cat_results="stack",
         auto_register_policy_transforms=False,
+        device="cpu",  # env, policy and storage: no per-step device cast
+        trust_policy=True,  # the constant policy has no parameters to read a device from
         # the policy has no parameters: nothing to sync, but say how (the v0.16 default)
         weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
     )
@@ -400,11 +410,10 @@ def row_multisync2_batched(mode: str, seconds: float, batch: int) -> tuple[int, 
 def row_gym_async2(mode: str, seconds: float, batch: int) -> tuple[int, float, float]:
     from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
-    features, motion, width, height = MODES[mode]
     workers = 2
     envs = AsyncVectorEnv(
         [
-            functools.partial(ServoGymEnv, features, motion, width, height, SEED + i)
+            functools.partial(ServoGymEnv, MODES[mode][0], sim_options(mode), SEED + i)
             for i in range(workers)
         ],
         context="spawn",
@@ -611,6 +620,8 @@ def spawn_row(
         "--train-epochs",
         str(train_epochs),
     ]
+    if RENDER_WINDOW is not None:
+        cmd += ["--render-window", RENDER_WINDOW]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -642,8 +653,11 @@ def ratios(rows: list[dict]) -> dict:
         return round(x / y, 3) if x and y else None
 
     out = {}
-    if ("collector_b1", "rendered_320x240") in speed:
-        out["rendered_320x240 collector_b1/raw"] = ratio("collector_b1", "raw", "rendered_320x240")
+    if speed.get(("multisync2_batched", "analytic")):
+        out["analytic multisync2_batched steps/s"] = speed[("multisync2_batched", "analytic")]
+    for mode in MODES:
+        if ("collector_b1", mode) in speed and ("raw", mode) in speed:
+            out[f"{mode} collector_b1/raw"] = ratio("collector_b1", "raw", mode)
     for mode in MODES:
         for a, b in (
             ("multisync2_batched", "collector_batched"),
@@ -730,6 +744,7 @@ def _positive_int(text: str) -> int:
 
 def parse_args(argv=None) -> argparse.Namespace:
     from vbc_trl.cli import ArgumentParser
+    from vbc_trl.scene import RENDER_WINDOWS
 
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -765,6 +780,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         help=f"DSPG epochs of the training rows, timed over epochs 2..E "
         f"(default: {DEFAULT_TRAIN_EPOCHS})",
     )
+    parser.add_argument(
+        "--render-window",
+        choices=RENDER_WINDOWS,
+        default=None,
+        help="how much of the image rendered modes draw (default: the simulator's, markers)",
+    )
     parser.add_argument("--out", default=os.path.join("bench", "results.json"))
     parser.add_argument("--row", nargs=2, metavar=("NAME", "MODE"), help=argparse.SUPPRESS)
     parser.add_argument("--profile", metavar="FILE", help=argparse.SUPPRESS)
@@ -783,7 +804,9 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> int:
+    global RENDER_WINDOW
     args = parse_args(argv)
+    RENDER_WINDOW = args.render_window
     if args.row is not None:
         name, mode = args.row
         seconds = args.seconds or default_seconds(mode)
@@ -813,14 +836,10 @@ def main(argv=None) -> int:
         return 2
     print_table(rows)
     tracked = ratios(rows)
-    checks = {
-        "rendered_320x240 collector_b1/raw": CHECK_RATIO,
-        "analytic train_w2/train_w1": TRAIN_CHECK_RATIO,
-    }
     for key, value in tracked.items():
         check = ""
-        if key in checks and value is not None:
-            check = "  OK" if value >= checks[key] else f"  BELOW {checks[key]}"
+        if key in TARGETS and value is not None:
+            check = "  OK" if value >= TARGETS[key] else f"  BELOW {TARGETS[key]:g}"
         print(f"{key}: {_fmt(value, '.3f')}{check}")
     settings = {
         "seconds": {m: args.seconds or default_seconds(m) for m in modes},
@@ -830,11 +849,19 @@ def main(argv=None) -> int:
         "train_timed_epochs": f"2..{epochs}",
         "warmup_s": WARMUP_S,
         "scenario": SCENARIO,
+        "render_window": args.render_window or "markers (SimConfig default)",
         "action": 0.0,
         "mix": 0.5,
     }
     write_json_atomic(
-        args.out, {"rows": rows, "machine": machine_info(), "ratios": tracked, "settings": settings}
+        args.out,
+        {
+            "rows": rows,
+            "machine": machine_info(),
+            "ratios": tracked,
+            "targets": TARGETS,
+            "settings": settings,
+        },
     )
     print(f"wrote {args.out}")
     return 1 if any(r.get("error") for r in rows) else 0

@@ -4,7 +4,8 @@ Ray actors (``backend="ray"``, :mod:`vbc_trl.ray_cluster`), possibly on other ma
 Env factories must be picklable (``functools.partial(make_env, ...)``): with two or more
 workers each one builds its own env, and so its own PyBullet clients, inside its process.
 Policy weights reach the workers through an atomic shared-memory scheme, so a worker never
-copies half-updated weights. With Ray, weights travel through Ray's object store and each
+copies half-updated weights. Env, policy and storage live on the CPU (``device="cpu"``), which
+also spares the collector a device cast of every step's data. With Ray, weights travel through Ray's object store and each
 push waits until every worker has them.
 """
 
@@ -75,7 +76,7 @@ def make_collector(
     if num_workers == 1:
         return Collector(
             env_factory, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
-            auto_register_policy_transforms=False,
+            device="cpu", auto_register_policy_transforms=False,
         )
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
@@ -84,6 +85,7 @@ def make_collector(
         policy,
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
+        device="cpu",
         weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
         auto_register_policy_transforms=False,
     )
