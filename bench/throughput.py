@@ -645,6 +645,21 @@ def spawn_row(
     }
 
 
+def median_row(runs: list[dict]) -> dict:
+    """One row from its repeats: the median steps/s and the largest peak RSS; every repeat's
+    steps/s is kept under ``samples``. A failed repeat fails the row."""
+    failed = [r for r in runs if r.get("error")]
+    if failed:
+        return failed[0]
+    speeds = [r["steps_per_s"] for r in runs]
+    row = dict(runs[0])
+    row["steps_per_s"] = round(float(np.median(speeds)), 2)
+    row["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    if len(runs) > 1:
+        row["samples"] = speeds
+    return row
+
+
 def ratios(rows: list[dict]) -> dict:
     speed = {(r["name"], r["mode"]): r["steps_per_s"] for r in rows}
 
@@ -781,6 +796,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         f"(default: {DEFAULT_TRAIN_EPOCHS})",
     )
     parser.add_argument(
+        "--repeats",
+        type=_positive_int,
+        default=1,
+        help="run every row this many times, interleaved, and report the median (default: 1)",
+    )
+    parser.add_argument(
         "--render-window",
         choices=RENDER_WINDOWS,
         default=None,
@@ -818,19 +839,28 @@ def main(argv=None) -> int:
     modes = list(dict.fromkeys(args.modes or MODES))
     selected = set(args.rows) if args.rows else None
     epochs = args.train_epochs
-    rows = []
-    for mode in modes:
-        seconds = args.seconds or default_seconds(mode)
-        batch = args.batch or default_batch(mode)
-        for name in MODE_ROWS[mode]:
-            if selected is not None and name not in selected:
-                continue
+    plan = [
+        (name, mode)
+        for mode in modes
+        for name in MODE_ROWS[mode]
+        if selected is None or name in selected
+    ]
+    samples: dict[tuple[str, str], list[dict]] = {key: [] for key in plan}
+    for repeat in range(args.repeats):  # interleaved, so that a slow spell hits every row
+        for name, mode in plan:
+            seconds = args.seconds or default_seconds(mode)
+            batch = args.batch or default_batch(mode)
             if name in TRAIN_ROW_NAMES:
                 what, timeout = f"{epochs} epochs", train_timeout(epochs) + 60
             else:
                 what, timeout = f"{seconds:g} s", 120 + 4 * seconds
-            print(f"running {name} / {mode} ({what}) ...", file=sys.stderr, flush=True)
-            rows.append(spawn_row(name, mode, seconds, batch, timeout, epochs))
+            print(
+                f"running {name} / {mode} ({what}, repeat {repeat + 1}/{args.repeats}) ...",
+                file=sys.stderr,
+                flush=True,
+            )
+            samples[(name, mode)].append(spawn_row(name, mode, seconds, batch, timeout, epochs))
+    rows = [median_row(samples[key]) for key in plan]
     if not rows:
         print("no rows selected: see --modes and --rows", file=sys.stderr)
         return 2
@@ -848,6 +878,7 @@ def main(argv=None) -> int:
         "train_epochs": epochs,
         "train_timed_epochs": f"2..{epochs}",
         "warmup_s": WARMUP_S,
+        "repeats": args.repeats,
         "scenario": SCENARIO,
         "render_window": args.render_window or "markers (SimConfig default)",
         "action": 0.0,
