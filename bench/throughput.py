@@ -77,7 +77,7 @@ TARGETS = {
     "rendered_320x240 collector_b1/raw": 0.9,
     "analytic train_w2/train_w1": 1.7,
 }
-DEFAULT_TRAIN_EPOCHS = 25
+DEFAULT_TRAIN_EPOCHS = 50
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RSS_POLL_S = 0.5
 
