@@ -194,17 +194,10 @@ def test_noise_off_is_exact():
 
 @pytest.mark.parametrize("features", ["analytic", "rendered"])
 def test_partial_reset_leaves_the_others_untouched(features):
-    """Robots 0 and 2 of a batch of 3 continue exactly as in an untouched twin run (noise off,
-    so that the shared generator does not couple them; latency and acceleration limits on)."""
-    kw = dict(
-        batch_size=3,
-        scenario="random",
-        features=features,
-        pixel_noise_std=0.0,
-        depth_noise_std=0.0,
-        slip_std=0.0,
-        extractor_noise_px=0.0,
-    )
+    """Robots 0 and 2 of a batch of 3 continue exactly as in an untouched twin run, with every
+    disturbance on: each robot draws its noise from its own stream, so robot 1's reset takes
+    nothing from theirs."""
+    kw = dict(batch_size=3, scenario="random", features=features)
     a, b = _sim(**kw), _sim(**kw)
     a.reset(), b.reset()
     for _ in range(4):
