@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 
 from vbc_trl import load_scenario
-from vbc_trl.features import AnalyticProjector, ContourExtractor, Features
+from vbc_trl.features import AnalyticProjector, ContourExtractor, Features, features_from_masks
 from vbc_trl.scene import (
     MARKER_COLOURS,
     CameraModel,
@@ -73,48 +73,6 @@ class Variant:
     close: Callable[[], None]
 
 
-def _draw(scene: PyBulletScene, pose, w: int, h: int, projection, *, segmentation: bool):
-    """One ``getCameraImage`` call like ``PyBulletScene.render``; the raw rgba, depth buffer
-    and segmentation mask (``None`` unless asked for)."""
-    _, _, rgba, buffer, seg = pybullet.getCameraImage(
-        w,
-        h,
-        viewMatrix=scene.view_matrix(pose),
-        projectionMatrix=projection,
-        renderer=pybullet.ER_TINY_RENDERER,
-        shadow=0,
-        lightAmbientCoeff=1.0,
-        lightDiffuseCoeff=0.0,
-        lightSpecularCoeff=0.0,
-        flags=0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK,
-        physicsClientId=scene.client,
-    )
-    return rgba, buffer, (seg if segmentation else None)
-
-
-def _features_from_masks(masks, depth, origin, size, min_area: float = 4.0) -> Features:
-    """``ContourExtractor``'s per-marker pass on given binary masks of a window at ``origin``
-    of an image of ``size = (W, H)``: largest contour, border rule, moments, median depth."""
-    (ox, oy), (w, h) = origin, size
-    n = len(masks)
-    s, z, found = np.full((n, 2), np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool)
-    for i, mask in enumerate(masks):
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        if not contours:
-            continue
-        x0, y0, cw, ch = cv2.boundingRect(max(contours, key=cv2.contourArea))
-        if x0 + ox == 0 or y0 + oy == 0 or x0 + ox + cw == w or y0 + oy + ch == h:
-            continue
-        m = cv2.moments(mask[y0 : y0 + ch, x0 : x0 + cw], binaryImage=True)
-        if m["m00"] < min_area:
-            continue
-        s[i] = (x0 + ox + m["m10"] / m["m00"], y0 + oy + m["m01"] / m["m00"])
-        inside = mask[y0 : y0 + ch, x0 : x0 + cw] > 0
-        z[i] = float(np.median(depth[y0 : y0 + ch, x0 : x0 + cw][inside]))
-        found[i] = True
-    return Features(s, z, found)
-
-
 def _scene(width: int, height: int, *, window: str = "full", board: bool = True) -> PyBulletScene:
     camera = CameraModel(width=width, height=height)
     return PyBulletScene(TARGET, camera, window=window, board=board)
@@ -133,7 +91,7 @@ def _seg_mask_render_variant(width, height) -> Variant:
     projection = scene.camera.projection_matrix()
 
     def render(pose):
-        rgba, buffer, _ = _draw(scene, pose, width, height, projection, segmentation=True)
+        rgba, buffer, _ = scene.camera_buffers(pose, width, height, projection, segmentation=True)
         rgb = cv2.cvtColor(
             np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4), cv2.COLOR_RGBA2RGB
         )
@@ -149,14 +107,14 @@ def _seg_mask_variant(width, height) -> Variant:
     ids = [int(b) for b in scene.marker_bodies]
 
     def render(pose):
-        _, buffer, seg = _draw(scene, pose, width, height, projection, segmentation=True)
+        _, buffer, seg = scene.camera_buffers(pose, width, height, projection, segmentation=True)
         depth = scene.camera.depth_from_buffer(np.asarray(buffer).reshape(height, width))
         return np.asarray(seg, dtype=np.int32).reshape(height, width), depth
 
     def extract(image):
         seg, depth = image
         masks = [cv2.compare(seg, b, cv2.CMP_EQ) for b in ids]
-        return _features_from_masks(masks, depth, (0, 0), (width, height))
+        return features_from_masks(masks, depth, (0, 0), (width, height))
 
     return Variant(render, extract, scene.close)
 
@@ -176,16 +134,8 @@ def _window_only_variant(width, height, *, board=True) -> Variant:
         if window is None:
             return empty
         j0, i0, w, h = window
-        rgba, buffer, _ = _draw(
-            scene,
-            pose,
-            w,
-            h,
-            window_projection_matrix(projection, width, height, window),
-            segmentation=False,
-        )
-        rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)
-        return rgb, camera.depth_from_buffer(np.asarray(buffer).reshape(h, w)), (j0, i0)
+        rgb, depth = scene.draw(pose, w, h, window_projection_matrix(projection, width, height, window))
+        return rgb, depth, (j0, i0)
 
     def extract(image):
         rgb, depth, origin = image
@@ -193,7 +143,7 @@ def _window_only_variant(width, height, *, board=True) -> Variant:
             cv2.inRange(rgb, lo, hi)
             for lo, hi in zip(extractor._lower, extractor._upper, strict=True)
         ]
-        return _features_from_masks(masks, depth, origin, (width, height))
+        return features_from_masks(masks, depth, origin, (width, height))
 
     return Variant(render, extract, scene.close)
 
@@ -381,7 +331,7 @@ def profile_baseline(width: int, height: int, repeats: int) -> dict:
     pose = load_scenario(SCENARIO).start_low
     projection = scene.camera.projection_matrix()
     extractor = ContourExtractor(MARKER_COLOURS)
-    rgba, buffer, _ = _draw(scene, pose, width, height, projection, segmentation=False)
+    rgba, buffer, _ = scene.camera_buffers(pose, width, height, projection, segmentation=False)
     rgb, depth = scene.render(pose)
     mask = cv2.inRange(rgb, extractor._lower[0], extractor._upper[0])
     n = max(20, int(2e5 / (width * height) * 20))
@@ -399,10 +349,10 @@ def profile_baseline(width: int, height: int, repeats: int) -> dict:
         out = {
             "render (PyBulletScene.render)": ms(lambda: scene.render(pose)),
             "getCameraImage, no mask": ms(
-                lambda: _draw(scene, pose, width, height, projection, segmentation=False)
+                lambda: scene.camera_buffers(pose, width, height, projection, segmentation=False)
             ),
             "getCameraImage, with mask": ms(
-                lambda: _draw(scene, pose, width, height, projection, segmentation=True)
+                lambda: scene.camera_buffers(pose, width, height, projection, segmentation=True)
             ),
             "view_matrix": ms(lambda: scene.view_matrix(pose)),
             "RGBA to RGB (cv2.cvtColor)": ms(
@@ -445,7 +395,7 @@ def profile_baseline(width: int, height: int, repeats: int) -> dict:
             )
         pybullet.removeBody(scene.board_body, physicsClientId=scene.client)
         out["getCameraImage, no mask, board removed"] = ms(
-            lambda: _draw(scene, pose, width, height, projection, segmentation=False)
+            lambda: scene.camera_buffers(pose, width, height, projection, segmentation=False)
         )
     finally:
         scene.close()

@@ -352,6 +352,25 @@ def row_raw(mode: str, seconds: float, batch: int) -> tuple[int, float, float]:
     return n, elapsed, rss
 
 
+#: What every collector row passes besides its env, policy and batch size
+COLLECTOR_OPTIONS = {
+    "total_frames": -1,
+    "auto_register_policy_transforms": False,
+    "device": "cpu",  # env, policy and storage: no per-step device cast
+    "trust_policy": True,  # the constant policy has no parameters to read a device from
+}
+
+
+def _time_collector(collector, seconds: float) -> tuple[int, float, float]:
+    """Robot-steps, seconds and peak RSS of ``collector`` timed as ``_timed_batches``."""
+    try:
+        n, elapsed = _timed_batches(iter(collector), seconds)
+        rss = peak_rss_mb()
+    finally:
+        collector.shutdown()
+    return n, elapsed, rss
+
+
 def _single_collector(mode: str, seconds: float, batch_size: int) -> tuple[int, float, float]:
     from torchrl.collectors import Collector
 
@@ -359,17 +378,9 @@ def _single_collector(mode: str, seconds: float, batch_size: int) -> tuple[int, 
         _env_factory(mode, batch_size),
         make_policy(),
         frames_per_batch=batch_size * steps_per_batch(mode),
-        total_frames=-1,
-        auto_register_policy_transforms=False,
-        device="cpu",  # env, policy and storage: no per-step device cast
-        trust_policy=True,  # the constant policy has no parameters to read a device from
+        **COLLECTOR_OPTIONS,
     )
-    try:
-        n, elapsed = _timed_batches(iter(collector), seconds)
-        rss = peak_rss_mb()
-    finally:
-        collector.shutdown()
-    return n, elapsed, rss
+    return _time_collector(collector, seconds)
 
 
 def row_collector_b1(mode: str, seconds: float, batch: int) -> tuple[int, float, float]:
@@ -391,20 +402,12 @@ def row_multisync2_batched(mode: str, seconds: float, batch: int) -> tuple[int, 
         make_policy(),
         # total over the workers; each worker collects frames_per_batch / num_workers
         frames_per_batch=workers * batch * steps_per_batch(mode),
-        total_frames=-1,
         cat_results="stack",
-        auto_register_policy_transforms=False,
-        device="cpu",  # env, policy and storage: no per-step device cast
-        trust_policy=True,  # the constant policy has no parameters to read a device from
+        **COLLECTOR_OPTIONS,
         # the policy has no parameters: nothing to sync, but say how (the v0.16 default)
         weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
     )
-    try:
-        n, elapsed = _timed_batches(iter(collector), seconds)
-        rss = peak_rss_mb()
-    finally:
-        collector.shutdown()
-    return n, elapsed, rss
+    return _time_collector(collector, seconds)
 
 
 def row_gym_async2(mode: str, seconds: float, batch: int) -> tuple[int, float, float]:

@@ -105,25 +105,6 @@ def test_windowed_render_centroids_match_the_projection(window):
     np.testing.assert_allclose(depths, TARGET.ceiling_height - CAMERA_HEIGHT, atol=0.01)
 
 
-def _draw(scene, pose, width, height, projection):
-    _, _, rgba, depth, _ = pybullet.getCameraImage(
-        width,
-        height,
-        viewMatrix=scene.view_matrix(pose),
-        projectionMatrix=projection,
-        renderer=pybullet.ER_TINY_RENDERER,
-        shadow=0,
-        lightAmbientCoeff=1.0,
-        lightDiffuseCoeff=0.0,
-        lightSpecularCoeff=0.0,
-        flags=pybullet.ER_NO_SEGMENTATION_MASK,
-        physicsClientId=scene.client,
-    )
-    return np.asarray(rgba)[..., :3].reshape(height, width, 3), np.asarray(depth).reshape(
-        height, width
-    )
-
-
 @pytest.mark.parametrize(("width", "height"), [(160, 120), (320, 240)])
 def test_window_projection_renders_the_same_pixels_as_the_full_image(width, height):
     """A sub-window rendered with the off-axis matrix is the same pixel grid: its pixels equal
@@ -134,19 +115,18 @@ def test_window_projection_renders_the_same_pixels_as_the_full_image(width, heig
     projection = camera.projection_matrix()
     try:
         for pose in random_visible_poses(camera, 4, seed=5):
-            rgb, depth = _draw(scene, pose, width, height, projection)
+            rgb, depth = scene.draw(pose, width, height, projection)
             for _ in range(3):
                 w, h = int(rng.integers(5, width)), int(rng.integers(5, height))
                 j0, i0 = int(rng.integers(0, width - w + 1)), int(rng.integers(0, height - h + 1))
                 window = (j0, i0, w, h)
-                sub_rgb, sub_depth = _draw(
-                    scene, pose, w, h, window_projection_matrix(projection, width, height, window)
-                )
+                sub_projection = window_projection_matrix(projection, width, height, window)
+                sub_rgb, sub_depth = scene.draw(pose, w, h, sub_projection)
                 differs = (sub_rgb != rgb[i0 : i0 + h, j0 : j0 + w]).any(-1)
                 assert differs.sum() <= 2, (pose, window, int(differs.sum()))
                 same = ~differs
-                np.testing.assert_allclose(
-                    sub_depth[same], depth[i0 : i0 + h, j0 : j0 + w][same], atol=1e-6
+                np.testing.assert_allclose(  # metres; float32 rounding of the depth buffer
+                    sub_depth[same], depth[i0 : i0 + h, j0 : j0 + w][same], atol=1e-4
                 )
     finally:
         scene.close()

@@ -346,7 +346,7 @@ class PyBulletScene:
         pose = self.pose() if pose is None else pose
         w, h = self.camera.width, self.camera.height
         if self.window == "full":
-            return self._draw(pose, w, h, self._projection)
+            return self.draw(pose, w, h, self._projection)
         rgb = np.full((h, w, 3), 255, dtype=np.uint8)
         depth = np.full((h, w), self._far_depth)
         board = self.window == "target" and self.board
@@ -354,22 +354,35 @@ class PyBulletScene:
         if window is not None:
             j0, i0, ww, wh = window
             projection = window_projection_matrix(self._projection, w, h, window)
-            rgb[i0 : i0 + wh, j0 : j0 + ww], depth[i0 : i0 + wh, j0 : j0 + ww] = self._draw(
+            rgb[i0 : i0 + wh, j0 : j0 + ww], depth[i0 : i0 + wh, j0 : j0 + ww] = self.draw(
                 pose, ww, wh, projection
             )
         return rgb, depth
 
-    def _draw(
+    def draw(
         self, pose: np.ndarray, w: int, h: int, projection: list[float]
     ) -> tuple[np.ndarray, np.ndarray]:
-        _, _, rgba, depth, _ = pybullet.getCameraImage(
+        """RGB ``(h, w, 3) uint8`` and metric depth ``(h, w)`` of a ``w x h`` image from
+        ``pose`` through ``projection`` (the full image's, or a window's)."""
+        rgba, depth, _ = self.camera_buffers(pose, w, h, projection)
+        rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)
+        return rgb, self.camera.depth_from_buffer(np.asarray(depth).reshape(h, w))
+
+    def camera_buffers(
+        self, pose: np.ndarray, w: int, h: int, projection: list[float], *,
+        segmentation: bool = False,
+    ):
+        """PyBullet's raw ``(rgba, depth buffer, segmentation mask or None)`` with the settings
+        of every render: tiny renderer, ``shadow=0`` (always passed: PyBullet keeps the last
+        value), flat lighting so that marker colours are exact."""
+        _, _, rgba, depth, seg = pybullet.getCameraImage(
             w, h, viewMatrix=self.view_matrix(pose), projectionMatrix=projection,
             renderer=pybullet.ER_TINY_RENDERER, shadow=0,
             lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0,
-            flags=pybullet.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client,
+            flags=0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client,
         )
-        rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)
-        return rgb, self.camera.depth_from_buffer(np.asarray(depth).reshape(h, w))
+        return rgba, depth, (seg if segmentation else None)
 
     def close(self) -> None:
         if self.client is not None and pybullet.isConnected(physicsClientId=self.client):
