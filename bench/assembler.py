@@ -1,5 +1,6 @@
 """Microbenchmark of :class:`vbc_trl.episodes.EpisodeAssembler`: milliseconds of ``add`` plus
-``pop`` per DSPG epoch, the git ``HEAD`` version against the working tree.
+``pop`` per DSPG epoch, the version before its rewrite (``--ref``, default ``e96c83e^``)
+against the working tree.
 
 The batches are shaped like the recipe's ``MultiSyncCollector`` batches, ``[workers, robots,
 steps]`` (time last), with the exact entries of a real one: a single ``Collector`` batch of the
@@ -13,12 +14,11 @@ starts; both versions see the same ones and their outputs are checked equal once
 
     python bench/assembler.py                       # 25 epochs, 2 workers x 8 robots x 96 steps
     python bench/assembler.py --repeats 11 --workers 1
-    python bench/assembler.py --ref HEAD~3          # against another revision
+    python bench/assembler.py --ref HEAD            # against another revision
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import subprocess
 import sys
@@ -138,23 +138,29 @@ def check_equal(old: list, new: list) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--epochs", type=int, default=25, help="epochs per timed run")
-    parser.add_argument("--repeats", type=int, default=7, help="timed runs of each version")
-    parser.add_argument("--workers", type=int, default=2, help="collector workers")
-    parser.add_argument("--robots", type=int, default=8, help="env.batch_size")
-    parser.add_argument("--steps", type=int, default=96, help="collector.steps_per_batch")
-    parser.add_argument("--episodes", type=int, default=16, help="collector.episodes_per_epoch")
-    parser.add_argument("--min-length", type=int, default=60, help="shortest episode, steps")
-    parser.add_argument("--max-length", type=int, default=300, help="longest episode, steps")
-    parser.add_argument("--ref", default="HEAD", help="git revision of the reference version")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads; 0: torch's default")
-    parser.add_argument("--seed", type=int, default=0)
+    from vbc_trl.cli import ArgumentParser, int_at_least
+
+    count, natural = int_at_least(1), int_at_least(0)
+    parser = ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--epochs", type=count, default=25, help="epochs per timed run")
+    parser.add_argument("--repeats", type=count, default=7, help="timed runs of each version")
+    parser.add_argument("--workers", type=count, default=2, help="collector workers")
+    parser.add_argument("--robots", type=count, default=8, help="env.batch_size")
+    parser.add_argument("--steps", type=count, default=96, help="collector.steps_per_batch")
+    parser.add_argument("--episodes", type=count, default=16, help="collector.episodes_per_epoch")
+    parser.add_argument("--min-length", type=count, default=60, help="shortest episode, steps")
+    parser.add_argument("--max-length", type=count, default=300, help="longest episode, steps")
+    parser.add_argument(
+        "--ref", default="e96c83e^", help="git revision of the reference version (default: the "
+        "assembler before its rewrite)",
+    )
+    parser.add_argument("--threads", type=natural, default=0, help="torch threads; 0: torch's default")
+    parser.add_argument("--seed", type=natural, default=0)
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     if not 1 <= args.min_length <= args.max_length:
-        parser.error("need 1 <= --min-length <= --max-length")
+        parser.error(f"--min-length={args.min_length} and --max-length={args.max_length}: need min <= max")
 
     reference = load_reference(args.ref)
     template = template_batch(robots=args.robots, steps=args.steps, seed=args.seed)

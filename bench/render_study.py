@@ -561,67 +561,41 @@ def print_table(rows: list[dict]) -> None:
         )
 
 
-def _list_arg(allowed, kind: str):
-    def parse(text: str) -> list[str]:
-        names = [n for n in text.replace(",", " ").split() if n]
-        bad = [n for n in names if n not in allowed]
-        if bad or not names:
-            raise argparse.ArgumentTypeError(
-                f"unknown {kind} {', '.join(bad) or repr(text)}: choose from {', '.join(allowed)}"
-            )
-        return names
-
-    return parse
-
-
-def _positive(kind):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            value = 0
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be a number > 0")
-        return value
-
-    return parse
-
-
 def parse_args(argv=None) -> argparse.Namespace:
-    from vbc_trl.cli import ArgumentParser
+    from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
 
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--sizes",
-        type=_list_arg(SIZES, "size"),
+        type=names_arg(SIZES, "size"),
         default=list(SIZES),
         help=f"comma-separated, from {', '.join(SIZES)} (default: all)",
     )
     parser.add_argument(
         "--variants",
-        type=_list_arg(VARIANTS, "variant"),
+        type=names_arg(VARIANTS, "variant"),
         default=list(VARIANTS),
         help=f"comma-separated, from {', '.join(VARIANTS)} (default: all; "
         "baseline is always added)",
     )
     parser.add_argument(
-        "--poses", type=_positive(int), default=100, help="poses per size (default 100)"
+        "--poses", type=int_at_least(1), default=100, help="poses per size (default 100)"
     )
     parser.add_argument(
         "--repeats",
-        type=_positive(int),
+        type=int_at_least(1),
         default=5,
         help="timing rounds; the median is reported (default 5)",
     )
     parser.add_argument(
         "--sweep-step",
-        type=_positive(float),
+        type=positive_float,
         default=0.1,
         help="px between border-sweep poses (default 0.1)",
     )
     parser.add_argument(
         "--episodes",
-        type=_positive(int),
+        type=int_at_least(1),
         default=20,
         help="analytic episodes per scenario for the window coverage (default 20)",
     )
@@ -632,7 +606,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--loop-seconds",
-        type=_positive(float),
+        type=positive_float,
         default=6.0,
         help="timed seconds per servo-loop round (default 6)",
     )

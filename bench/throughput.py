@@ -29,7 +29,6 @@ import argparse
 import functools
 import glob
 import json
-import math
 import os
 import platform
 import resource
@@ -715,92 +714,47 @@ def write_json_atomic(path: str, data: dict) -> None:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
 
 
-def _names_arg(allowed, kind: str, *, all_word: bool = False):
-    """An argparse type for a comma- or space-separated list of names from ``allowed``."""
-
-    def parse(text: str) -> list[str]:
-        names = [n for n in text.replace(",", " ").split() if n]
-        if all_word and "all" in names:
-            return list(allowed)
-        bad = [n for n in names if n not in allowed]
-        if bad or not names:
-            extra = " or all" if all_word else ""
-            raise argparse.ArgumentTypeError(
-                f"unknown {kind} {', '.join(bad) or repr(text)}: choose from {', '.join(allowed)}{extra}"
-            )
-        return names
-
-    return parse
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be a number > 0")
-    return value
-
-
-def _train_epochs_arg(text: str) -> int:
-    value = _positive_int(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be an integer >= 2")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be an integer >= 1")
-    return value
-
-
 def parse_args(argv=None) -> argparse.Namespace:
-    from vbc_trl.cli import ArgumentParser
+    from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
     from vbc_trl.scene import RENDER_WINDOWS
 
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--modes",
-        type=_names_arg(MODES, "mode", all_word=True),
+        type=names_arg(MODES, "mode", all_word=True),
         action="extend",
         default=None,
         help=f"comma- or space-separated, from {', '.join(MODES)} (default: all)",
     )
     parser.add_argument(
         "--seconds",
-        type=_positive_float,
+        type=positive_float,
         default=None,
         help="timed seconds per row (default: 5 analytic, 8 rendered)",
     )
     parser.add_argument(
         "--batch",
-        type=_positive_int,
+        type=int_at_least(1),
         default=None,
         help="robots per batched env (default: 256 analytic, 4 rendered)",
     )
     parser.add_argument(
         "--rows",
-        type=_names_arg(ROWS, "row"),
+        type=names_arg(ROWS, "row"),
         action="extend",
         default=None,
         help=f"comma- or space-separated, from {', '.join(ROWS)} (default: all of each mode's)",
     )
     parser.add_argument(
         "--train-epochs",
-        type=_train_epochs_arg,
+        type=int_at_least(2),
         default=DEFAULT_TRAIN_EPOCHS,
         help=f"DSPG epochs of the training rows, timed over epochs 2..E "
         f"(default: {DEFAULT_TRAIN_EPOCHS})",
     )
     parser.add_argument(
         "--repeats",
-        type=_positive_int,
+        type=int_at_least(1),
         default=1,
         help="run every row this many times, interleaved, and report the median (default: 1)",
     )

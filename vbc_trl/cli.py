@@ -4,6 +4,7 @@ exit code 2, before anything is written."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -24,6 +25,54 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:
         fail(f"{self.prog}: {message}")
+
+
+def names_arg(allowed: Sequence[str], kind: str, *, all_word: bool = False):
+    """An argparse type: a comma- or space-separated list of names from ``allowed`` (``all``
+    for every one, with ``all_word``)."""
+
+    def parse(text: str) -> list[str]:
+        names = [n for n in text.replace(",", " ").split() if n]
+        if all_word and "all" in names:
+            return list(allowed)
+        bad = [n for n in names if n not in allowed]
+        if bad or not names:
+            extra = " or all" if all_word else ""
+            raise argparse.ArgumentTypeError(
+                f"unknown {kind} {', '.join(bad) or repr(text)}: choose from "
+                f"{', '.join(allowed)}{extra}"
+            )
+        return names
+
+    return parse
+
+
+def int_at_least(minimum: int):
+    """An argparse type: an integer ``>= minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not allowed: must be an integer >= {minimum}"
+            )
+        return value
+
+    return parse
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number ``> 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be a number > 0")
+    return value
 
 
 def _describe_hydra_error(err: Exception) -> str:

@@ -1,0 +1,35 @@
+"""The shared command-line argument types: what they accept, and the one-line message that
+names the bad value and what is allowed."""
+
+import argparse
+
+import pytest
+
+from vbc_trl.cli import int_at_least, names_arg, positive_float
+
+
+def test_names_arg_splits_on_commas_and_spaces_and_expands_all():
+    parse = names_arg(("raw", "gym"), "row", all_word=True)
+    assert parse("raw, gym") == ["raw", "gym"] and parse("gym raw") == ["gym", "raw"]
+    assert parse("all") == ["raw", "gym"]
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown row nope: choose from raw, gym or all"):
+        parse("raw,nope")
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown row ',': choose from raw, gym$"):
+        names_arg(("raw", "gym"), "row")(",")
+
+
+@pytest.mark.parametrize(("text", "ok"), [("2", True), ("1", False), ("x", False), ("2.5", False)])
+def test_int_at_least(text, ok):
+    parse = int_at_least(2)
+    if ok:
+        assert parse(text) == int(text)
+    else:
+        with pytest.raises(argparse.ArgumentTypeError, match=f"'{text}' is not allowed: must be an integer >= 2"):
+            parse(text)
+
+
+@pytest.mark.parametrize("text", ["0", "-1", "nan", "inf", "x"])
+def test_positive_float_rejects(text):
+    with pytest.raises(argparse.ArgumentTypeError, match=f"'{text}' is not allowed: must be a number > 0"):
+        positive_float(text)
+    assert positive_float("0.25") == 0.25
