@@ -15,34 +15,37 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
-import tqdm
 from omegaconf import DictConfig, OmegaConf
 
-from vbc_trl.checkpoint import restore_checkpoint, save_checkpoint
 from vbc_trl.cli import fail, load_recipe_config
-from vbc_trl.collectors import CollectorWorkerError, RayAddressError, make_collector
-from vbc_trl.episodes import EpisodeAssembler
-from vbc_trl.evaluation import evaluate
-from vbc_trl.loss import DSPGLoss
-from vbc_trl.metrics import summarise
-from vbc_trl.plots import plot_learning_curve
-from vbc_trl.policies import make_dspg_actor, set_exploration_std
-from vbc_trl.training import (
-    derive_seed,
-    env_factory,
-    env_kwargs,
-    exploration_std,
-    make_logger,
-    make_optimizer,
-    make_scheduler,
-)
 
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    # heavy imports here, after the config checks of __main__ (as TorchRL's recipes do)
+    import torch
+    import tqdm
+
+    from vbc_trl.checkpoint import restore_checkpoint, save_checkpoint
+    from vbc_trl.collectors import CollectorWorkerError, RayAddressError, make_collector
+    from vbc_trl.episodes import EpisodeAssembler
+    from vbc_trl.evaluation import evaluate
+    from vbc_trl.loss import DSPGLoss
+    from vbc_trl.metrics import summarise
+    from vbc_trl.plots import plot_learning_curve
+    from vbc_trl.policies import make_dspg_actor, set_exploration_std
+    from vbc_trl.training import (
+        derive_seed,
+        env_factory,
+        env_kwargs,
+        exploration_std,
+        make_logger,
+        make_optimizer,
+        make_scheduler,
+    )
+
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     config = OmegaConf.to_container(cfg, resolve=True)
     torch.manual_seed(cfg.seed)
@@ -73,9 +76,15 @@ def main(cfg: DictConfig) -> None:
     optimizer = make_optimizer(cfg, actor.parameters())
     scheduler = make_scheduler(cfg, optimizer)
     start_epoch, frames = 0, 0
+    history: list[dict] = []  # per epoch: return and success rate, for learning_curve.png
     if cfg.resume:
         progress = restore_checkpoint(cfg.resume, actor=actor, optimizer=optimizer, scheduler=scheduler)["progress"]
         start_epoch, frames = int(progress["epoch"]), int(progress["frames"])
+        history = list(progress.get("history", []))
+        if len(history) != start_epoch:
+            print(f"warning: {cfg.resume} holds the learning curve of {len(history)} of its "
+                  f"{start_epoch} epochs (older checkpoint); learning_curve.png shows those",
+                  file=sys.stderr)
     set_exploration_std(actor, exploration_std(cfg, start_epoch))
 
     # Collector: worker seeds derive from (seed, epoch), so a resumed run draws new streams ---
@@ -100,7 +109,6 @@ def main(cfg: DictConfig) -> None:
     # Logger ---------------------------------------------------------------------------------
     logger = make_logger(cfg, run_dir)
     checkpoint_dir = run_dir / "checkpoints"
-    history: list[dict] = []
 
     def update(episodes) -> dict:
         loss_td = loss_module(episodes)
@@ -120,7 +128,8 @@ def main(cfg: DictConfig) -> None:
     def checkpoint(epoch: int, metrics: dict) -> Path:
         return save_checkpoint(
             checkpoint_dir / f"epoch_{epoch:06d}.ckpt", actor=actor, optimizer=optimizer,
-            scheduler=scheduler, progress={"epoch": epoch, "frames": frames}, config=config,
+            scheduler=scheduler, progress={"epoch": epoch, "frames": frames, "history": history},
+            config=config,
             env=env_meta, metrics=metrics,
         )
 

@@ -37,7 +37,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, fail
+from vbc_trl.cli import ArgumentParser, fail, int_at_least
 
 FIXED_NAMES = {"c-jm": "C-JM", "d-jm": "D-JM", "a-jm": "A-JM"}
 SWEEP = tuple(round(0.1 * k, 1) for k in range(11))
@@ -88,7 +88,7 @@ def parse_args(argv):
                    help="comma-separated fixed policies: c-jm, d-jm, a-jm, const:<x>; empty for none")
     p.add_argument("--checkpoint", action="append", default=[],
                    help="a trained checkpoint to add to the table (repeatable)")
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--episodes", type=int_at_least(1), default=50)
     p.add_argument("--scenario", default="paper")
     p.add_argument("--starts", default=None, metavar="FILE.csv",
                    help="start poses, columns x_m,y_m,yaw_deg, one episode per row (replaces --episodes)")
@@ -98,12 +98,12 @@ def parse_args(argv):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sweep", action="store_true", help="add constant x = 0, 0.1, ..., 1 (const:x policies)")
     p.add_argument("--oracle", action="store_true", help="add the clairvoyant x-schedule bound (analytic)")
-    p.add_argument("--oracle-episodes", type=int, default=10,
+    p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
                    help="episodes (the first ones) the oracle searches (default 10)")
-    p.add_argument("--oracle-beam", type=int, default=4, help="beam width of the oracle search")
+    p.add_argument("--oracle-beam", type=int_at_least(1), default=4, help="beam width of the oracle search")
     p.add_argument("--oracle-cache", default=None, metavar="DIR",
                    help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=int_at_least(1), default=None,
                    help="worker processes for the methods (default: 2 rendered, 1 analytic)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write results.{json,csv,md}, episodes.csv, plots and MCAP rollouts here")
@@ -317,21 +317,22 @@ def write_outputs(out: Path, args, argv, results, summaries, comparisons, learne
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    from vbc_trl.mix import mix_from_name
+    from vbc_trl.scenarios import load_scenario
+    from vbc_trl.starts import StartsFileError
+
+    try:  # the light checks first: a bad name exits before torch is imported
+        load_scenario(args.scenario)
+        for name in filter(None, (n.strip() for n in args.policy.split(","))):
+            mix_from_name(name)
+    except ValueError as err:
+        fail(str(err))
     import tqdm
 
     from vbc_trl.evaluation import evaluate_methods, work_units
     from vbc_trl.metrics import convergence_cycles, paired_difference, summarise
-    from vbc_trl.scenarios import load_scenario
-    from vbc_trl.starts import StartsFileError
 
     try:
-        if args.episodes < 1:
-            raise ValueError(f"--episodes={args.episodes} is not allowed: must be >= 1")
-        if args.oracle_episodes < 1 or args.oracle_beam < 1:
-            raise ValueError("--oracle-episodes and --oracle-beam must be >= 1")
-        if args.workers is not None and args.workers < 1:
-            raise ValueError(f"--workers={args.workers} is not allowed: must be >= 1")
-        load_scenario(args.scenario)
         policies, overrides, learned, baselines = build_policies(args)
         starts, skipped = None, []
         if args.starts:

@@ -207,6 +207,7 @@ def test_parallel_env():
 
 def test_multi_sync_collector():
     from torchrl.collectors import MultiSyncCollector
+    from torchrl.weight_update import SharedMemWeightSyncScheme
 
     policy = TensorDictModule(nn.Linear(4, 1), in_keys=["observation"], out_keys=["action"])
     collector = MultiSyncCollector(
@@ -215,6 +216,8 @@ def test_multi_sync_collector():
         frames_per_batch=20,
         total_frames=40,
         cat_results="stack",
+        auto_register_policy_transforms=False,
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
     )
     try:
         batches = [b.clone() for b in collector]

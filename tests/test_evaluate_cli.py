@@ -52,7 +52,7 @@ def checkpoint(tmp_path_factory):
     [
         (["--scenario", "moon"], "scenario 'moon' is not known"),
         (["--policy", "x-jm"], "unknown policy name 'x-jm'"),
-        (["--episodes", "0"], "--episodes=0"),
+        (["--episodes", "0"], "argument --episodes: '0' is not allowed: must be an integer >= 1"),
         (["--checkpoint", "/nonexistent/epoch.ckpt"], "does not exist"),
         (["--policy", "", "--episodes", "1"], "no policy"),
         (["--starts", "/nonexistent/starts.csv"], "cannot read starts file"),

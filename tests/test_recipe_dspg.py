@@ -281,6 +281,13 @@ def test_resume_continues_epoch_lr_and_optimizer_state(runs):
     assert returns[0][0] == first["progress"]["frames"] > start["progress"]["frames"]
     assert returns[-1][0] == final["progress"]["frames"]
 
+    # the learning curve continued: the base run's epochs 1-2, then the resumed epochs 3-4
+    history = final["progress"]["history"]
+    assert [h["epoch"] for h in history] == list(range(1, EPOCHS + 1))
+    assert history[:2] == start["progress"]["history"]
+    assert [h["return"] for h in history[2:]] == pytest.approx([r for _, r in returns])
+    assert (resumed.run_dir / "learning_curve.png").stat().st_size > 0
+
     # the LR schedule continued: epoch 3 used eq. 13 at t=2, not lr_max
     lrs = [lr for _, lr in _read_scalar(resumed.run_dir, "train/lr")]
     assert lrs == pytest.approx([eq13(2), eq13(3)], rel=1e-9)

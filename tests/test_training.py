@@ -8,14 +8,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from vbc_trl.training import (
-    ConfigError,
-    derive_seed,
-    exploration_std,
-    make_optimizer,
-    make_scheduler,
-    validate_config,
-)
+from vbc_trl.config import ConfigError, validate_config
+from vbc_trl.training import derive_seed, exploration_std, make_optimizer, make_scheduler
 
 CONFIG = Path(__file__).resolve().parents[1] / "recipes" / "config" / "dspg.yaml"
 

@@ -1,44 +1,50 @@
-"""vbc-trl: learned Jacobian mixing for image-based visual servoing, with TorchRL."""
+"""vbc-trl: learned Jacobian mixing for image-based visual servoing, with TorchRL.
 
-from .dynamics import DynamicsConfig
-from .env import VisualServoEnv, make_env
-from .episodes import EpisodeAssembler
-from .evaluation import evaluate
-from .loss import DSPGLoss, reward_to_go
-from .mix import action_to_mix, mix_to_action
-from .policies import fixed_mix_policy, make_dspg_actor, policy_from_name, set_exploration_std
-from .records import EpisodeRecord
-from .scenarios import Scenario, load_scenario
-from .servo import (
-    CameraIntrinsics,
-    InteractionMatrixType,
-    control_law,
-    interaction_matrix,
-)
-from .simulator import ServoSimulator, SimConfig, StartNotVisibleError
+The names below are loaded from their modules on first use, so that importing a light part
+(``vbc_trl.cli``, ``vbc_trl.servo``) does not load torch, TorchRL and PyBullet.
+"""
 
-__all__ = [
-    "CameraIntrinsics",
-    "DSPGLoss",
-    "DynamicsConfig",
-    "EpisodeAssembler",
-    "EpisodeRecord",
-    "InteractionMatrixType",
-    "Scenario",
-    "ServoSimulator",
-    "SimConfig",
-    "StartNotVisibleError",
-    "VisualServoEnv",
-    "action_to_mix",
-    "control_law",
-    "evaluate",
-    "fixed_mix_policy",
-    "interaction_matrix",
-    "load_scenario",
-    "make_dspg_actor",
-    "make_env",
-    "mix_to_action",
-    "policy_from_name",
-    "reward_to_go",
-    "set_exploration_std",
-]
+from __future__ import annotations
+
+import importlib
+
+#: public name -> the submodule that defines it
+_EXPORTS = {
+    "CameraIntrinsics": "servo",
+    "DSPGLoss": "loss",
+    "DynamicsConfig": "dynamics",
+    "EpisodeAssembler": "episodes",
+    "EpisodeRecord": "records",
+    "InteractionMatrixType": "servo",
+    "Scenario": "scenarios",
+    "ServoSimulator": "simulator",
+    "SimConfig": "simulator",
+    "StartNotVisibleError": "simulator",
+    "VisualServoEnv": "env",
+    "action_to_mix": "mix",
+    "control_law": "servo",
+    "evaluate": "evaluation",
+    "fixed_mix_policy": "policies",
+    "interaction_matrix": "servo",
+    "load_scenario": "scenarios",
+    "make_dspg_actor": "policies",
+    "make_env": "env",
+    "mix_to_action": "mix",
+    "policy_from_name": "policies",
+    "reward_to_go": "loss",
+    "set_exploration_std": "policies",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,7 +1,8 @@
 """Self-describing training checkpoints on top of ``torchrl.checkpoint``.
 
 A checkpoint is one archive file holding the policy, optimiser and scheduler states, the
-trainer's global RNG state, and four JSON parts: ``progress`` (epoch, frames), ``config``
+trainer's global RNG state, and four JSON parts: ``progress`` (epoch, frames, and the
+learning curve so far as ``history``, one ``{epoch, return, success_rate}`` per epoch), ``config``
 (the resolved recipe config), ``env`` (what ``make_env`` and ``make_dspg_actor`` need to
 rebuild policy and env) and ``metrics`` (the last epoch's). TorchRL writes it to a staging
 name and renames it, so a crash never leaves a half-written checkpoint behind.

@@ -87,7 +87,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from .training import ConfigError, validate_config
+    from .config import ConfigError, validate_config
 
     overrides = [a for a in argv if not a.startswith(("hydra.", "--", "-"))]
     try:

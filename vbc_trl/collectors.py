@@ -17,7 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 
-COLLECTOR_BACKENDS = ("local", "ray")
+from .config import COLLECTOR_BACKENDS
 
 
 class RayAddressError(ConnectionError):

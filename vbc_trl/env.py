@@ -121,21 +121,7 @@ class VisualServoEnv(EnvBase):
         self.done_spec = Composite(
             done=flag(1), terminated=flag(1), truncated=flag(1), shape=B, device=self.device
         )
-        # entries packed per dtype by _make_tensordict, in spec order; images stay apart;
-        # the reward comes last, so that a reset (no reward) packs a prefix
-        entries = [
-            (key, spec.dtype, tuple(spec.shape[len(B) :]))
-            for specs in (self.observation_spec, self.done_spec)
-            for key, spec in specs.items()
-            if key != "pixels"
-        ] + [("reward", f32, (1,))]
-        self._packing = {}
-        for dtype in dict.fromkeys(d for _, d, _ in entries):
-            start, group = 0, []
-            for key, _, shape in (e for e in entries if e[1] == dtype):
-                group.append((key, slice(start, start + math.prod(shape)), (B[0], *shape)))
-                start += math.prod(shape)
-            self._packing[_NUMPY_DTYPES[dtype]] = group
+        self._packing = _packing(self.observation_spec, self.done_spec, B)
 
     # -- seeding ---------------------------------------------------------------------------
     def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
@@ -233,6 +219,26 @@ class VisualServoEnv(EnvBase):
 
 
 _NUMPY_DTYPES = {torch.float32: np.float32, torch.bool: np.bool_, torch.int64: np.int64}
+
+
+def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -> dict:
+    """How ``_make_tensordict`` packs the env's entries: numpy dtype -> ``[(key, columns,
+    shape)]``, in spec order; images stay apart; the reward comes last, so that a reset (no
+    reward) packs a prefix."""
+    entries = [
+        (key, spec.dtype, tuple(spec.shape[len(B) :]))
+        for specs in (observation_spec, done_spec)
+        for key, spec in specs.items()
+        if key != "pixels"
+    ] + [("reward", torch.float32, (1,))]
+    packing = {}
+    for dtype in dict.fromkeys(d for _, d, _ in entries):
+        start, group = 0, []
+        for key, _, shape in (e for e in entries if e[1] == dtype):
+            group.append((key, slice(start, start + math.prod(shape)), (B[0], *shape)))
+            start += math.prod(shape)
+        packing[_NUMPY_DTYPES[dtype]] = group
+    return packing
 
 
 def _norm_or_zero(v: np.ndarray) -> np.ndarray:

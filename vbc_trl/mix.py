@@ -12,6 +12,10 @@ import math
 import numpy as np
 
 MAX_ACTION = 1e12
+#: the paper's fixed Jacobians: current (C-JM), desired (D-JM) and average (A-JM)
+NAMED_MIXES = {"c-jm": 1.0, "d-jm": 0.0, "a-jm": 0.5}
+_CONST_PREFIX = "const:"
+_ALLOWED_NAMES = "c-jm, d-jm, a-jm, const:<x in [0,1]>"
 
 
 def action_to_mix(action):
@@ -24,3 +28,28 @@ def mix_to_action(mix: float) -> float:
     if not 0.0 <= mix <= 1.0:
         raise ValueError(f"x={mix!r} is not allowed: the Jacobian mix must lie in [0, 1]")
     return float(np.clip(math.tan(math.pi * (mix - 0.5)), -MAX_ACTION, MAX_ACTION))
+
+
+def mix_from_name(name: str) -> float:
+    """The fixed mix a policy name stands for: ``c-jm`` (1), ``d-jm`` (0), ``a-jm`` (0.5) or
+    ``const:<x>``.
+
+    Raises:
+        ValueError: on an unknown name, an unparsable ``<x>`` or ``<x>`` outside ``[0, 1]``.
+    """
+    if name in NAMED_MIXES:
+        return NAMED_MIXES[name]
+    if not name.startswith(_CONST_PREFIX):
+        raise ValueError(f"unknown policy name {name!r}; allowed: {_ALLOWED_NAMES}")
+    text = name[len(_CONST_PREFIX) :]
+    try:
+        mix = float(text)
+    except ValueError:
+        raise ValueError(
+            f"cannot parse the mix {text!r} in policy name {name!r}; allowed: {_ALLOWED_NAMES}"
+        ) from None
+    if not 0.0 <= mix <= 1.0:
+        raise ValueError(
+            f"mix {text!r} in policy name {name!r} is outside [0, 1]; allowed: {_ALLOWED_NAMES}"
+        )
+    return mix

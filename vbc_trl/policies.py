@@ -20,11 +20,7 @@ from torch import nn
 from torchrl.data import Composite, TensorSpec
 from torchrl.modules import MLP, ProbabilisticActor
 
-from vbc_trl.mix import mix_to_action
-
-NAMED_MIXES = {"c-jm": 1.0, "d-jm": 0.0, "a-jm": 0.5}
-_ALLOWED_NAMES = "c-jm, d-jm, a-jm, const:<x in [0,1]>"
-_CONST_PREFIX = "const:"
+from vbc_trl.mix import mix_from_name, mix_to_action
 
 
 class _ConstantAction(nn.Module):
@@ -51,27 +47,9 @@ def fixed_mix_policy(mix: float, *, action_key="action") -> TensorDictModule:
 
 
 def policy_from_name(name: str) -> TensorDictModule:
-    """The fixed policy called ``name``: ``c-jm`` (x=1), ``d-jm`` (x=0), ``a-jm`` (x=0.5) or ``const:<x>``.
-
-    Raises:
-        ValueError: on an unknown name, an unparsable ``<x>`` or ``<x>`` outside ``[0, 1]``.
-    """
-    if name in NAMED_MIXES:
-        return fixed_mix_policy(NAMED_MIXES[name])
-    if not name.startswith(_CONST_PREFIX):
-        raise ValueError(f"unknown policy name {name!r}; allowed: {_ALLOWED_NAMES}")
-    text = name[len(_CONST_PREFIX) :]
-    try:
-        mix = float(text)
-    except ValueError:
-        raise ValueError(
-            f"cannot parse the mix {text!r} in policy name {name!r}; allowed: {_ALLOWED_NAMES}"
-        ) from None
-    if not 0.0 <= mix <= 1.0:
-        raise ValueError(
-            f"mix {text!r} in policy name {name!r} is outside [0, 1]; allowed: {_ALLOWED_NAMES}"
-        )
-    return fixed_mix_policy(mix)
+    """The fixed policy called ``name`` (``vbc_trl.mix.mix_from_name``: ``c-jm``, ``d-jm``,
+    ``a-jm`` or ``const:<x>``); raises ``ValueError`` on a bad name."""
+    return fixed_mix_policy(mix_from_name(name))
 
 
 class _FixedStdGaussianHead(nn.Module):

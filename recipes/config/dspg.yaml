@@ -1,5 +1,5 @@
 # DSPG training (paper sections 3.2-3.3, 4.2). Grouped by component; an empty value switches
-# a component off. Every key is checked at start-up (vbc_trl.training.validate_config).
+# a component off. Every key is checked at start-up (vbc_trl.config.validate_config).
 seed: 0
 resume: ""              # a checkpoint path to continue from; empty for a fresh run
 
