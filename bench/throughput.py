@@ -18,6 +18,10 @@ epochs 2..E (epoch 1 includes the start-up). ``--seconds`` and ``--batch`` do no
 them; the recipe's own config does. Their peak RSS is the sum of ``VmHWM`` over the recipe's
 process tree, sampled while it runs.
 
+With ``--repeats N`` the plan runs N times interleaved; a row reports its median, and the
+targets are also given per repeat, beside the CPU steal of each repeat (time the hypervisor
+took: on a shared host, a slow spell shows there).
+
     python bench/throughput.py                       # every mode, results in bench/results.json
     python bench/throughput.py --modes analytic --seconds 3 --batch 64
     python bench/throughput.py --modes analytic --rows train_w1,train_w2 --out /tmp/train.json
@@ -574,6 +578,24 @@ def run_row(
 
 
 # -- driver -----------------------------------------------------------------------------------
+def cpu_ticks() -> tuple[int, int] | None:
+    """(all, steal) CPU ticks since boot, from ``/proc/stat`` (None where there is none)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return sum(fields[:8]), fields[7]  # user .. steal (guest time is inside user)
+
+
+def steal_percent(before, after) -> float | None:
+    """The share of CPU time the hypervisor took between two ``cpu_ticks`` readings: a slow
+    spell of the host shows here."""
+    if before is None or after is None or after[0] == before[0]:
+        return None
+    return round(100.0 * (after[1] - before[1]) / (after[0] - before[0]), 2)
+
+
 def machine_info() -> dict:
     def version(dist: str) -> str | None:
         try:
@@ -810,7 +832,9 @@ def main(argv=None) -> int:
         if selected is None or name in selected
     ]
     samples: dict[tuple[str, str], list[dict]] = {key: [] for key in plan}
+    steal = []
     for repeat in range(args.repeats):  # interleaved, so that a slow spell hits every row
+        before = cpu_ticks()
         for name, mode in plan:
             seconds = args.seconds or default_seconds(mode)
             batch = args.batch or default_batch(mode)
@@ -824,12 +848,17 @@ def main(argv=None) -> int:
                 flush=True,
             )
             samples[(name, mode)].append(spawn_row(name, mode, seconds, batch, timeout, epochs))
+        steal.append(steal_percent(before, cpu_ticks()))
     rows = [median_row(samples[key]) for key in plan]
     if not rows:
         print("no rows selected: see --modes and --rows", file=sys.stderr)
         return 2
     print_table(rows)
     tracked = ratios(rows)
+    per_repeat = [ratios([samples[key][i] for key in plan]) for i in range(args.repeats)]
+    targets_per_repeat = {
+        key: [r.get(key) for r in per_repeat] for key in tracked if key in TARGETS
+    }
     for key, value in tracked.items():
         check = ""
         if key in TARGETS and value is not None:
@@ -837,6 +866,10 @@ def main(argv=None) -> int:
         elif key in REFERENCES and value is not None:
             check = f"  (prototype level {REFERENCES[key]:g}, not a target)"
         print(f"{key}: {_fmt(value, '.3f')}{check}")
+    if args.repeats > 1:
+        for key, values in targets_per_repeat.items():
+            print(f"  {key} per repeat: {', '.join(_fmt(v, '.3f') for v in values)}")
+    print(f"CPU steal per repeat (% of all CPU time, /proc/stat): {', '.join(_fmt(v, '.1f') for v in steal)}")
     settings = {
         "seconds": {m: args.seconds or default_seconds(m) for m in modes},
         "batch": {m: args.batch or default_batch(m) for m in modes},
@@ -857,7 +890,9 @@ def main(argv=None) -> int:
             "machine": machine_info(),
             "ratios": tracked,
             "targets": TARGETS,
+            "targets_per_repeat": targets_per_repeat,
             "references": REFERENCES,
+            "cpu_steal_percent_per_repeat": steal,
             "settings": settings,
         },
     )

@@ -271,6 +271,12 @@ def _assert_identical(actual, expected):
         torch.testing.assert_close(a, e, rtol=0, atol=0, equal_nan=True, msg=str(key))
 
 
+def _add_and_check_counts(assembler, batch, complete: int, pending: int) -> None:
+    """Add ``batch``; the assembler must then hold the reference's counts."""
+    assembler.add(batch)
+    assert (assembler.num_complete, assembler.num_pending_frames) == (complete, pending)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_matches_frame_by_frame_reference_and_split_trajectories(seed):
     batches = _random_batches(seed)
@@ -278,11 +284,7 @@ def test_matches_frame_by_frame_reference_and_split_trajectories(seed):
     rng = random.Random(seed)
     assembler, popped = EpisodeAssembler(), 0
     for batch, (complete, pending) in zip(batches, _reference(batches), strict=True):
-        assembler.add(batch)
-        assert (assembler.num_complete, assembler.num_pending_frames) == (
-            len(complete) - popped,
-            pending,
-        )
+        _add_and_check_counts(assembler, batch, len(complete) - popped, pending)
         if assembler.num_complete and rng.random() < 0.6:
             n = rng.randint(1, assembler.num_complete)
             episodes = assembler.pop(n)
@@ -303,11 +305,7 @@ def test_ids_that_come_back_start_new_episodes_as_in_the_reference(seed):
     batches = _random_batches(seed, ids=4)
     assembler, popped = EpisodeAssembler(), 0
     for batch, (complete, pending) in zip(batches, _reference(batches), strict=True):
-        assembler.add(batch)
-        assert (assembler.num_complete, assembler.num_pending_frames) == (
-            len(complete) - popped,
-            pending,
-        )
+        _add_and_check_counts(assembler, batch, len(complete) - popped, pending)
         if assembler.num_complete:
             assert _unpad(assembler.pop(1)) == complete[popped : popped + 1]
             popped += 1
