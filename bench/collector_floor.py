@@ -24,7 +24,7 @@ import time
 
 import torch
 from tensordict import TensorDictBase
-from throughput import COLLECTOR_OPTIONS, SCENARIO, make_policy
+from throughput import COLLECTOR_OPTIONS, MODES, SCENARIO, make_policy
 from torchrl.collectors import Collector
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
@@ -57,6 +57,7 @@ class ReplayEnv(EnvBase):
         self.reward_spec = real.reward_spec.clone()
         self.done_spec = real.done_spec.clone()
         wanted = [*observation.keys(), *real.done_spec.keys()]
+        self.num_entries = len(wanted) + 1  # and the reward
         reset = real.reset()
         reset["action"] = torch.zeros(1, 1)
         self._reset_output = reset.select(*wanted)
@@ -76,10 +77,10 @@ class ReplayEnv(EnvBase):
         """Nothing is random here."""
 
 
-def ms_per_step(keys: str, seconds: float) -> float:
-    """Milliseconds per env step of a ``Collector`` over ``ReplayEnv(keys)``, after a warm-up."""
+def ms_per_step(env: ReplayEnv, seconds: float) -> float:
+    """Milliseconds per env step of a ``Collector`` over ``env``, after a warm-up."""
     collector = Collector(
-        ReplayEnv(keys), make_policy(), frames_per_batch=STEPS_PER_BATCH, **COLLECTOR_OPTIONS
+        env, make_policy(), frames_per_batch=STEPS_PER_BATCH, **COLLECTOR_OPTIONS
     )
     try:
         batches = iter(collector)
@@ -93,15 +94,19 @@ def ms_per_step(keys: str, seconds: float) -> float:
     return 1e3 * elapsed / steps
 
 
-def raw_ms(results_path: str, mode: str) -> float | None:
-    """Milliseconds per step of the raw loop in ``mode`` of a throughput results file."""
+def raw_ms(results_path: str, mode: str) -> float:
+    """Milliseconds per step of the raw loop in ``mode`` of a throughput results file; a
+    ``ValueError`` names the file if it has none."""
     try:
         with open(results_path) as f:
             rows = json.load(f)["rows"]
-    except (OSError, ValueError, KeyError):
-        return None
-    speeds = [r["steps_per_s"] for r in rows if r["name"] == "raw" and r["mode"] == mode]
-    return 1e3 / speeds[0] if speeds and speeds[0] else None
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"--results {results_path!r} is not a readable bench/throughput.py "
+                         f"output: {err}") from None
+    speeds = [r.get("steps_per_s") for r in rows if r.get("name") == "raw" and r.get("mode") == mode]
+    if not speeds or not speeds[0]:
+        raise ValueError(f"--results {results_path!r} has no raw row in mode {mode!r}")
+    return 1e3 / speeds[0]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,22 +118,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=positive_float, default=5.0, help="timed seconds")
     parser.add_argument("--repeats", type=int_at_least(1), default=3, help="runs per key set")
     parser.add_argument("--results", default="bench/results.json", help="throughput results")
-    parser.add_argument("--mode", default="rendered_320x240", help="mode of the raw loop")
+    parser.add_argument("--mode", choices=list(MODES), default="rendered_320x240",
+                        help="mode of the raw loop")
     args = parser.parse_args(argv)
+    try:
+        raw = raw_ms(args.results, args.mode)
+    except ValueError as err:
+        parser.error(str(err))
 
     for keys in args.keys:
-        runs = [ms_per_step(keys, args.seconds) for _ in range(args.repeats)]
-        entries = len(ReplayEnv(keys).full_observation_spec.keys()) + 4  # done flags, reward
+        envs = [ReplayEnv(keys) for _ in range(args.repeats)]  # a collector closes its env
+        runs = [ms_per_step(env, args.seconds) for env in envs]
         print(
-            f"Collector over ReplayEnv, {keys} entries ({entries}): median "
+            f"Collector over ReplayEnv, {keys} entries ({envs[0].num_entries}): median "
             f"{statistics.median(runs):.3f} ms/step (runs {', '.join(f'{r:.3f}' for r in runs)})"
         )
-    raw = raw_ms(args.results, args.mode)
-    if raw is not None:
-        print(
-            f"raw loop {args.mode} from {args.results}: {raw:.3f} ms/step; "
-            f"collector_b1/raw >= 0.9 leaves {raw / 0.9 - raw:.3f} ms/step for TorchRL and the env"
-        )
+    print(
+        f"raw loop {args.mode} from {args.results}: {raw:.3f} ms/step; "
+        f"collector_b1/raw >= 0.9 leaves {raw / 0.9 - raw:.3f} ms/step for TorchRL and the env"
+    )
     return 0
 
 

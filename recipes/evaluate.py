@@ -28,6 +28,7 @@ first ``--oracle-episodes`` episodes, and the learned policy's share of its gain
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -38,6 +39,7 @@ import sys
 from pathlib import Path
 
 from vbc_trl.cli import ArgumentParser, fail, int_at_least
+from vbc_trl.mix import mix_from_name
 
 FIXED_NAMES = {"c-jm": "C-JM", "d-jm": "D-JM", "a-jm": "A-JM"}
 SWEEP = tuple(round(0.1 * k, 1) for k in range(11))
@@ -82,9 +84,20 @@ PAIRED_COLUMNS = (
 )
 
 
+def policy_names(text: str) -> list[str]:
+    """An argparse type: comma-separated fixed policy names, each checked (``mix_from_name``)."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for name in names:
+        try:
+            mix_from_name(name)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return names
+
+
 def parse_args(argv):
     p = ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--policy", default="c-jm,d-jm,a-jm",
+    p.add_argument("--policy", type=policy_names, default="c-jm,d-jm,a-jm",
                    help="comma-separated fixed policies: c-jm, d-jm, a-jm, const:<x>; empty for none")
     p.add_argument("--checkpoint", action="append", default=[],
                    help="a trained checkpoint to add to the table (repeatable)")
@@ -149,7 +162,7 @@ def build_policies(args) -> tuple[dict, dict, list[str], list[str]]:
         overrides.setdefault("gain", read_checkpoint(path)["env"]["make_env"]["gain"])
         policies[name] = spec
         learned.append(name)
-    for name in filter(None, (n.strip() for n in args.policy.split(","))):
+    for name in args.policy:
         policy_from_spec(name)
         method = FIXED_NAMES.get(name, name)
         policies[method] = name
@@ -317,14 +330,11 @@ def write_outputs(out: Path, args, argv, results, summaries, comparisons, learne
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
-    from vbc_trl.mix import mix_from_name
     from vbc_trl.scenarios import load_scenario
     from vbc_trl.starts import StartsFileError
 
-    try:  # the light checks first: a bad name exits before torch is imported
+    try:  # the light check first: a bad scenario exits before torch is imported
         load_scenario(args.scenario)
-        for name in filter(None, (n.strip() for n in args.policy.split(","))):
-            mix_from_name(name)
     except ValueError as err:
         fail(str(err))
     import tqdm
