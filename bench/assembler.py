@@ -31,9 +31,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
-from vbc_trl.env import make_env
-from vbc_trl.episodes import EpisodeAssembler
-from vbc_trl.policies import make_dspg_actor
+from vbc_trl.rl.actors import make_dspg_actor
+from vbc_trl.rl.env import make_env
+from vbc_trl.rl.episodes import EpisodeAssembler
 
 REPO = Path(__file__).resolve().parent.parent
 

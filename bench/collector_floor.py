@@ -23,14 +23,14 @@ import statistics
 import time
 
 import torch
+from rows import COLLECTOR_OPTIONS, MODES, SCENARIO, make_policy
 from tensordict import TensorDictBase
-from throughput import COLLECTOR_OPTIONS, MODES, SCENARIO, make_policy
 from torchrl.collectors import Collector
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
-from vbc_trl.env import make_env
+from vbc_trl.rl.env import make_env
 
 KEY_SETS = ("all", "training")
 #: the observation entries the DSPG recipe reads (with the done flags and the reward)

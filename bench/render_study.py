@@ -17,15 +17,15 @@ measures, over the same poses:
   baseline's, and from the analytic projector's.
 
 It also profiles the baseline's parts on one pose and measures which fraction of the image
-the predicted windows (``vbc_trl.scene.image_window``) cover over analytic episodes from the
+the predicted windows (``vbc_trl.sim.render_window.image_window``) cover over analytic episodes from the
 starts of ``envs/paper.yaml`` and ``envs/random.yaml``. Results: ``docs/rendered_path.md``.
 
     python bench/render_study.py --out /tmp/render_study.json
     python bench/render_study.py --sizes 320x240 --variants baseline,roi_markers --repeats 3
     python bench/render_study.py --variants baseline --poses 20 --loop --out /tmp/loop.json
 
-``--loop`` adds the raw servo loop (``bench/throughput.py``'s ``raw`` row) with the scene
-options swapped into ``ServoSimulator``, at each size, three rounds.
+``--loop`` adds the raw rendered servo loop (batch 1, reset on done) with each of the scene
+options of the simulator, at each size, three rounds.
 """
 
 from __future__ import annotations
@@ -43,22 +43,19 @@ import cv2
 import numpy as np
 
 from vbc_trl import load_scenario
-from vbc_trl.features import AnalyticProjector, ContourExtractor, Features, features_from_masks
-from vbc_trl.scene import (
-    MARKER_COLOURS,
-    CameraModel,
-    PyBulletScene,
-    camera_frame_points,
-    image_window,
-    pybullet,
-    window_projection_matrix,
-)
-from vbc_trl.simulator import CAMERA_HEIGHT, ServoSimulator, SimConfig
+from vbc_trl.control.loop import make_loop
+from vbc_trl.sim.camera import CameraModel
+from vbc_trl.sim.extraction import ContourExtractor, features_from_masks
+from vbc_trl.sim.features import AnalyticProjector, Features
+from vbc_trl.sim.render_window import image_window, window_projection_matrix
+from vbc_trl.sim.robot import camera_height
+from vbc_trl.sim.scene import PyBulletScene, pybullet
+from vbc_trl.sim.target import MARKER_COLOURS, camera_frame_points
 
 SIZES = ("160x120", "320x240", "640x480")
 SCENARIO = "paper"
 TARGET = load_scenario(SCENARIO).target
-DEPTH = TARGET.ceiling_height - CAMERA_HEIGHT
+DEPTH = TARGET.ceiling_height - camera_height()
 #: (direction of the robot's slide in the world, yaw in degrees), as in tests/test_features.py
 SWEEPS = (((1, 0), 0.0), ((-1, 0), 0.0), ((0, 1), 0.0), ((0, -1), 0.0), ((0.6, 0.8), 25.0))
 
@@ -213,7 +210,7 @@ def visible_poses(k, n: int, seed: int) -> np.ndarray:
     while len(poses) < n:
         pose = np.array([*rng.uniform(centre - 0.45, centre + 0.45), rng.uniform(-np.pi, np.pi)])
         if k.contains(
-            k.project(camera_frame_points(pose, TARGET, CAMERA_HEIGHT)), margin=margin
+            k.project(camera_frame_points(pose, TARGET, camera_height())), margin=margin
         ).all():
             poses.append(pose)
     return np.array(poses)
@@ -235,7 +232,7 @@ def sweep_poses(k, step_px: float) -> list[tuple[int, np.ndarray, float]]:
         for t in np.arange(0.0, 1.2, step_px * DEPTH / k.fx):
             pose = np.array([*(centre + t * direction), np.radians(yaw_deg)])
             d = _border_distance(
-                k, k.project(camera_frame_points(pose, TARGET, CAMERA_HEIGHT))
+                k, k.project(camera_frame_points(pose, TARGET, camera_height()))
             ).min()
             if radius - 3 < d < radius + 4:
                 out.append((index, pose, float(d)))
@@ -251,11 +248,11 @@ def measure_size(
     radius = TARGET.marker_radius * k.fx / DEPTH
     projector = AnalyticProjector(k, marker_radius_px=radius)
     poses = visible_poses(k, n_poses, seed)
-    truth = k.project(camera_frame_points(poses, TARGET, CAMERA_HEIGHT))
+    truth = k.project(camera_frame_points(poses, TARGET, camera_height()))
     sweep = sweep_poses(k, sweep_step)
     analytic_found = np.array(
         [
-            projector.project(camera_frame_points(p, TARGET, CAMERA_HEIGHT)).found
+            projector.project(camera_frame_points(p, TARGET, camera_height())).found
             for _, p, _ in sweep
         ]
     )
@@ -404,23 +401,22 @@ def profile_baseline(width: int, height: int, repeats: int) -> dict:
 
 def window_coverage(episodes: int, seed: int) -> dict:
     """Fraction of the 320x240 image that the predicted windows cover, over analytic
-    episodes (constant action 0.0, the Jacobian mix 0.5, default dynamics) from each
-    scenario's starts."""
+    episodes (the constant Jacobian mix x = 0, D-JM, default dynamics) from each scenario's
+    starts."""
     out = {}
     for scenario in ("paper", "random"):
-        sim = ServoSimulator(
-            SimConfig(scenario=scenario, features="analytic", motion="kinematic"), seed=seed
-        )
+        loop = make_loop(scenario, "analytic", seed)
+        sim = loop.sim
         k, target = sim.camera, sim.scenario.target
         fractions = {"target": [], "markers": []}
         steps = 0
         try:
             for _ in range(episodes):
-                m = sim.reset()
+                m = loop.reset().measurement
                 while True:
                     for name in fractions:
                         w = image_window(
-                            m.pose[0], target, k, CAMERA_HEIGHT, board=name == "target"
+                            m.pose[0], target, k, camera_height(), board=name == "target"
                         )
                         fractions[name].append(
                             0.0 if w is None else w[2] * w[3] / (k.width * k.height)
@@ -428,9 +424,9 @@ def window_coverage(episodes: int, seed: int) -> dict:
                     steps += 1
                     if m.lost[0] or m.success[0] or m.truncated[0]:
                         break
-                    m = sim.step(0.0)
+                    m = loop.step(0.0).measurement
         finally:
-            sim.close()
+            loop.close()
         out[scenario] = {"episodes": episodes, "frames": steps} | {
             name: {
                 "mean": float(np.mean(f)),
@@ -453,35 +449,21 @@ LOOP_CONFIGS = (
 
 
 def servo_loop(width: int, height: int, seconds: float, repeats: int, seed: int) -> list[dict]:
-    """Robot-steps per second of the raw rendered servo loop (``bench/throughput.py``'s
-    ``raw`` row: batch 1, constant action 0.0, reset on done) with each ``LOOP_CONFIGS``
-    entry swapped into the simulator after construction, i.e. what the proposed
-    ``SimConfig`` options would do. Configurations interleaved, ``repeats`` rounds of
-    1 s warm-up plus ``seconds`` timed."""
+    """Robot-steps per second of the raw rendered servo loop (batch 1, the constant Jacobian
+    mix x = 0, reset on done) with each ``LOOP_CONFIGS`` entry as the simulator's
+    ``render_window``, ``board`` and ``extractor_crop``. Configurations interleaved,
+    ``repeats`` rounds of 1 s warm-up plus ``seconds`` timed."""
 
     def run(window: str, board: bool, crop: bool) -> float:
-        sim = ServoSimulator(SimConfig(width=width, height=height), seed=seed)
+        loop = make_loop("paper", "rendered", seed, width=width, height=height,
+                         render_window=window, board=board, extractor_crop=crop)
         try:
-            cfg = sim.config
-            for scene in sim.scenes:
-                scene.close()
-            sim.scenes = [
-                PyBulletScene(
-                    sim.scenario.target,
-                    cfg.camera_model(),
-                    control_period=cfg.control_period,
-                    substeps=cfg.substeps,
-                    window=window,
-                    board=board,
-                )
-            ]
-            sim.extractor = ContourExtractor(MARKER_COLOURS, crop=crop)
-            m = sim.reset()
+            loop.reset()
             steps, t0, timed_from = 0, time.perf_counter(), None
             while True:
-                m = sim.step(0.0)
-                if m.lost[0] or m.success[0] or m.truncated[0]:
-                    m = sim.reset()
+                cycle = loop.step(0.0)
+                if cycle.done[0]:
+                    loop.reset()
                 now = time.perf_counter()
                 if timed_from is None:
                     if now - t0 >= 1.0:
@@ -491,7 +473,7 @@ def servo_loop(width: int, height: int, seconds: float, repeats: int, seed: int)
                 if now - timed_from >= seconds:
                     return steps / (now - timed_from)
         finally:
-            sim.close()
+            loop.close()
 
     speeds = {c: [] for c in LOOP_CONFIGS}
     for _ in range(repeats):
@@ -669,7 +651,7 @@ def main(argv=None) -> None:
         )
     print(f"machine: {result['machine']}; {result['seconds']} s")
     if args.out:
-        from vbc_trl.records import atomic_output
+        from vbc_trl.files import atomic_output
 
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with atomic_output(args.out) as tmp:

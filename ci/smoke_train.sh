@@ -59,7 +59,7 @@ import json
 import sys
 from pathlib import Path
 
-from vbc_trl.checkpoint import read_checkpoint
+from vbc_trl.rl.checkpoint import read_checkpoint
 
 info = read_checkpoint(sys.argv[1])
 assert info["progress"]["epoch"] == int(sys.argv[2]), info["progress"]

@@ -21,67 +21,23 @@ PNG and SVG) and one rendered rollout per method with camera images
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row instead of
 ``--episodes`` draws; rows from which the target is not visible are skipped and reported.
-``--oracle`` adds a clairvoyant bound for any x-policy (``vbc_trl.oracle``: a searched
-piecewise-constant x schedule per start, analytic features, the evaluation's noise) on the
-first ``--oracle-episodes`` episodes, and the learned policy's share of its gain over A-JM.
+``--oracle`` adds a clairvoyant bound for any x-policy (``vbc_trl.evaluation.oracle``: a
+searched piecewise-constant x schedule per start, analytic features, the evaluation's noise)
+on the first ``--oracle-episodes`` episodes, and the learned policy's share of its gain over A-JM.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
-import math
 import os
-import re
 import shlex
 import sys
 from pathlib import Path
 
 from vbc_trl.cli import ArgumentParser, fail, int_at_least
-from vbc_trl.mix import mix_from_name
-
-FIXED_NAMES = {"c-jm": "C-JM", "d-jm": "D-JM", "a-jm": "A-JM"}
-SWEEP = tuple(round(0.1 * k, 1) for k in range(11))
-BOUND = "oracle (bound)"
-
-
-def _fmt(value, spec="{:.1f}"):
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    return spec.format(value)
-
-
-def _ci(s):
-    if math.isnan(s["cycles_ci_low"]):
-        return "-"
-    return f"[{s['cycles_ci_low']:.1f}, {s['cycles_ci_high']:.1f}]"
-
-
-#: (title, cell) of the per-method table.
-COLUMNS = (
-    ("method", lambda s: s["method"]),
-    ("episodes", lambda s: str(s["episodes"])),
-    ("cycles", lambda s: _fmt(s["cycles_mean"])),
-    ("std", lambda s: _fmt(s["cycles_std"])),
-    ("median", lambda s: _fmt(s["cycles_median"])),
-    ("95% CI", _ci),
-    ("success", lambda s: _fmt(s["success_rate"], "{:.2f}")),
-    ("losses", lambda s: str(s["target_losses"])),
-    ("final err px", lambda s: _fmt(s["final_error_mean"], "{:.2f}")),
-    ("fluctuation", lambda s: _fmt(s["fluctuation_mean"], "{:.3f}")),
-    ("deviation px", lambda s: _fmt(s["deviation_mean"], "{:.2f}")),
-    ("path ratio", lambda s: _fmt(s["path_ratio_mean"], "{:.3f}")),
-)
-#: (title, cell) of the paired comparison table.
-PAIRED_COLUMNS = (
-    ("method", lambda c: c["method"]),
-    ("baseline", lambda c: c["baseline"]),
-    ("pairs", lambda c: str(c["pairs"])),
-    ("diff cycles", lambda c: _fmt(c["mean"], "{:+.1f}")),
-    ("95% CI", lambda c: "-" if math.isnan(c["ci_low"]) else f"[{c['ci_low']:+.1f}, {c['ci_high']:+.1f}]"),
-    ("P(improvement)", lambda c: _fmt(c["prob_improvement"], "{:.2f}")),
-)
+from vbc_trl.control.mix import mix_from_name
+from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES
 
 
 def policy_names(text: str) -> list[str]:
@@ -105,8 +61,8 @@ def parse_args(argv):
     p.add_argument("--scenario", default="paper")
     p.add_argument("--starts", default=None, metavar="FILE.csv",
                    help="start poses, columns x_m,y_m,yaw_deg, one episode per row (replaces --episodes)")
-    p.add_argument("--features", default="rendered", choices=("rendered", "analytic"))
-    p.add_argument("--dynamics", default="on", choices=("on", "off"))
+    p.add_argument("--features", default="rendered", choices=FEATURE_MODES)
+    p.add_argument("--dynamics", default="on", choices=DYNAMICS_SWITCHES)
     p.add_argument("--gain", type=float, default=None, help="servo gain phi (default: the checkpoint's, else 0.35)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sweep", action="store_true", help="add constant x = 0, 0.1, ..., 1 (const:x policies)")
@@ -125,213 +81,40 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def format_table(rows: list[dict], columns=COLUMNS) -> str:
-    """A fixed-width text table."""
-    cells = [[title for title, _ in columns]] + [[cell(r) for _, cell in columns] for r in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(columns))]
-    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
-             for r in cells]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+def env_overrides(args) -> dict:
+    """The env options of every method: dynamics, and the gain (``--gain``, else the first
+    checkpoint's, else the loop's default)."""
+    from vbc_trl.control.law import check_gain
+    from vbc_trl.rl.checkpoint import read_checkpoint
 
-
-def markdown_table(rows: list[dict], columns=COLUMNS) -> str:
-    head = "| " + " | ".join(title for title, _ in columns) + " |"
-    rule = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(columns))) + "|"
-    body = ["| " + " | ".join(cell(r) for _, cell in columns) + " |" for r in rows]
-    return "\n".join([head, rule, *body])
-
-
-def slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "method"
-
-
-def build_policies(args) -> tuple[dict, dict, list[str], list[str]]:
-    """Policy specs by method name, the env overrides they need, the learned methods and the
-    baselines; bad names or checkpoints exit with code 2."""
-    from vbc_trl.checkpoint import read_checkpoint
-    from vbc_trl.evaluation import CHECKPOINT_PREFIX, policy_from_spec
-    from vbc_trl.servo import check_gain
-
-    policies, learned, baselines = {}, [], []
     overrides = {"dynamics": args.dynamics}
-    for path in args.checkpoint:
-        name = f"dspg:{path}" if len(args.checkpoint) > 1 else "VBC-DSPG"
-        spec = CHECKPOINT_PREFIX + str(path)
-        policy_from_spec(spec)  # fails here, not in a worker
-        overrides.setdefault("gain", read_checkpoint(path)["env"]["make_env"]["gain"])
-        policies[name] = spec
-        learned.append(name)
-    for name in args.policy:
-        policy_from_spec(name)
-        method = FIXED_NAMES.get(name, name)
-        policies[method] = name
-        baselines.append(method)
-    if args.sweep:
-        for x in SWEEP:
-            policies.setdefault(f"const:{x:g}", f"const:{x:g}")
+    if args.checkpoint:
+        overrides["gain"] = read_checkpoint(args.checkpoint[0])["env"]["make_env"]["gain"]
     if args.gain is not None:
-        check_gain(args.gain)
-        overrides["gain"] = args.gain
-    if not policies:
-        fail("no policy to evaluate: give --policy and/or --checkpoint")
-    return policies, overrides, learned, baselines
+        overrides["gain"] = float(check_gain(args.gain))
+    return overrides
 
 
-def load_starts(args, overrides):
-    """The visible starts of ``--starts`` and the skipped rows; exits 2 on a bad file."""
+def load_starts(args):
+    """The visible starts of ``--starts`` as poses, and the skipped rows; exits 2 when none sees
+    the target."""
     import numpy as np
 
-    from vbc_trl.starts import read_starts_csv, split_visible
+    from vbc_trl.evaluation.starts import read_starts_csv, split_visible
 
-    rows = read_starts_csv(args.starts)
-    visible, skipped = split_visible(rows, args.scenario, **overrides)
+    visible, skipped = split_visible(read_starts_csv(args.starts), args.scenario)
     for row in skipped:
         print(f"warning: {args.starts} line {row.line}: start (x={row.x_m:g} m, y={row.y_m:g} m, "
               f"yaw={row.yaw_deg:g} deg) does not see the target: skipped (not visible)", file=sys.stderr)
     if not visible:
         fail(f"{args.starts}: no start sees the target ({len(skipped)} row(s) not visible)")
-    return visible, skipped, np.stack([r.pose for r in visible])
-
-
-def run_oracle(args, overrides, starts, records, learned, episodes):
-    """The bound's search result, its records and the learned policies' share of its gain."""
-    import tqdm
-
-    from vbc_trl.evaluation import evaluate
-    from vbc_trl.oracle import DEFAULT_CACHE_DIR, oracle_records, oracle_search, share_of_gain
-
-    cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
-    cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
-    count = min(args.oracle_episodes, episodes)
-    with tqdm.tqdm(total=count, desc="oracle", unit="start", file=sys.stderr) as bar:
-        result = oracle_search(
-            scenario=args.scenario, seed=args.seed, episodes=episodes, oracle_episodes=count,
-            starts=starts, overrides=overrides, beam=args.oracle_beam, cache_dir=cache,
-            progress=bar.update,
-        )
-    bound = oracle_records(result, scenario=args.scenario, seed=args.seed, episodes=episodes,
-                           starts=starts, method=BOUND, **overrides)
-    # The share compares like with like: analytic runs of A-JM and the learned policies on the
-    # oracle's episodes (reused when the evaluation itself was analytic).
-    need = {name: spec for name, spec in [("A-JM", "a-jm")] + [(n, records[n][1]) for n in learned]}
-    analytic = {n: records[n][0] for n in need if args.features == "analytic" and n in records}
-    missing = {n: s for n, s in need.items() if n not in analytic}
-    if missing:
-        analytic.update(evaluate(missing, scenario=args.scenario, features="analytic",
-                                 episodes=episodes, seed=args.seed, starts=starts, **overrides))
-    shares = {n: share_of_gain(analytic[n], analytic["A-JM"], bound, seed=args.seed) for n in learned}
-    gain = share_of_gain(analytic["A-JM"], analytic["A-JM"], bound, seed=args.seed)
-    return {
-        "episodes": count,
-        "cached": result["cached"],
-        "cache_path": result["cache_path"],
-        "search": {"beam": args.oracle_beam, "segment": result["segment"],
-                   "segments": len(result["episodes"][0]["schedule"])},
-        "per_episode": result["episodes"],
-        "gain_over_a_jm": {k: gain[k] for k in gain if k not in ("learned_gain", "share", "learned_cycles")},
-        "share_of_gain": shares,
-    }, bound
-
-
-def write_outputs(out: Path, args, argv, results, summaries, comparisons, learned, main_methods,
-                  skipped, oracle, bound_summary):
-    """results.json/csv/md, episodes.csv, plots and MCAP rollouts under ``out``."""
-    from vbc_trl.export_mcap import export_rollout
-    from vbc_trl.metrics import episode_metrics
-    from vbc_trl.plots import plot_fig4, plot_mix, plot_pareto
-    from vbc_trl.records import atomic_output
-    from vbc_trl.simulator import CAMERA_HEIGHT
-
-    out.mkdir(parents=True, exist_ok=True)
-    command = "python recipes/evaluate.py " + shlex.join(argv)
-    files = []
-    rows = [dict(s, kind="method") for s in summaries.values()]
-    if bound_summary is not None:
-        rows.append(dict(bound_summary, kind="bound"))
-
-    episodes = []
-    for name, result in results.items():
-        for i, record in enumerate(result.records):
-            x, y, yaw = record.start_pose
-            episodes.append({"episode": i, "start_x_m": x, "start_y_m": y,
-                             "start_yaw_deg": math.degrees(yaw), **episode_metrics(record)})
-            episodes[-1]["method"] = name
-    document = {
-        "command": command,
-        "config": {"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
-                   "episodes": len(next(iter(results.values())).records), "seed": args.seed,
-                   "starts": args.starts, "gain": args.gain},
-        "methods": rows,
-        "comparisons": comparisons,
-        "skipped_starts": [dict(r.as_dict(), reason="not visible") for r in skipped],
-        "oracle": oracle,
-        "episodes": episodes,
-    }
-    with atomic_output(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(document, indent=2, default=float))
-    keys = ["kind", *summaries[next(iter(summaries))].keys()]
-    for path, fields, data in ((out / "results.csv", keys, rows),
-                               (out / "episodes.csv", list(episodes[0].keys()), episodes)):
-        with atomic_output(path) as tmp, open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(data)
-    files += ["results.json", "results.csv", "episodes.csv"]
-
-    md = [f"# Evaluation: scenario `{args.scenario}`", "",
-          "Produced by:", "", "```", command, "```", "",
-          f"features={args.features}, dynamics={args.dynamics}, episodes={document['config']['episodes']}, "
-          f"seed={args.seed}; every method ran the same starts with the same noise (paired). "
-          "Cycle statistics are over the converged episodes.", "",
-          markdown_table(rows), ""]
-    if comparisons:
-        md += ["## Paired comparison (cycles, learned minus baseline; negative: learned faster)", "",
-               markdown_table(comparisons, PAIRED_COLUMNS), ""]
-    if oracle is not None:
-        g = oracle["gain_over_a_jm"]
-        md += ["## Oracle bound", "",
-               f"`{BOUND}` is not a method: a clairvoyant piecewise-constant x schedule per start "
-               f"({oracle['search']['segments']} segments of {oracle['search']['segment']} cycles, "
-               f"beam search over x in 0, 0.1, ..., 1), analytic features, the evaluation's noise, "
-               f"on the first {oracle['episodes']} episodes.", "",
-               f"Bound's gain over A-JM (analytic): {_fmt(g['bound_gain'])} cycles over {g['pairs']} "
-               f"episodes (A-JM {_fmt(g.get('baseline_cycles'))}, bound {_fmt(g.get('bound_cycles'))}).", ""]
-        for name, share in oracle["share_of_gain"].items():
-            md.append(f"- {name}: gain over A-JM {_fmt(share['learned_gain'])} cycles = "
-                      f"{_fmt(share['share'], '{:.0%}') if math.isfinite(share['share']) else '-'} "
-                      "of the bound's gain (analytic, same episodes)")
-        md.append("")
-    if skipped:
-        md += ["## Skipped starts", "", "| line | x_m | y_m | yaw_deg | status |", "|---:|---:|---:|---:|---|"]
-        md += [f"| {r.line} | {r.x_m:g} | {r.y_m:g} | {r.yaw_deg:g} | not visible |" for r in skipped]
-        md.append("")
-
-    # Figures ---------------------------------------------------------------------------------
-    first = {name: results[name].records[0] for name in main_methods}
-    files += [p.name for p in plot_fig4(first, out)]
-    for name in learned:
-        base = "mix" if len(learned) == 1 else f"mix_{slug(name)}"
-        files += [p.name for p in plot_mix(results[name].records[0], out / base)]
-    sweep = {x: summaries[f"const:{x:g}"] for x in SWEEP if f"const:{x:g}" in summaries} if args.sweep else {}
-    if sweep:
-        files += [p.name for p in plot_pareto({n: summaries[n] for n in main_methods}, sweep, out / "pareto")]
-    # MCAP rollouts ---------------------------------------------------------------------------
-    for name in main_methods:
-        record = results[name].image_record
-        if record is not None:
-            files.append(export_rollout(record, out / f"rollout_{slug(name)}.mcap",
-                                        camera_height=CAMERA_HEIGHT).name)
-    md += ["## Files", "", *[f"- `{f}`" for f in files + ["results.md"]], ""]
-    with atomic_output(out / "results.md") as tmp:
-        tmp.write_text("\n".join(md))
+    return np.stack([r.pose for r in visible]), skipped
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
-    from vbc_trl.scenarios import load_scenario
-    from vbc_trl.starts import StartsFileError
+    from vbc_trl.sim.scenarios import load_scenario
 
     try:  # the light check first: a bad scenario exits before torch is imported
         load_scenario(args.scenario)
@@ -339,69 +122,67 @@ def main(argv=None) -> int:
         fail(str(err))
     import tqdm
 
-    from vbc_trl.evaluation import evaluate_methods, work_units
-    from vbc_trl.metrics import convergence_cycles, paired_difference, summarise
+    from vbc_trl.evaluation.compare import method_specs, paired_comparisons, run_oracle
+    from vbc_trl.evaluation.metrics import summarise
+    from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
+    from vbc_trl.evaluation.report import BOUND, Report, write_report
+    from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
 
     try:
-        policies, overrides, learned, baselines = build_policies(args)
-        starts, skipped = None, []
-        if args.starts:
-            _, skipped, starts = load_starts(args, overrides)
+        specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep)
+        if not specs:
+            fail("no policy to evaluate: give --policy and/or --checkpoint")
+        overrides = env_overrides(args)
+        starts, skipped = load_starts(args) if args.starts else (None, [])
         episodes = len(starts) if starts is not None else args.episodes
         workers = args.workers or (min(2, os.cpu_count() or 1) if args.features == "rendered" else 1)
-        main_methods = [n for n in policies if n in learned or n in baselines]
+        main_methods = [n for n in specs if n in learned or n in baselines]
         images = main_methods if args.out and not args.no_mcap else []
-        total = work_units(len(policies), len(images), **overrides)
-        with tqdm.tqdm(total=total, desc=f"{len(policies)} methods x {episodes} episodes",
-                       unit="cycle", file=sys.stderr) as bar:
+        with tqdm.tqdm(total=work_units(len(specs), len(images), **overrides), unit="cycle",
+                       desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
             results = evaluate_methods(
-                policies, scenario=args.scenario, features=args.features, episodes=episodes,
+                specs, scenario=args.scenario, features=args.features, episodes=episodes,
                 seed=args.seed, starts=starts, on_cycles=bar.update, image_rollouts=images,
                 workers=workers, **overrides,
             )
         summaries = {name: summarise(r.records, seed=args.seed) for name, r in results.items()}
-        comparisons = []
-        for name in learned:
-            mine = [convergence_cycles(r) for r in results[name].records]
-            for base in baselines:
-                theirs = [convergence_cycles(r) for r in results[base].records]
-                comparisons.append({"method": name, "baseline": base,
-                                    **paired_difference(mine, theirs, seed=args.seed)})
         oracle, bound_summary = None, None
         if args.oracle:
-            records = {n: (results[n].records, policies[n]) for n in results}
-            oracle, bound = run_oracle(args, overrides, starts, records, learned, episodes)
+            cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
+            cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
+            count = min(args.oracle_episodes, episodes)
+            with tqdm.tqdm(total=count, desc="oracle", unit="start", file=sys.stderr) as bar:
+                oracle, bound = run_oracle(
+                    scenario=args.scenario, seed=args.seed, episodes=episodes,
+                    oracle_episodes=count, beam=args.oracle_beam, cache_dir=cache, starts=starts,
+                    overrides=overrides, records={n: r.records for n, r in results.items()},
+                    specs=specs, learned=learned, analytic=args.features == "analytic",
+                    progress=bar.update,
+                )
             bound_summary = summarise(bound, seed=args.seed)
             bound_summary["method"] = f"{BOUND}: first {oracle['episodes']} episodes, analytic"
-    except (ValueError, StartsFileError) as err:
+    except ValueError as err:  # bad names, checkpoints, start files and option values
         fail(str(err))
 
-    print(f"scenario={args.scenario} features={args.features} dynamics={args.dynamics} "
-          f"episodes={episodes} seed={args.seed}")
-    rows = list(summaries.values()) + ([bound_summary] if bound_summary else [])
-    print(format_table(rows))
-    if comparisons:
-        print()
-        print(format_table(comparisons, PAIRED_COLUMNS))
-    if oracle is not None:
-        g = oracle["gain_over_a_jm"]
-        print(f"\n{BOUND}: analytic, first {oracle['episodes']} episodes"
-              f"{' (cached)' if oracle['cached'] else ''}; gain over A-JM {_fmt(g['bound_gain'])} cycles")
-        for name, share in oracle["share_of_gain"].items():
-            print(f"  {name}: gain over A-JM {_fmt(share['learned_gain'])} cycles, share of the bound's gain "
-                  f"{_fmt(share['share'], '{:.0%}')}")
-    if skipped:
-        print(f"\nskipped (not visible): {', '.join(f'line {r.line}' for r in skipped)}")
+    report = Report(
+        command="python recipes/evaluate.py " + shlex.join(argv),
+        config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
+                "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain},
+        results=results, summaries=summaries,
+        comparisons=paired_comparisons(results, learned, baselines, args.seed), learned=learned,
+        main_methods=main_methods, sweep=sweep, skipped=skipped, oracle=oracle,
+        bound_summary=bound_summary,
+    )
+    print(report.text())
     if args.out:
-        write_outputs(Path(args.out), args, argv, results, summaries, comparisons, learned,
-                      main_methods, skipped, oracle, bound_summary)
+        write_report(report, Path(args.out))
         print(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
     if args.json:
-        from vbc_trl.records import atomic_output
+        from vbc_trl.files import atomic_output
 
         with atomic_output(args.json) as tmp:
             tmp.write_text(json.dumps({"args": vars(args), "methods": list(summaries.values()),
-                                       "comparisons": comparisons}, indent=2))
+                                       "comparisons": report.comparisons}, indent=2))
     return 0
 
 

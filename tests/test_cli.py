@@ -1,11 +1,7 @@
 """The shared command-line argument types: what they accept, and the one-line message that
-names the bad value and what is allowed; and the light imports that make bad input exit at
-once."""
+names the bad value and what is allowed."""
 
 import argparse
-import importlib
-import subprocess
-import sys
 
 import pytest
 
@@ -37,25 +33,3 @@ def test_positive_float_rejects(text):
     with pytest.raises(argparse.ArgumentTypeError, match=f"'{text}' is not allowed: must be a number > 0"):
         positive_float(text)
     assert positive_float("0.25") == 0.25
-
-
-def test_config_checks_and_command_lines_load_without_torch():
-    """The recipes check their input with these modules before their heavy imports, so a bad
-    value exits at once; importing them (and the package) must not load torch, tensordict or
-    TorchRL."""
-    code = (
-        "import sys, vbc_trl, vbc_trl.cli, vbc_trl.config, vbc_trl.mix, vbc_trl.scenarios; "
-        "heavy = sorted(m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules); "
-        "print(','.join(heavy))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
-
-
-def test_package_names_load_on_first_use():
-    import vbc_trl
-
-    assert vbc_trl.make_env is importlib.import_module("vbc_trl.env").make_env
-    assert set(vbc_trl.__all__) <= set(dir(vbc_trl))
-    with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        vbc_trl.nope  # noqa: B018

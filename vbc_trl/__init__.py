@@ -1,7 +1,18 @@
-"""vbc-trl: learned Jacobian mixing for image-based visual servoing, with TorchRL.
+"""vbc-trl: learned image-based visual servoing with TorchRL.
+
+The package follows the data, one room above the other (``docs/architecture.md``)::
+
+    options  every option list and check (standard library only)
+    sim/         the world without TorchRL: camera, target, scene, features, motion, dynamics,
+                 streams, scenarios and the batched simulator
+    control/     the servo law and the classical controllers, the closed loop, eq. 15/17 and
+                 numpy rollouts to EpisodeRecord
+    rl/          TorchRL: the env, actors, losses, episodes, collectors, Ray, training, checkpoints
+    evaluation/  rollouts of any policy on seeded starts, oracle, metrics, statistics, starts,
+                 plots, MCAP, reports
 
 The names below are loaded from their modules on first use, so that importing a light part
-(``vbc_trl.cli``, ``vbc_trl.servo``) does not load torch, TorchRL and PyBullet.
+(``vbc_trl.config``, ``vbc_trl.control.law``) does not load torch, TorchRL and PyBullet.
 """
 
 from __future__ import annotations
@@ -10,29 +21,34 @@ import importlib
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
-    "CameraIntrinsics": "servo",
-    "DSPGLoss": "loss",
-    "DynamicsConfig": "dynamics",
-    "EpisodeAssembler": "episodes",
-    "EpisodeRecord": "records",
-    "InteractionMatrixType": "servo",
-    "Scenario": "scenarios",
-    "ServoSimulator": "simulator",
-    "SimConfig": "simulator",
-    "StartNotVisibleError": "simulator",
-    "VisualServoEnv": "env",
-    "action_to_mix": "mix",
-    "control_law": "servo",
-    "evaluate": "evaluation",
-    "fixed_mix_policy": "policies",
-    "interaction_matrix": "servo",
-    "load_scenario": "scenarios",
-    "make_dspg_actor": "policies",
-    "make_env": "env",
-    "mix_to_action": "mix",
-    "policy_from_name": "policies",
-    "reward_to_go": "loss",
-    "set_exploration_std": "policies",
+    "CameraIntrinsics": "sim.camera",
+    "Cycle": "control.loop",
+    "DSPGLoss": "rl.loss",
+    "DynamicsConfig": "sim.dynamics",
+    "EpisodeAssembler": "rl.episodes",
+    "EpisodeRecord": "control.record",
+    "FixedMix": "control.controllers",
+    "Scenario": "sim.scenarios",
+    "ServoLoop": "control.loop",
+    "ServoSimulator": "sim.simulator",
+    "SimConfig": "sim.simulator",
+    "StartNotVisibleError": "sim.simulator",
+    "VisualServoEnv": "rl.env",
+    "action_to_mix": "control.mix",
+    "control_law": "control.law",
+    "evaluate": "evaluation.rollouts",
+    "fixed_mix_policy": "rl.actors",
+    "interaction_matrix": "control.interaction",
+    "load_scenario": "sim.scenarios",
+    "make_dspg_actor": "rl.actors",
+    "make_env": "rl.env",
+    "make_loop": "control.loop",
+    "make_sim": "sim.simulator",
+    "mix_to_action": "control.mix",
+    "policy_from_name": "rl.actors",
+    "reward_to_go": "rl.loss",
+    "rollout": "control.rollout",
+    "set_exploration_std": "rl.actors",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -87,7 +87,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from .config import ConfigError, validate_config
+    from .config import validate_config
 
     overrides = [a for a in argv if not a.startswith(("hydra.", "--", "-"))]
     try:
@@ -97,6 +97,6 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
         fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see recipes/config/{config_name}.yaml)")
     try:
         validate_config(cfg)
-    except (ConfigError, ValueError, TypeError) as err:
+    except (ValueError, TypeError) as err:  # OptionError is a ValueError
         fail(str(err))
     return cfg

@@ -1,95 +1,71 @@
-"""The DSPG recipe's config checks. Light on purpose (no torch, no TorchRL): the recipe runs
-them before its heavy imports, so a bad value exits at once."""
+"""The training recipe's config check. Light on purpose (the standard library and
+``vbc_trl.options`` only; no numpy, torch, TorchRL, PyBullet or OpenCV): the recipe runs it
+before its heavy imports, so a bad value exits at once."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
 
-from .scenarios import available_scenarios
-from .simulator import FEATURE_MODES
-
-COLLECTOR_BACKENDS = ("local", "ray")
-OPTIMIZERS = ("sgd", "adam")
-LOGGERS = ("csv", "tensorboard")
-BASELINES = ("", "mean")
-
-
-class ConfigError(ValueError):
-    """A config value that is not allowed; the message names the key."""
-
-
-def _require(ok: bool, message: str) -> None:
-    if not ok:
-        raise ConfigError(message)
+from . import options
+from .options import OptionError
 
 
 def validate_config(cfg: Mapping) -> None:
-    """Check every value the recipe uses; raise ``ConfigError`` naming the first bad key."""
-    _require(cfg["env"]["scenario"] in available_scenarios(),
-             f"env.scenario={cfg['env']['scenario']!r} is not allowed: choose one of "
-             f"{', '.join(available_scenarios())}")
-    _require(cfg["env"]["features"] in FEATURE_MODES,
-             f"env.features={cfg['env']['features']!r} is not allowed: choose one of "
-             f"{', '.join(FEATURE_MODES)}")
-    _require(int(cfg["env"]["batch_size"]) >= 1, "env.batch_size must be >= 1")
-    _require(float(cfg["env"]["gain"]) >= 0, f"env.gain={cfg['env']['gain']!r} is not allowed: must be >= 0")
-    gamma = float(cfg["loss"]["gamma"])
-    _require(0.0 < gamma <= 1.0, f"loss.gamma={cfg['loss']['gamma']!r} is not allowed: must lie in (0, 1]")
-    _require((cfg["loss"]["baseline"] or "") in BASELINES,
-             f"loss.baseline={cfg['loss']['baseline']!r} is not allowed: empty or 'mean'")
-    lr_max, lr_min = float(cfg["optim"]["lr_max"]), float(cfg["optim"]["lr_min"])
-    _require(lr_max > 0, f"optim.lr_max={cfg['optim']['lr_max']!r} is not allowed: must be > 0")
-    _require(0 <= lr_min <= lr_max,
-             f"optim.lr_min={cfg['optim']['lr_min']!r} is not allowed: must lie in [0, optim.lr_max={lr_max}]")
-    _require(cfg["optim"]["name"] in OPTIMIZERS,
-             f"optim.name={cfg['optim']['name']!r} is not allowed: choose one of {', '.join(OPTIMIZERS)}")
-    _require(int(cfg["optim"]["epochs"]) >= 1, f"optim.epochs={cfg['optim']['epochs']!r} is not allowed: must be >= 1")
-    clip = cfg["optim"]["max_grad_norm"]
-    _require(clip in (None, "") or float(clip) > 0,
-             f"optim.max_grad_norm={clip!r} is not allowed: > 0, or empty for no clipping")
-    col = cfg["collector"]
-    _require(int(col["num_workers"]) >= 1,
-             f"collector.num_workers={col['num_workers']!r} is not allowed: must be >= 1")
-    _require(col["backend"] in COLLECTOR_BACKENDS,
-             f"collector.backend={col['backend']!r} is not allowed: choose one of {', '.join(COLLECTOR_BACKENDS)}")
-    address = str(col.get("ray_address") or "").strip()
-    host, _, port = address.rpartition(":")
-    _require(not address or (bool(host.strip("[]")) and port.isdigit() and 0 < int(port) < 65536),
-             f"collector.ray_address={address!r} is not allowed: host:port of a Ray head, or empty")
-    _require(float(col.get("cpus_per_worker", 1)) > 0,
-             f"collector.cpus_per_worker={col.get('cpus_per_worker')!r} is not allowed: must be > 0")
-    _require(int(col.get("max_restarts", 0)) >= 0,
-             f"collector.max_restarts={col.get('max_restarts')!r} is not allowed: must be >= 0")
-    _require(int(col["episodes_per_epoch"]) >= 1,
-             f"collector.episodes_per_epoch={col['episodes_per_epoch']!r} is not allowed: must be >= 1")
-    _require(int(col["steps_per_batch"]) >= 1,
-             f"collector.steps_per_batch={col['steps_per_batch']!r} is not allowed: must be >= 1")
+    """Check every value the recipe uses; raise ``OptionError`` naming the first bad key."""
+    env, loss, optim, col = cfg["env"], cfg["loss"], cfg["optim"], cfg["collector"]
+    options.choice("env.scenario", env["scenario"], options.scenario_names())
+    options.choice("env.features", env["features"], options.FEATURE_MODES)
+    options.integer("env.batch_size", env["batch_size"], minimum=1)
+    options.dynamics_switch(env["dynamics"], "env.dynamics")
+    options.number("env.gain", env["gain"], low=0.0)
+    options.integer("env.max_steps", env["max_steps"], minimum=1)
+    options.gamma(loss["gamma"], "loss.gamma")
+    options.loss_baseline(loss["baseline"], "loss.baseline")
+    options.number("loss.reward_scale", loss["reward_scale"])
+    options.number("loss.failure_reward", loss["failure_reward"])
+    lr_max = options.number("optim.lr_max", optim["lr_max"], low=0.0, low_open=True)
+    if options.number("optim.lr_min", optim["lr_min"], low=0.0) > lr_max:
+        raise OptionError(f"optim.lr_min={optim['lr_min']!r} is not allowed: must lie in "
+                          f"[0, optim.lr_max={lr_max:g}]")
+    options.choice("optim.name", optim["name"], options.OPTIMIZERS)
+    epochs = options.integer("optim.epochs", optim["epochs"], minimum=1)
+    if optim["max_grad_norm"] not in (None, ""):
+        options.number("optim.max_grad_norm", optim["max_grad_norm"], low=0.0, low_open=True)
+    options.integer("collector.num_workers", col["num_workers"], minimum=1)
+    options.choice("collector.backend", col["backend"], options.COLLECTOR_BACKENDS)
+    options.ray_address(col.get("ray_address"), "collector.ray_address")
+    options.number("collector.cpus_per_worker", col.get("cpus_per_worker", 1), low=0.0, low_open=True)
+    options.integer("collector.max_restarts", col.get("max_restarts", 0), minimum=0)
+    options.integer("collector.episodes_per_epoch", col["episodes_per_epoch"], minimum=1)
+    options.integer("collector.steps_per_batch", col["steps_per_batch"], minimum=1)
     for key in ("std", "std_final"):
-        _require(float(cfg["policy"][key]) > 0, f"policy.{key}={cfg['policy'][key]!r} is not allowed: must be > 0")
-    _require(int(cfg["checkpoint"]["every"]) >= 1,
-             f"checkpoint.every={cfg['checkpoint']['every']!r} is not allowed: must be >= 1")
-    backend = cfg["logger"]["backend"] or ""
-    _require(backend in ("", *LOGGERS),
-             f"logger.backend={backend!r} is not allowed: csv, tensorboard, or empty for none")
-    _require(int(cfg["eval"]["every"]) >= 0, "eval.every must be >= 0 (0: no evaluation)")
-    resume = cfg["resume"] or ""
-    if resume:
-        _check_resume(resume, int(cfg["optim"]["epochs"]))
+        options.number(f"policy.{key}", cfg["policy"][key], low=0.0, low_open=True)
+    options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
+    options.choice("logger.backend", cfg["logger"]["backend"] or "", ("", *options.LOGGERS))
+    options.integer("eval.every", cfg["eval"]["every"], minimum=0)
+    options.integer("eval.episodes", cfg["eval"]["episodes"], minimum=1)
+    options.choice("eval.features", cfg["eval"]["features"], options.FEATURE_MODES)
+    if cfg["resume"]:
+        _check_resume(str(cfg["resume"]), epochs)
 
 
 def _check_resume(resume: str, epochs: int) -> None:
     """A resume path must be a readable checkpoint of a run with the same ``optim.epochs``
     (the T_max of eq. 13) that has epochs left to train."""
-    _require(Path(resume).exists(), f"resume={resume!r} is not allowed: no such checkpoint file")
-    from .checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
+    if not Path(resume).exists():
+        raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file")
+    from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
+
     try:
         info = read_checkpoint(resume)
     except ValueError as err:
-        raise ConfigError(f"resume={resume!r} is not allowed: {err}") from None
+        raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
     done, planned = int(info["progress"]["epoch"]), int(info["config"]["optim"]["epochs"])
-    _require(planned == epochs,
-             f"optim.epochs={epochs} is not allowed with resume={resume!r}: the checkpoint's run "
-             f"anneals over optim.epochs={planned}")
-    _require(done < epochs,
-             f"resume={resume!r} is not allowed: its run already finished all {epochs} epochs")
+    if planned != epochs:
+        raise OptionError(
+            f"optim.epochs={epochs} is not allowed with resume={resume!r}: the checkpoint's run "
+            f"anneals over optim.epochs={planned}"
+        )
+    if done >= epochs:
+        raise OptionError(f"resume={resume!r} is not allowed: its run already finished all {epochs} epochs")

@@ -1,0 +1,96 @@
+"""The training rows of ``bench/throughput.py``: the real training recipe, ``recipes/dspg.py``,
+with 1 and 2 collector workers, timed from its own CSV log over epochs 2..E (epoch 1 holds
+the start-up), with the peak RSS of its process tree sampled while it runs."""
+
+from __future__ import annotations
+
+import glob
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from machine import children_maxrss_mb, rss_method, tree_rss_mb
+from rows import RowSettings, Timing
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RSS_POLL_S = 0.5
+
+
+def train_timeout(epochs: int) -> float:
+    """Seconds a training row's recipe run may take before it is killed."""
+    return 240.0 + 20.0 * epochs
+
+
+def read_scalar_csv(path: str) -> list[tuple[int, float]]:
+    """Rows ``step,value`` (no header) of a torchrl ``CSVLogger`` scalar file."""
+    rows = []
+    with open(path) as f:
+        for line in f:
+            if line.strip():
+                step, value = line.strip().split(",")
+                rows.append((int(float(step)), float(value)))
+    return rows
+
+
+def train_row(settings: RowSettings, workers: int) -> tuple[int, float, float]:
+    """Run ``recipes/dspg.py`` for ``settings.train_epochs`` epochs with ``workers`` collector
+    workers; return the frames and seconds of epochs 2..E and the peak RSS of its process tree."""
+    epochs = settings.train_epochs
+    if settings.mode != "analytic":
+        raise ValueError(f"training rows run in mode analytic only, not {settings.mode}")
+    if epochs < 2:
+        raise ValueError("training rows need at least 2 epochs (epoch 1 is excluded)")
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        cmd = [sys.executable, os.path.join("recipes", "dspg.py"), f"optim.epochs={epochs}",
+               f"collector.num_workers={workers}", f"checkpoint.dir={tmp}", "checkpoint.every=100000",
+               "logger.backend=csv", "env.features=analytic"]
+        log_path = os.path.join(tmp, "recipe.log")
+        rss = 0.0
+        with open(log_path, "w") as log:
+            # own session: a timeout or Ctrl-C kills the recipe and its workers as a group
+            proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+            deadline = time.monotonic() + train_timeout(epochs)
+            try:
+                while proc.poll() is None:
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(f"recipe timed out after {train_timeout(epochs):.0f} s")
+                    if rss_method() == "proc_vmhwm_tree":
+                        rss = max(rss, tree_rss_mb())
+                    time.sleep(RSS_POLL_S)
+            finally:
+                if proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+        rss = max(rss, children_maxrss_mb())
+        if proc.returncode != 0:
+            with open(log_path) as f:
+                lines = [ln for ln in f.read().replace("\r", "\n").splitlines() if ln.strip()]
+            raise RuntimeError(f"recipe exit {proc.returncode}: {lines[-1] if lines else 'no output'}")
+        found = glob.glob(os.path.join(tmp, "*", "logs", "scalars", "time", "elapsed_s.csv"))
+        if len(found) != 1:
+            raise RuntimeError(f"expected one run with a CSV log under {tmp}, found {len(found)}")
+        scalars = os.path.dirname(os.path.dirname(found[0]))
+        elapsed = read_scalar_csv(found[0])
+        returns = read_scalar_csv(os.path.join(scalars, "train", "return.csv"))
+    if len(elapsed) != epochs or [s for s, _ in returns] != [s for s, _ in elapsed]:
+        raise RuntimeError(
+            f"CSV log has {len(elapsed)} elapsed rows and {len(returns)} return rows with "
+            f"{'equal' if len(returns) == len(elapsed) else 'different'} steps, not {epochs}"
+        )
+    (frames_1, t_1), (frames_e, t_e) = elapsed[0], elapsed[-1]
+    return frames_e - frames_1, t_e - t_1, rss
+
+
+def row_train_w1(settings: RowSettings, timing: Timing):
+    return train_row(settings, 1)
+
+
+def row_train_w2(settings: RowSettings, timing: Timing):
+    return train_row(settings, 2)
+
+
+ROWS = {"train_w1": row_train_w1, "train_w2": row_train_w2}

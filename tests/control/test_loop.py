@@ -1,0 +1,161 @@
+"""The closed loop without TorchRL: the servo law's command goes through the dynamics
+(saturation, acceleration limit, latency, noise, slip) to the robot, the observation and
+reward of each cycle are the signals' (eqs. 15 and 17), and ``make_loop`` splits its options."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vbc_trl.control.law import control_law
+from vbc_trl.control.loop import ServoLoop, make_loop
+from vbc_trl.options import OptionError
+from vbc_trl.sim.dynamics import DynamicsConfig
+from vbc_trl.sim.motion import integrate_twist
+from vbc_trl.sim.robot import camera_height
+from vbc_trl.sim.simulator import ServoSimulator, SimConfig
+from vbc_trl.sim.target import camera_frame_points
+
+INF = float("inf")
+
+
+def _loop(batch_size=1, seed=0, scenario="paper", gain=0.35, ideal=False, **dynamics) -> ServoLoop:
+    """A small analytic loop; ``dynamics`` overrides fields of the default (or ``ideal``) config."""
+    base = DynamicsConfig.ideal() if ideal else DynamicsConfig()
+    config = SimConfig(scenario=scenario, features="analytic", width=160, height=120,
+                       dynamics=replace(base, **dynamics))
+    return ServoLoop(ServoSimulator(config, batch_size=batch_size, seed=seed), gain=gain)
+
+
+def _true_features(sim, pose):
+    points = camera_frame_points(pose, sim.scenario.target, camera_height())
+    return sim.camera.project(points)
+
+
+def _command(loop, m, x, gain):
+    sim = loop.sim
+    return control_law(m.s, sim.s_star, m.depth, sim.camera, x, gain, depth_star=sim.depth_star)
+
+
+def test_speed_saturation_keeps_direction():
+    loop = _loop(ideal=True, max_linear_speed=0.8, max_angular_speed=1.0, gain=40.0)
+    command = _command(loop, loop.reset().measurement, 1.0, 40.0)[0]
+    assert np.hypot(*command[:2]) > 0.8 and abs(command[2]) > 1.0  # both limits bite
+    twist = loop.step(1.0).measurement.twist[0]
+    assert np.hypot(*twist[:2]) == pytest.approx(0.8, rel=1e-12)
+    assert abs(twist[2]) == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(twist[:2] / 0.8, command[:2] / np.hypot(*command[:2]), rtol=1e-12)
+    assert np.sign(twist[2]) == np.sign(command[2])
+
+
+def test_acceleration_limit_holds_per_cycle():
+    loop = _loop(ideal=True, max_linear_speed=0.8, max_angular_speed=1.0, max_linear_accel=1.0,
+                 max_angular_accel=2.0, gain=5.0)
+    loop.reset()
+    previous = np.zeros(3)
+    step = np.array([1.0, 1.0, 2.0]) * loop.config.control_period
+    reached = np.zeros(3, dtype=bool)
+    for _ in range(30):
+        m = loop.step(1.0).measurement
+        if m.lost[0]:
+            break
+        delta = np.abs(m.twist[0] - previous)
+        assert np.all(delta <= step + 1e-12), delta
+        reached |= np.isclose(delta, step, rtol=1e-9)
+        previous = m.twist[0]
+    assert reached[:2].any() and reached[2]  # the limit was active, not just respected
+
+
+def test_latency_of_one_cycle():
+    """With latency 1 the controller sees the features of the previous cycle's pose; with
+    latency 0 those of the current pose. Both start alike, so they part after one cycle."""
+    delayed, direct = _loop(ideal=True, latency_cycles=1), _loop(ideal=True, latency_cycles=0)
+    md, m0 = delayed.reset().measurement, direct.reset().measurement
+    np.testing.assert_array_equal(md.s, m0.s)
+    previous_pose = md.pose.copy()
+    commands = []
+    for k in range(6):
+        # the command of this cycle comes from what the controller sees now
+        commands.append(_command(delayed, md, 0.5, 0.35))
+        md, m0 = delayed.step(0.5).measurement, direct.step(0.5).measurement
+        np.testing.assert_allclose(md.twist, commands[-1], rtol=1e-12)
+        # what the delayed controller sees is the image of the pose one cycle back ...
+        np.testing.assert_allclose(md.s[0], _true_features(delayed.sim, previous_pose[0]), atol=1e-9)
+        # ... while the direct one sees its current pose
+        np.testing.assert_allclose(m0.s[0], _true_features(direct.sim, m0.pose[0]), atol=1e-9)
+        previous_pose = md.pose.copy()
+        if k == 0:
+            np.testing.assert_array_equal(md.pose, m0.pose)  # same first command
+    # the first two commands of the delayed run are equal (it saw the start twice)
+    np.testing.assert_array_equal(commands[0], commands[1])
+    assert not np.allclose(md.pose, m0.pose)
+
+
+def test_noise_statistics():
+    B = 400
+    loop = _loop(batch_size=B, latency_cycles=0, pixel_noise_std=0.5, depth_noise_std=0.01,
+                 slip_std=0.05, max_linear_speed=INF, max_angular_speed=INF,
+                 max_linear_accel=INF, max_angular_accel=INF)
+    sim = loop.sim
+    m = loop.reset().measurement
+    truth = _true_features(sim, m.pose[0])
+    pixel = (m.s - truth).ravel()
+    depth = (m.depth - sim.depth_star).ravel()
+    assert np.std(pixel) == pytest.approx(0.5, rel=0.2)
+    assert abs(pixel.mean()) < 0.05
+    assert np.std(depth) == pytest.approx(0.01, rel=0.2)
+    slip = (loop.step(0.5).measurement.twist / _command(loop, m, 0.5, 0.35) - 1.0).ravel()
+    assert np.std(slip) == pytest.approx(0.05, rel=0.2)
+    assert abs(slip.mean()) < 0.01
+
+
+def test_noise_off_is_exact():
+    loop = _loop(ideal=True)
+    m = loop.reset().measurement
+    np.testing.assert_array_equal(m.s[0], _true_features(loop.sim, m.pose[0]))
+    twist = loop.step(0.3).measurement.twist
+    command = _command(loop, m, 0.3, 0.35)
+    np.testing.assert_array_equal(twist, command)
+    np.testing.assert_allclose(loop.sim.pose, integrate_twist(m.pose, command, 0.1, 4), atol=1e-15)
+
+
+def test_per_robot_mix_and_gain_reach_each_robot():
+    """A batch with a mix and a gain per robot gives each robot the command it would get
+    alone with that mix and gain."""
+    loop = _loop(batch_size=3, scenario="random", ideal=True)
+    m = loop.reset().measurement
+    mixes, gains = np.array([0.0, 0.5, 1.0]), np.array([0.2, 0.35, 0.9])
+    twist = loop.step(mixes, gains).measurement.twist
+    for b in range(3):
+        one = control_law(m.s[b], loop.sim.s_star, m.depth[b], loop.sim.camera, mixes[b],
+                          gains[b], depth_star=loop.sim.depth_star)
+        np.testing.assert_allclose(twist[b], one, rtol=1e-12)
+
+
+def test_robot_that_lost_a_feature_gets_no_command():
+    """With a marker not measured (NaN) the servo law cannot run: the command is zero."""
+    loop = _loop(batch_size=2, ideal=True)
+    loop.reset()
+    loop.sim.measurement.s[1, 2] = np.nan
+    command = loop.command(0.5)
+    assert np.all(command[1] == 0) and np.any(command[0] != 0)
+
+
+def test_cycle_carries_the_mix_observation_and_reward():
+    loop = _loop(batch_size=2, scenario="random")
+    first = loop.reset()
+    assert np.isnan(first.mix).all() and first.reward is None
+    assert first.observation.shape == (2, 4) and np.all(first.observation[:, [1, 3]] == 0)
+    cycle = loop.step(np.array([0.25, 0.75]))
+    np.testing.assert_array_equal(cycle.mix, [0.25, 0.75])
+    assert cycle.reward.shape == (2,) and np.all(cycle.reward < 0)
+    np.testing.assert_array_equal(cycle.done, cycle.terminated | cycle.measurement.truncated)
+
+
+def test_make_loop_splits_loop_and_simulator_options():
+    loop = make_loop("paper", "analytic", gain=0.7, reward_scale=3.0, width=160, height=120)
+    assert loop.gain == 0.7 and loop.signals.reward_scale == 3.0 and loop.config.width == 160
+    with pytest.raises(OptionError, match="unknown option.*nope"):
+        make_loop("paper", "analytic", nope=1)
+    with pytest.raises(ValueError, match="gain=-1.0 is not allowed"):
+        make_loop("paper", "analytic", gain=-1.0)

@@ -1,0 +1,68 @@
+"""The oracle bound: its candidates see exactly the evaluation episode's noise, its schedule
+is at least as good as the best constant x on the same start and noise, and its cache is
+hit on the second run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vbc_trl.evaluation import oracle as oracle_module
+from vbc_trl.evaluation.oracle import (
+    GRID,
+    OracleProblem,
+    oracle_records,
+    oracle_search,
+    run_schedules,
+)
+from vbc_trl.evaluation.rollouts import evaluate
+
+SEED, EPISODES = 2, 3
+#: A small search: 4 segments of 30 cycles, beam 2.
+SMALL = {"beam": 2, "segments": 4, "segment": 30}
+
+
+@pytest.fixture(scope="module")
+def constants():
+    """Cycles of every constant x under the ordinary evaluation (the env and its policies)."""
+    out = evaluate({f"{x:g}": f"const:{x:g}" for x in GRID}, scenario="random",
+                   features="analytic", episodes=EPISODES, seed=SEED)
+    return {x: out[f"{x:g}"] for x in GRID}
+
+
+def test_candidates_see_the_noise_of_the_evaluation_episode(constants):
+    """Every candidate of a batch sees exactly the noise of evaluation episode i."""
+    schedules = np.repeat(np.asarray(GRID)[:, None], 2, axis=1)
+    for i in (0, 2):
+        problem = OracleProblem("random", SEED, i, None, {}, segment=30)
+        start = problem.start()
+        np.testing.assert_allclose(start, constants[0.0][i].start_pose, atol=1e-6)  # float32 record
+        outcome = run_schedules(problem, schedules, start)
+        assert list(outcome.cycles) == [constants[x][i].cycles for x in GRID]
+
+
+def test_oracle_beats_or_ties_the_best_constant_and_is_cached(tmp_path, constants, monkeypatch):
+    result = oracle_search(scenario="random", seed=SEED, episodes=EPISODES, oracle_episodes=1,
+                           cache_dir=tmp_path, **SMALL)
+    assert not result["cached"]
+    row = result["episodes"][0]
+    best_constant = min(constants[x][0].cycles for x in GRID if constants[x][0].success)
+    assert row["success"] and row["cycles"] <= best_constant
+    assert row["best_constant_cycles"] == best_constant
+    # the replay in an ordinary env reproduces the searched episode (raises otherwise)
+    records = oracle_records(result, scenario="random", seed=SEED, episodes=EPISODES)
+    assert records[0].cycles == row["cycles"]
+    np.testing.assert_array_equal(records[0].s[0], constants[0.5][0].s[0])
+
+    def no_search(*args, **kwargs):
+        raise AssertionError("the cache was not used")
+
+    monkeypatch.setattr(oracle_module, "search_schedule", no_search)
+    again = oracle_search(scenario="random", seed=SEED, episodes=EPISODES, oracle_episodes=1,
+                          cache_dir=tmp_path, **SMALL)
+    assert again["cached"] and again["episodes"] == result["episodes"]
+    assert len(list(tmp_path.glob("oracle-random-2-3-*.json"))) == 1
+    # another setting is another cache entry, not a stale hit
+    with pytest.raises(AssertionError, match="cache"):
+        oracle_search(scenario="random", seed=SEED + 1, episodes=EPISODES, oracle_episodes=1,
+                      cache_dir=tmp_path, **SMALL)

@@ -1,0 +1,81 @@
+"""Paired evaluation: every method sees the same starts and the same noise; worker processes
+do not change the records; starts from a CSV file are read with line-numbered errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vbc_trl.evaluation.rollouts import evaluate, evaluate_methods, work_units
+from vbc_trl.rl.actors import fixed_mix_policy
+
+METHODS = {"C-JM": "c-jm", "D-JM": "d-jm", "x=0.3": fixed_mix_policy(0.3)}
+
+
+@pytest.fixture(scope="module")
+def paired():
+    return evaluate(METHODS, scenario="random", features="analytic", episodes=3, seed=5)
+
+
+def test_every_method_sees_the_same_starts_and_noise(paired):
+    reference = paired["C-JM"]
+    for name, records in paired.items():
+        assert [r.method for r in records] == [name] * 3
+        for ref, rec in zip(reference, records, strict=True):
+            np.testing.assert_array_equal(rec.start_pose, ref.start_pose)
+            # s[0] is measured with pixel noise: identical only if the noise is paired
+            np.testing.assert_array_equal(rec.s[0], ref.s[0])
+    # ... and the episodes are not all the same: different starts, different noise
+    assert not np.allclose(reference[0].start_pose, reference[1].start_pose)
+    # the methods really differ after the first step
+    assert not np.array_equal(paired["C-JM"][0].twist[5:10], paired["D-JM"][0].twist[5:10])
+
+
+def test_fixed_start_episodes_differ_only_by_noise():
+    records = evaluate({"A-JM": "a-jm"}, scenario="paper", features="analytic", episodes=2, seed=0)["A-JM"]
+    np.testing.assert_array_equal(records[0].start_pose, records[1].start_pose)
+    assert not np.array_equal(records[0].s[0], records[1].s[0])
+
+
+def test_another_seed_gives_other_noise(paired):
+    other = evaluate({"C-JM": "c-jm"}, scenario="random", features="analytic", episodes=3, seed=6)
+    assert not np.array_equal(other["C-JM"][0].s[0], paired["C-JM"][0].s[0])
+
+
+def test_given_starts_are_used_for_every_method():
+    starts = np.array([[0.0289, 0.062, 0.0], [0.1, 0.1, math.radians(10.0)]])
+    out = evaluate({"C-JM": "c-jm", "A-JM": "a-jm"}, scenario="paper", features="analytic",
+                   episodes=50, seed=0, starts=starts)
+    for records in out.values():
+        assert len(records) == 2
+        np.testing.assert_allclose([r.start_pose for r in records], starts)
+    np.testing.assert_array_equal(out["C-JM"][1].s[0], out["A-JM"][1].s[0])
+
+
+def test_worker_processes_give_the_same_records(paired):
+    """C-JM (a spec) runs in a spawned worker, D-JM (a module) in this process."""
+    done = []
+    out = evaluate_methods({"C-JM": "c-jm", "D-JM": fixed_mix_policy(0.0)}, scenario="random",
+                           features="analytic", episodes=3, seed=5, workers=2, progress=done.append)
+    assert sorted(done) == ["C-JM", "D-JM"] and list(out) == ["C-JM", "D-JM"]
+    for name in ("C-JM", "D-JM"):
+        for a, b in zip(out[name].records, paired[name], strict=True):
+            assert a.cycles == b.cycles
+            np.testing.assert_array_equal(a.s, b.s)
+
+
+def test_progress_counts_max_steps_per_rollout():
+    calls = []
+    evaluate_methods({"C-JM": "c-jm", "A-JM": "a-jm"}, scenario="paper", features="analytic",
+                     episodes=2, seed=0, on_cycles=calls.append, max_steps=150)
+    assert sum(calls) == work_units(2, max_steps=150) == 300
+    assert len(calls) > 100  # one report per step, not one per method
+
+
+def test_evaluate_rejects_bad_input():
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate({"C-JM": "c-jm"}, scenario="paper", features="analytic", episodes=0)
+    with pytest.raises(ValueError, match="unknown policy"):
+        evaluate({"bad": "x-jm"}, scenario="paper", features="analytic", episodes=1)

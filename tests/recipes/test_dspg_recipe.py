@@ -1,0 +1,331 @@
+"""The DSPG recipe through its real command line (``python recipes/dspg.py ...``).
+
+All runs are tiny (one worker, 4 robots, 4 episodes per epoch, 4 epochs) and are started
+together when the module's fixture is first used, so they share the machine's cores; the
+resumed run starts as soon as the run it resumes from has finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+from torchrl.checkpoint import Checkpoint
+
+from vbc_trl.rl.checkpoint import read_checkpoint
+
+ROOT = Path(__file__).resolve().parents[2]
+RECIPE = ROOT / "recipes" / "dspg.py"
+TIMEOUT_S = 600
+
+EPOCHS = 4
+LR_MAX, LR_MIN = 0.5, 0.001
+TINY = [
+    f"optim.epochs={EPOCHS}", f"optim.lr_max={LR_MAX}", f"optim.lr_min={LR_MIN}",
+    "collector.num_workers=1", "env.batch_size=4", "collector.episodes_per_epoch=4",
+    "env.features=analytic", "eval.every=0", "logger.backend=csv",
+]
+
+BAD_INPUT = {
+    "gamma": (["loss.gamma=1.5"], ["loss.gamma"]),
+    "lr_max_zero": (["optim.lr_max=0"], ["optim.lr_max"]),
+    "lr_min_above_max": (["optim.lr_min=1", "optim.lr_max=0.5"], ["optim.lr_min"]),
+    "num_workers_zero": (["collector.num_workers=0"], ["collector.num_workers"]),
+    "unknown_key": (["nosuch.key=1"], ["nosuch.key"]),
+    "missing_resume": (["resume=/no/such/file"], ["resume"]),
+    "resume_not_a_checkpoint": (["resume={root}/not_a_checkpoint.ckpt"], ["resume"]),
+}
+
+
+def eq13(t: int, t_max: int = EPOCHS) -> float:
+    """Eq. 13, written out independently of the package."""
+    return LR_MIN + 0.5 * (1.0 + math.cos(math.pi * t / t_max)) * (LR_MAX - LR_MIN)
+
+
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+    checkpoint_dir: Path
+
+    @property
+    def run_dir(self) -> Path:
+        runs = [p for p in self.checkpoint_dir.iterdir() if p.is_dir() and p.name != "existing_run"]
+        assert len(runs) == 1, runs
+        return runs[0]
+
+    def check(self) -> Result:
+        assert self.returncode == 0, f"exit {self.returncode}\n{self.stderr[-4000:]}"
+        return self
+
+
+class Runs:
+    """Recipe subprocesses started at once and waited for by name."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self._procs: dict[str, tuple[subprocess.Popen, Path, Path, Path]] = {}
+        self._results: dict[str, Result] = {}
+        self._lock = threading.Lock()
+        self._env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                         PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+                         HYDRA_FULL_ERROR="0")
+        self._env.pop("PYTHONWARNINGS", None)
+
+    def start(self, name: str, overrides: list[str], checkpoint_dir: Path | None = None) -> None:
+        checkpoint_dir = checkpoint_dir or self.root / name
+        out, err = self.root / f"{name}.stdout", self.root / f"{name}.stderr"
+        cmd = [sys.executable, str(RECIPE), *overrides, f"checkpoint.dir={checkpoint_dir}"]
+        with out.open("w") as fo, err.open("w") as fe:
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=self._env, stdout=fo, stderr=fe,
+                                    stdin=subprocess.DEVNULL)
+        with self._lock:
+            self._procs[name] = (proc, out, err, checkpoint_dir)
+
+    def wait(self, name: str) -> Result:
+        with self._lock:
+            if name in self._results:
+                return self._results[name]
+            proc, out, err, checkpoint_dir = self._procs[name]
+        try:
+            proc.wait(timeout=TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"recipe run {name!r} did not finish within {TIMEOUT_S} s")
+        result = Result(proc.returncode, out.read_text(), err.read_text(), checkpoint_dir)
+        with self._lock:
+            self._results[name] = result
+        return result
+
+    def kill_all(self) -> None:
+        for proc, *_ in list(self._procs.values()):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def _sentinel_dir(path: Path) -> Path:
+    """A checkpoint.dir that already holds a run, to check bad input neither adds nor overwrites."""
+    existing = path / "existing_run" / "checkpoints"
+    existing.mkdir(parents=True)
+    (existing / "epoch_000001.ckpt").write_bytes(b"previous run")
+    return path
+
+
+def _snapshot(path: Path) -> dict:
+    return {str(p.relative_to(path)): (p.read_bytes() if p.is_file() else None) for p in sorted(path.rglob("*"))}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dspg_recipe")
+    (root / "not_a_checkpoint.ckpt").write_text("not a checkpoint\n")
+    r = Runs(root)
+    # critical path first: "base" is resumed from once it is done
+    r.start("base", [*TINY, "seed=0", "checkpoint.every=2"])
+    waiter_error: list[BaseException] = []
+
+    def resume_when_base_is_done():
+        try:
+            base = r.wait("base")
+            ckpt = base.run_dir / "checkpoints" / "epoch_000002.ckpt"
+            if base.returncode == 0 and ckpt.exists():
+                r.start("resumed", [*TINY, "seed=0", "checkpoint.every=1", f"resume={ckpt}"])
+        except BaseException as err:  # reported by the test that needs it
+            waiter_error.append(err)
+
+    waiter = threading.Thread(target=resume_when_base_is_done, daemon=True)
+    waiter.start()
+    r.bad_snapshots = {}
+    for name, (overrides, _) in BAD_INPUT.items():
+        ckpt_dir = _sentinel_dir(root / f"bad_{name}")
+        r.bad_snapshots[name] = _snapshot(ckpt_dir)
+        r.start(f"bad_{name}", [*TINY, *(o.format(root=root) for o in overrides)], ckpt_dir)
+    r.start("same_seed", [*TINY, "seed=0", "checkpoint.every=2"])
+    r.start("other_seed", [*TINY, "seed=1", "checkpoint.every=2"])
+    r.resume_waiter, r.waiter_error = waiter, waiter_error
+    yield r
+    waiter.join(timeout=TIMEOUT_S)
+    r.kill_all()
+
+
+def _read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    """Rows of a torchrl CSVLogger scalar: ``logs/scalars/<name>.csv`` holds ``step,value``."""
+    path = run_dir / "logs" / "scalars" / f"{name}.csv"
+    assert path.is_file(), sorted(str(p.relative_to(run_dir)) for p in (run_dir / "logs").rglob("*"))
+    rows = []
+    with path.open(newline="") as file:
+        for row in csv.reader(file):
+            try:
+                rows.append((int(float(row[0])), float(row[1])))
+            except (ValueError, IndexError):
+                continue  # a header line, if the logger writes one
+    return rows
+
+
+def _checkpoints(run_dir: Path) -> dict[int, Path]:
+    return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
+
+
+# ------------------------------------------------------------------------------------------
+# Run directory
+
+
+def test_run_directory_layout(runs):
+    base = runs.wait("base").check()
+    run_dir = base.run_dir
+    assert run_dir.parent == base.checkpoint_dir
+    assert run_dir.name.startswith("random_seed0_")
+
+    # the resolved config, and the overrides it came from
+    config_yaml = run_dir / ".hydra" / "config.yaml"
+    assert config_yaml.is_file()
+    config = OmegaConf.to_container(OmegaConf.load(config_yaml), resolve=True)
+    assert config["optim"]["epochs"] == EPOCHS and config["seed"] == 0
+    assert config["collector"]["num_workers"] == 1 and config["env"]["batch_size"] == 4
+    assert config["checkpoint"]["dir"] == str(base.checkpoint_dir)
+    assert "hydra" not in config
+    assert "${" not in config_yaml.read_text()
+    overrides = OmegaConf.load(run_dir / ".hydra" / "overrides.yaml")
+    assert "optim.epochs=4" in overrides
+
+    # checkpoints every 2 epochs and at the end; each carries the same resolved config
+    ckpts = _checkpoints(run_dir)
+    assert sorted(ckpts) == [2, 4]
+    for epoch, path in ckpts.items():
+        info = read_checkpoint(path)
+        assert info["progress"]["epoch"] == epoch
+        assert info["metrics"]["epoch"] == epoch
+        assert info["config"] == config
+        assert info["env"]["make_env"]["features"] == "analytic"
+    assert f"final checkpoint: {ckpts[4]}" in base.stdout
+    assert not [p for p in (run_dir / "checkpoints").iterdir() if p.name.startswith(".")]
+
+    # the CSV logs: one row per epoch, at increasing frame counts
+    returns = _read_scalar(run_dir, "train/return")
+    assert len(returns) == EPOCHS
+    steps = [step for step, _ in returns]
+    assert steps == sorted(steps) and len(set(steps)) == EPOCHS
+    assert steps[-1] == read_checkpoint(ckpts[4])["progress"]["frames"]
+    for name in ("train/lr", "train/loss", "train/success_rate", "train/grad_norm"):
+        assert len(_read_scalar(run_dir, name)) == EPOCHS, name
+
+    # the learning curve
+    png = run_dir / "learning_curve.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 1000
+
+
+def test_logged_lr_follows_eq13(runs):
+    run_dir = runs.wait("base").check().run_dir
+    lrs = [lr for _, lr in _read_scalar(run_dir, "train/lr")]  # the LR each epoch's update used
+    assert lrs == pytest.approx([eq13(t) for t in range(EPOCHS)], rel=1e-9)
+    final = _checkpoints(run_dir)[EPOCHS]
+    scheduler = Checkpoint.read_component(final, "scheduler")
+    assert scheduler["last_epoch"] == EPOCHS
+    assert scheduler["_last_lr"][0] == pytest.approx(eq13(EPOCHS), rel=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# Determinism
+
+
+def test_same_seed_same_curve_other_seed_other_curve(runs):
+    base = _read_scalar(runs.wait("base").check().run_dir, "train/return")
+    same = _read_scalar(runs.wait("same_seed").check().run_dir, "train/return")
+    other = _read_scalar(runs.wait("other_seed").check().run_dir, "train/return")
+    assert len(base) == len(same) == len(other) == EPOCHS
+    assert same == base  # exact: steps (frames) and returns per epoch
+    assert [v for _, v in other] != [v for _, v in base]
+    # the checkpoints' metrics agree with the logs
+    for name, curve in (("base", base), ("same_seed", same)):
+        ckpts = _checkpoints(runs.wait(name).run_dir)
+        for epoch, path in ckpts.items():
+            assert read_checkpoint(path)["metrics"]["train/return"] == curve[epoch - 1][1]
+
+
+# ------------------------------------------------------------------------------------------
+# Resume
+
+
+def test_resume_continues_epoch_lr_and_optimizer_state(runs):
+    base = runs.wait("base").check()
+    runs.resume_waiter.join(timeout=TIMEOUT_S)
+    if runs.waiter_error:
+        raise runs.waiter_error[0]
+    resumed = runs.wait("resumed").check()
+    assert resumed.run_dir != base.run_dir
+    base_ckpts = _checkpoints(base.run_dir)
+    start = read_checkpoint(base_ckpts[2])
+
+    # the resumed run starts at epoch 3: its first checkpoint (checkpoint.every=1) is epoch 3
+    ckpts = _checkpoints(resumed.run_dir)
+    assert sorted(ckpts) == [3, 4]
+    first, final = read_checkpoint(ckpts[3]), read_checkpoint(ckpts[4])
+    assert first["metrics"]["epoch"] == 3 and first["progress"]["epoch"] == 3
+    assert final["progress"]["epoch"] == EPOCHS and final["metrics"]["epoch"] == EPOCHS
+    assert first["config"]["resume"] == str(base_ckpts[2])
+
+    # its log holds epochs 3 and 4 only, with the frame count carried on from the checkpoint
+    returns = _read_scalar(resumed.run_dir, "train/return")
+    assert len(returns) == EPOCHS - 2
+    assert returns[0][0] == first["progress"]["frames"] > start["progress"]["frames"]
+    assert returns[-1][0] == final["progress"]["frames"]
+
+    # the learning curve continued: the base run's epochs 1-2, then the resumed epochs 3-4
+    history = final["progress"]["history"]
+    assert [h["epoch"] for h in history] == list(range(1, EPOCHS + 1))
+    assert history[:2] == start["progress"]["history"]
+    assert [h["return"] for h in history[2:]] == pytest.approx([r for _, r in returns])
+    assert (resumed.run_dir / "learning_curve.png").stat().st_size > 0
+
+    # the LR schedule continued: epoch 3 used eq. 13 at t=2, not lr_max
+    lrs = [lr for _, lr in _read_scalar(resumed.run_dir, "train/lr")]
+    assert lrs == pytest.approx([eq13(2), eq13(3)], rel=1e-9)
+
+    # scheduler and optimizer states carried on to T_max
+    for epoch, path in ckpts.items():
+        scheduler = Checkpoint.read_component(path, "scheduler")
+        optimizer = Checkpoint.read_component(path, "optimizer")
+        assert scheduler["last_epoch"] == epoch
+        assert scheduler["T_max"] == EPOCHS
+        assert scheduler["_last_lr"][0] == pytest.approx(eq13(epoch), rel=1e-9)
+        group = optimizer["param_groups"][0]
+        assert group["lr"] == pytest.approx(eq13(epoch), rel=1e-9)
+        assert group["initial_lr"] == LR_MAX
+
+    # the run resumed from is left untouched
+    assert sorted(_checkpoints(base.run_dir)) == [2, 4]
+    assert read_checkpoint(base_ckpts[2]) == start
+
+
+# ------------------------------------------------------------------------------------------
+# Bad input: one line on stderr naming the key, exit code 2, nothing written
+
+
+@pytest.mark.parametrize(
+    "case",
+    list(BAD_INPUT),
+)
+def test_bad_input_exits_2_with_one_line(runs, case):
+    _, keys = BAD_INPUT[case]
+    result = runs.wait(f"bad_{case}")
+    assert result.returncode == 2, (result.returncode, result.stderr[-2000:])
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    line = lines[0]
+    assert line.startswith("error: ")
+    for key in keys:
+        assert key in line, line
+    assert result.stdout == ""
+    assert _snapshot(result.checkpoint_dir) == runs.bad_snapshots[case]

@@ -1,0 +1,135 @@
+"""recipes/evaluate.py: bad input is one line and exit 2; results.{json,csv,md} hold the
+methods, the paired comparison and the command; starts not visible are reported, not fatal."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torchrl.data import Unbounded
+
+from vbc_trl.rl.actors import make_dspg_actor
+from vbc_trl.rl.checkpoint import save_checkpoint
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "recipes" / "evaluate.py"
+_spec = importlib.util.spec_from_file_location("evaluate_recipe", SCRIPT)
+evaluate_recipe = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(evaluate_recipe)
+
+FAST = ["--features", "analytic", "--no-mcap", "--oracle-cache", "none"]
+
+
+def run_main(argv, capsys):
+    """``(exit code, stdout, stderr)`` of ``main(argv)``."""
+    try:
+        code = evaluate_recipe.main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    actor = make_dspg_actor(Unbounded(shape=(4,)), Unbounded(shape=(1,)), hidden=(20, 40))
+    optimizer = torch.optim.SGD(actor.parameters(), lr=0.1)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 1.0)
+    env = {"make_env": {"scenario": "random", "features": "analytic", "dynamics": "on", "gain": 0.35},
+           "observation_dim": 4, "action_dim": 1, "hidden": [20, 40], "std": 0.5}
+    path = tmp_path_factory.mktemp("ckpt") / "epoch_000001.ckpt"
+    return save_checkpoint(path, actor=actor, optimizer=optimizer, scheduler=scheduler,
+                           progress={"epoch": 1}, config={}, env=env, metrics={})
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenario", "moon"], "scenario 'moon' is not known"),
+        (["--policy", "x-jm"], "unknown policy name 'x-jm'"),
+        (["--episodes", "0"], "argument --episodes: '0' is not allowed: must be an integer >= 1"),
+        (["--checkpoint", "/nonexistent/epoch.ckpt"], "does not exist"),
+        (["--policy", "", "--episodes", "1"], "no policy"),
+        (["--starts", "/nonexistent/starts.csv"], "cannot read starts file"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
+    code, out, err = run_main([*argv, *FAST], capsys)
+    assert code == 2
+    assert err.startswith("error: ") and message in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_csv_row_names_its_line_from_the_command_line(tmp_path):
+    starts = tmp_path / "starts.csv"
+    starts.write_text("x_m,y_m,yaw_deg\n0.0289,0.062,0.07\n0.1,oops,3\n")
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--starts", str(starts), *FAST],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"error: {starts} line 3: y_m='oops' is not a number"
+
+
+def test_results_files_hold_methods_comparison_and_command(tmp_path, checkpoint, capsys):
+    out = tmp_path / "out"
+    argv = ["--checkpoint", str(checkpoint), "--policy", "c-jm,a-jm", "--episodes", "2",
+            "--scenario", "random", "--out", str(out), *FAST]
+    code, stdout, _ = run_main(argv, capsys)
+    assert code == 0
+    assert "VBC-DSPG" in stdout and "C-JM" in stdout and "P(improvement)" in stdout
+    doc = json.loads((out / "results.json").read_text())
+    assert [m["method"] for m in doc["methods"]] == ["VBC-DSPG", "C-JM", "A-JM"]
+    assert {(c["method"], c["baseline"]) for c in doc["comparisons"]} == {
+        ("VBC-DSPG", "C-JM"), ("VBC-DSPG", "A-JM")}
+    for c in doc["comparisons"]:
+        assert {"mean", "ci_low", "ci_high", "prob_improvement", "pairs"} <= c.keys()
+    assert len(doc["episodes"]) == 6
+    csv_text = (out / "results.csv").read_text()
+    assert all(m in csv_text for m in ("VBC-DSPG", "C-JM", "A-JM"))
+    md = (out / "results.md").read_text()
+    assert "python recipes/evaluate.py --checkpoint" in md and "| A-JM |" in md
+    assert "Paired comparison" in md
+    for name in ("fig4", "mix"):
+        assert (out / f"{name}.png").is_file() and (out / f"{name}.svg").is_file()
+    assert not list(out.glob("*.mcap"))  # --no-mcap
+
+
+def test_start_not_visible_is_reported_not_fatal(tmp_path, capsys):
+    starts = tmp_path / "starts.csv"
+    starts.write_text("x_m,y_m,yaw_deg\n0.0289,0.062,0.07\n5.0,5.0,0\n0.1,0.1,5\n")
+    out = tmp_path / "out"
+    code, stdout, err = run_main(["--policy", "a-jm", "--starts", str(starts), "--out", str(out),
+                                  *FAST], capsys)
+    assert code == 0
+    assert f"{starts} line 3" in err and "not visible" in err
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["methods"][0]["episodes"] == 2
+    assert doc["skipped_starts"] == [
+        {"line": 3, "x_m": 5.0, "y_m": 5.0, "yaw_deg": 0.0, "reason": "not visible"}]
+    assert "| 3 | 5 | 5 | 0 | not visible |" in (out / "results.md").read_text()
+
+
+def test_sweep_oracle_and_mcap(tmp_path, checkpoint, capsys):
+    """--sweep adds the constant-x policies and the Pareto plot, --oracle the bound row and
+    the learned share, and the MCAP rollout is rendered even in an analytic evaluation."""
+    out = tmp_path / "out"
+    argv = ["--checkpoint", str(checkpoint), "--policy", "a-jm", "--episodes", "2",
+            "--scenario", "paper", "--sweep", "--oracle", "--oracle-episodes", "1",
+            "--oracle-beam", "1", "--oracle-cache", str(tmp_path / "cache"),
+            "--features", "analytic", "--out", str(out)]
+    code, stdout, _ = run_main(argv, capsys)
+    assert code == 0
+    doc = json.loads((out / "results.json").read_text())
+    names = [m["method"] for m in doc["methods"]]
+    assert names[:2] == ["VBC-DSPG", "A-JM"] and "const:0.3" in names and len(names) == 2 + 11 + 1
+    assert doc["methods"][-1]["method"].startswith("oracle (bound)")
+    assert doc["methods"][-1]["kind"] == "bound"
+    assert "share" in doc["oracle"]["share_of_gain"]["VBC-DSPG"]
+    assert (out / "pareto.png").is_file()
+    for name in ("VBC-DSPG", "A-JM"):
+        assert (out / f"rollout_{name}.mcap").stat().st_size > 10_000  # JPEG frames inside
+    assert list((tmp_path / "cache").glob("oracle-paper-0-2-*.json"))

@@ -1,0 +1,305 @@
+"""The TorchRL env: TorchRL's own spec check first, then hand computations of the paper's
+eqs. 15-17, its episode ends, and its use in batched envs and a multi-process collector."""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.envs import ParallelEnv, SerialEnv
+from torchrl.envs.utils import check_env_specs
+
+from vbc_trl import control_law, load_scenario, make_env
+
+SMALL = dict(width=160, height=120)
+DEPTH_STAR = load_scenario("paper").target.ceiling_height - 0.25  # camera 0.25 m up
+
+
+@pytest.mark.parametrize("batch_size", [1, 3])
+@pytest.mark.parametrize("features", ["analytic", "rendered"])
+def test_check_env_specs(features, batch_size):
+    env = make_env(features=features, batch_size=batch_size, width=160, height=120)
+    try:
+        assert env.batch_size == torch.Size([batch_size])
+        check_env_specs(env, seed=0)
+        td = env.rollout(3, break_when_any_done=False)
+        assert td.batch_size == torch.Size([batch_size, 3])
+        assert td["next", "observation"].shape == (batch_size, 3, 4)
+        assert td["action"].shape == (batch_size, 3, 1)
+    finally:
+        env.close()
+
+
+def _policy(action):
+    """A policy writing ``action(observation)`` into "action"."""
+    return TensorDictModule(action, in_keys=["observation"], out_keys=["action"])
+
+
+def _constant_policy(value):
+    return _policy(lambda obs: torch.full((*obs.shape[:-1], 1), float(value)))
+
+
+def _hand_reward(td, width, height, R=10.0):
+    """Eq. 17 from the tensordict alone: s, s_star and the previous step's s."""
+    s = td["next", "s"].double()
+    s_prev = td["s"].double()
+    s_star = td["next", "s_star"].double()
+    e = torch.linalg.norm(s - s_star, dim=-1)
+    de = torch.linalg.norm((s - s_prev) / 0.1, dim=-1)
+    n = s.shape[-2]
+    return -(R / 2) * (e + de).sum(-1, keepdim=True) / (n * math.sqrt(width**2 + height**2))
+
+
+def _hand_observation(td, width, height):
+    """Eq. 15: mean error over markers along x and y, over the image size, and its rate."""
+
+    def mean_error(s, s_star):
+        return (s - s_star).mean(-2) / torch.tensor([width, height], dtype=torch.float64)
+
+    now = mean_error(td["next", "s"].double(), td["next", "s_star"].double())
+    before = mean_error(td["s"].double(), td["s_star"].double())
+    rate = (now - before) / 0.1
+    return torch.stack((now[..., 0], rate[..., 0], now[..., 1], rate[..., 1]), dim=-1)
+
+
+@pytest.mark.parametrize("features", ["analytic", "rendered"])
+def test_reward_and_observation_match_eqs_15_and_17(features):
+    env = make_env("random", features=features, seed=3, batch_size=2, **SMALL)
+    try:
+        torch.manual_seed(0)
+        td = env.rollout(6, policy=_policy(lambda obs: 2.0 * torch.randn(*obs.shape[:-1], 1)))
+        assert td.batch_size == (2, 6)
+        assert not td["next", "done"].any()
+        reward = td["next", "reward"].double()
+        np.testing.assert_allclose(reward, _hand_reward(td, 160, 120), rtol=1e-5, atol=1e-7)
+        assert (reward < 0).all() and (reward > -10).all()
+        np.testing.assert_allclose(
+            td["next", "observation"].double(),
+            _hand_observation(td, 160, 120),
+            rtol=1e-4,
+            atol=1e-6,
+        )
+        # the reset observation has the error and zero rate
+        first = td[:, 0]
+        e0 = (first["s"].double() - first["s_star"].double()).mean(-2) / torch.tensor(
+            [160.0, 120.0]
+        )
+        np.testing.assert_allclose(
+            first["observation"][:, [0, 2]].double(), e0, rtol=1e-5, atol=1e-7
+        )
+        assert (first["observation"][:, [1, 3]] == 0).all()
+    finally:
+        env.close()
+
+
+def test_action_picks_the_mix_of_eq_16_and_the_servo_uses_it():
+    env = make_env(features="analytic", dynamics="off", **SMALL)
+    try:
+        td = env.reset()
+        for a in (-3.0, 0.0, 0.4, 25.0):
+            td["action"] = torch.tensor([[a]])
+            out = env.step(td)["next"]
+            x = math.atan(a) / math.pi + 0.5
+            assert out["mix"].item() == pytest.approx(x, rel=1e-6)
+            expected = control_law(
+                td["s"].double().numpy(),
+                td["s_star"][0].double().numpy(),
+                td["depth"].double().numpy(),
+                env.sim.camera,
+                x,
+                0.35,
+                depth_star=DEPTH_STAR,
+            )
+            np.testing.assert_allclose(
+                out["twist"].double().numpy(), expected, rtol=1e-4, atol=1e-7
+            )
+            td = out
+    finally:
+        env.close()
+
+
+def test_lost_marker_terminates_with_failure_reward():
+    """gain 30 with a 0.1 s period (phi dt = 3 > 2) and no limits: the error overshoots and
+    grows by a factor 2 per cycle until a marker leaves the image."""
+    env = make_env(features="analytic", gain=30.0, dynamics="off", **SMALL)
+    try:
+        td = env.rollout(20, policy=_constant_policy(0.0))
+        last = td[0, -1]["next"]
+        assert td.shape[-1] < 20
+        assert last["lost"].item() and not last["found"].all()
+        assert last["terminated"].item() and last["done"].item() and not last["truncated"].item()
+        assert last["reward"].item() == -10.0
+        assert not td["next", "done"][0, :-1].any()
+        assert (td["next", "reward"][0, :-1] > -10).all()
+    finally:
+        env.close()
+
+
+def test_truncation_at_max_steps():
+    env = make_env(features="analytic", max_steps=5, **SMALL)
+    try:
+        td = env.rollout(50, policy=_constant_policy(0.0))
+        assert td.shape == (1, 5)
+        nxt = td["next"][0]
+        assert nxt["truncated"][-1].item() and nxt["done"][-1].item()
+        assert not nxt["terminated"][-1].item() and not nxt["lost"][-1].item()
+        assert nxt["reward"][-1].item() == -10.0
+        assert not nxt["done"][:-1].any()
+        np.testing.assert_allclose(
+            nxt["reward"][:-1].double(), _hand_reward(td[0, :-1], 160, 120), rtol=1e-5
+        )
+        assert nxt["cycle"][-1].item() == 5
+    finally:
+        env.close()
+
+
+def test_success_terminates_with_the_shaped_reward():
+    env = make_env(features="analytic", gain=2.0, dynamics="off", **SMALL)
+    try:
+        td = env.rollout(200, policy=_constant_policy(0.0))
+        last = td[0, -1]["next"]
+        assert td.shape[-1] < 200
+        assert last["success"].item() and not last["lost"].item()
+        assert last["terminated"].item() and last["done"].item() and not last["truncated"].item()
+        assert last["error_px"].item() < 2.0
+        assert (td["next", "error_px"][0, -5:] < 2.0).all()  # held for 5 cycles
+        reward = last["reward"].item()
+        assert -10.0 < reward < 0.0
+        assert reward == pytest.approx(_hand_reward(td[0, -1:], 160, 120).item(), rel=1e-5)
+    finally:
+        env.close()
+
+
+def test_start_pose_in_reset_is_honoured():
+    env = make_env("random", features="analytic", batch_size=2, dynamics="off", **SMALL)
+    try:
+        start = torch.tensor([[0.1, 0.2, 0.3], [0.25, 0.35, -0.5]])
+        td = env.reset(TensorDict(start_pose=start, batch_size=[2]))
+        np.testing.assert_allclose(td["pose"], start, atol=1e-7)
+        # and a partial reset keeps the other robot where it is (TorchRL's contract: the
+        # reset tensordict carries the current data of the robots not being reset)
+        td["action"] = torch.zeros(2, 1)
+        state = env.step(td)["next"]
+        moved = state["pose"].clone()
+        state["start_pose"] = torch.tensor([[0.0, 0.0, 0.0], [0.3, 0.3, 0.2]])
+        state["_reset"] = torch.tensor([[False], [True]])
+        td = env.reset(state)
+        assert env.sim.cycle.tolist() == [1, 0]
+        np.testing.assert_allclose(env.sim.pose[0], moved[0].double(), atol=1e-7)
+        np.testing.assert_allclose(td["pose"][0], moved[0])
+        np.testing.assert_allclose(td["pose"][1], [0.3, 0.3, 0.2], atol=1e-7)
+    finally:
+        env.close()
+
+
+def _factory(seed):
+    return functools.partial(make_env, "random", features="analytic", seed=seed, **SMALL)
+
+
+def _check_batched(env):
+    try:
+        td = env.rollout(5, policy=_constant_policy(0.5), break_when_any_done=False)
+        assert td.batch_size == (2, 1, 5)  # workers, each env's batch of 1, time
+        assert td["next", "observation"].shape == (2, 1, 5, 4)
+        assert td["next", "reward"].shape == (2, 1, 5, 1)
+        assert torch.isfinite(td["next", "reward"]).all()
+        # two workers, two different starts
+        assert not torch.equal(td["pose"][0, 0, 0], td["pose"][1, 0, 0])
+    finally:
+        env.close()
+
+
+def test_serial_env():
+    _check_batched(SerialEnv(2, [_factory(1), _factory(2)]))
+
+
+def test_parallel_env():
+    _check_batched(ParallelEnv(2, [_factory(1), _factory(2)], mp_start_method="spawn"))
+
+
+def test_multi_sync_collector():
+    from torchrl.collectors import MultiSyncCollector
+    from torchrl.weight_update import SharedMemWeightSyncScheme
+
+    policy = TensorDictModule(nn.Linear(4, 1), in_keys=["observation"], out_keys=["action"])
+    collector = MultiSyncCollector(
+        [_factory(1), _factory(2)],
+        policy,
+        frames_per_batch=20,
+        total_frames=40,
+        cat_results="stack",
+        auto_register_policy_transforms=False,
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+    )
+    try:
+        batches = [b.clone() for b in collector]
+    finally:
+        collector.shutdown()
+    assert len(batches) == 2
+    for batch in batches:
+        assert batch["next", "observation"].shape[-1] == 4
+        assert batch.numel() == 20
+        assert batch.shape[0] == 2  # one row per worker
+        assert batch["action"].shape[-1] == 1
+        assert torch.isfinite(batch["next", "reward"]).all()
+    first = batches[0]
+    assert not torch.equal(first[0]["pose"], first[1]["pose"])
+
+
+def _state_dependent_policy():
+    """Different robots pick different mixes, from what they see."""
+    return _policy(lambda obs: 40.0 * obs[..., :1] - 25.0 * obs[..., 2:3] + 0.3)
+
+
+@pytest.mark.parametrize("features,batch,steps", [("analytic", 4, 90), ("rendered", 2, 40)])
+def test_batched_env_replays_batch_one_envs_with_the_same_seeds(features, batch, steps):
+    """Robot r of a batch seeded s follows a batch-1 env seeded s + r exactly, through
+    partial resets (with a high gain and a loose threshold, episodes end by success at
+    different cycles for different robots), new starts, noise and slip."""
+    kwargs = dict(features=features, gain=1.0, success_threshold_px=8.0, max_steps=60, **SMALL)
+    policy = _state_dependent_policy()
+    env = make_env("random", seed=11, batch_size=batch, **kwargs)
+    try:
+        batched = env.rollout(steps, policy=policy, break_when_any_done=False)
+    finally:
+        env.close()
+    done = batched["next", "done"].squeeze(-1)
+    assert done.sum() >= batch and not torch.equal(done[0], done[1])  # resets at other times
+    for r in range(batch):
+        single = make_env("random", seed=11 + r, batch_size=1, **kwargs)
+        try:
+            alone = single.rollout(steps, policy=policy, break_when_any_done=False)[0]
+        finally:
+            single.close()
+        for key in alone.keys(include_nested=True, leaves_only=True):
+            torch.testing.assert_close(
+                batched[r][key], alone[key], rtol=0, atol=0, equal_nan=True,
+                msg=lambda m, key=key: f"{key}: {m}",
+            )
+
+
+def test_set_seed_returns_the_first_seed_no_robot_uses():
+    env = make_env("random", features="analytic", seed=0, batch_size=3, **SMALL)
+    try:
+        assert env.set_seed(5) == 8
+        assert env.set_seed(5, static_seed=True) == 5
+        poses = env.reset()["pose"]
+        # robot 2 of seed 5 is robot 0 of seed 7
+        env.set_seed(7)
+        assert torch.equal(env.reset()["pose"][0], poses[2])
+    finally:
+        env.close()
+
+
+def test_recorded_images_show_the_whole_target():
+    env = make_env("paper", features="rendered", record_images=True, **SMALL)
+    try:
+        assert env.config.render_window == "target"
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="render_window='markers' is not allowed"):
+        make_env("paper", features="rendered", record_images=True, render_window="markers")

@@ -1,0 +1,136 @@
+"""Builders of the DSPG recipe: LR schedule (eq. 13), seeds, exploration std."""
+
+import copy
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from vbc_trl.rl.training import derive_seed, exploration_std, make_optimizer, make_scheduler
+
+CONFIG = Path(__file__).resolve().parents[2] / "recipes" / "config" / "dspg.yaml"
+
+
+@pytest.fixture(scope="module")
+def base_cfg() -> dict:
+    cfg = OmegaConf.to_container(OmegaConf.load(CONFIG), resolve=False)
+    cfg.pop("hydra")
+    return cfg
+
+
+def _cfg(base: dict, **overrides) -> dict:
+    """A copy of the default config with dotted-key overrides: ``_cfg(b, **{"loss.gamma": 1})``."""
+    cfg = copy.deepcopy(base)
+    for dotted, value in overrides.items():
+        *parents, leaf = dotted.split(".")
+        node = cfg
+        for key in parents:
+            node = node[key]
+        node[leaf] = value
+    return cfg
+
+
+def eq13(t: int, *, eta_max: float, eta_min: float, t_max: int) -> float:
+    """Eq. 13, written out here independently of ``vbc_trl.rl.training.cosine_lr``."""
+    return eta_min + 0.5 * (1.0 + math.cos(math.pi * t / t_max)) * (eta_max - eta_min)
+
+
+# ------------------------------------------------------------------------------------------
+# LR schedule (eq. 13)
+
+
+@pytest.mark.parametrize("optim_name", ["sgd", "adam"])
+@pytest.mark.parametrize(("t_max", "eta_max", "eta_min"), [(10, 0.5, 0.001), (7, 0.2, 0.0), (1000, 0.5, 0.001)])
+def test_scheduler_follows_eq13(base_cfg, optim_name, t_max, eta_max, eta_min):
+    cfg = _cfg(base_cfg, **{"optim.epochs": t_max, "optim.lr_max": eta_max,
+                            "optim.lr_min": eta_min, "optim.name": optim_name})
+    param = torch.nn.Parameter(torch.zeros(3))
+    optimizer = make_optimizer(cfg, [param])
+    scheduler = make_scheduler(cfg, optimizer)
+    checked = set()
+    for t in range(t_max + 1):
+        expected = eq13(t, eta_max=eta_max, eta_min=eta_min, t_max=t_max)
+        assert optimizer.param_groups[0]["lr"] == pytest.approx(expected, rel=1e-9, abs=1e-12), t
+        assert scheduler.get_last_lr()[0] == pytest.approx(expected, rel=1e-9, abs=1e-12), t
+        assert scheduler.last_epoch == t
+        checked.add(t)
+        if t < t_max:
+            param.grad = torch.ones(3)
+            optimizer.step()
+            scheduler.step()
+    # the landmarks of eq. 13: eta_max at 0, the midpoint at T_max/2, eta_min at T_max
+    assert {0, t_max // 2, t_max} <= checked
+    assert eq13(0, eta_max=eta_max, eta_min=eta_min, t_max=t_max) == pytest.approx(eta_max)
+    assert optimizer.param_groups[0]["lr"] == pytest.approx(eta_min, abs=1e-12)
+
+
+def test_scheduler_midpoint_is_the_mean(base_cfg):
+    cfg = _cfg(base_cfg, **{"optim.epochs": 10, "optim.lr_max": 0.5, "optim.lr_min": 0.1})
+    optimizer = make_optimizer(cfg, [torch.nn.Parameter(torch.zeros(1))])
+    scheduler = make_scheduler(cfg, optimizer)
+    for _ in range(5):
+        optimizer.step()
+        scheduler.step()
+    assert optimizer.param_groups[0]["lr"] == pytest.approx(0.3, rel=1e-9)
+
+
+def test_optimizer_choice(base_cfg):
+    params = [torch.nn.Parameter(torch.zeros(1))]
+    assert isinstance(make_optimizer(_cfg(base_cfg, **{"optim.name": "sgd"}), params), torch.optim.SGD)
+    assert isinstance(make_optimizer(_cfg(base_cfg, **{"optim.name": "adam"}), params), torch.optim.Adam)
+    lr = make_optimizer(_cfg(base_cfg, **{"optim.lr_max": 0.25}), params).param_groups[0]["lr"]
+    assert lr == 0.25
+
+
+# ------------------------------------------------------------------------------------------
+# Seeds
+
+
+def test_derive_seed_is_deterministic_and_32_bit():
+    assert derive_seed(0, 3) == derive_seed(0, 3)
+    for seed in (derive_seed(0, 0), derive_seed(123456, 999, 1)):
+        assert isinstance(seed, int)
+        assert 0 <= seed < 2**32
+
+
+def test_derive_seed_differs_across_keys():
+    # the keys the recipe uses: (epoch,) for the collector, (epoch, 1) for evaluation
+    keys = [(e,) for e in range(5)] + [(e, 1) for e in range(5)] + [(0, 2), (3, 7)]
+    seeds = {(run, *key): derive_seed(run, *key) for run in (0, 1, 7) for key in keys}
+    assert len(set(seeds.values())) == len(seeds), seeds
+    assert derive_seed(0, 5) != derive_seed(0, 5, 1)
+    # the run seed matters, not only the key
+    assert derive_seed(0, 5) != derive_seed(1, 5)
+
+
+def test_derive_seed_keys_differing_by_trailing_zero():
+    assert derive_seed(3, 5) != derive_seed(3, 5, 0)
+    assert derive_seed(0) != derive_seed(0, 0)
+
+
+# ------------------------------------------------------------------------------------------
+# Exploration std (eq. 14's noise), annealed linearly over optim.epochs
+
+
+def test_exploration_std_endpoints(base_cfg):
+    cfg = _cfg(base_cfg, **{"policy.std": 0.5, "policy.std_final": 0.1, "optim.epochs": 11})
+    assert exploration_std(cfg, 0) == pytest.approx(0.5)
+    assert exploration_std(cfg, 5) == pytest.approx(0.3)  # halfway through epochs 0..10
+    assert exploration_std(cfg, 10) == pytest.approx(0.1)  # the last epoch
+    assert exploration_std(cfg, 11) == pytest.approx(0.1)  # clamped after the end
+    assert exploration_std(cfg, 1000) == pytest.approx(0.1)
+    values = [exploration_std(cfg, t) for t in range(12)]
+    assert values == sorted(values, reverse=True)
+
+
+def test_exploration_std_constant_when_equal(base_cfg):
+    cfg = _cfg(base_cfg, **{"policy.std": 0.5, "policy.std_final": 0.5, "optim.epochs": 4})
+    assert [exploration_std(cfg, t) for t in range(6)] == [0.5] * 6
+
+
+def test_exploration_std_single_epoch(base_cfg):
+    cfg = _cfg(base_cfg, **{"policy.std": 0.4, "policy.std_final": 0.2, "optim.epochs": 1})
+    assert exploration_std(cfg, 0) == pytest.approx(0.4)
+    assert exploration_std(cfg, 1) == pytest.approx(0.2)

@@ -1,0 +1,44 @@
+"""Per-robot random streams: each robot's rows are its own generator's sequence, whatever
+the other robots draw, across block boundaries."""
+
+import numpy as np
+import pytest
+
+from vbc_trl.sim.streams import BLOCK_ROWS, RobotStreams, robot_seeds
+
+
+def _plain_rows(seed, count, width):
+    """Robot seeded ``seed``'s noise rows, drawn in one go from a generator built by hand."""
+    _, noise = np.random.SeedSequence(seed).spawn(2)
+    return np.random.Generator(np.random.PCG64(noise)).standard_normal((count, width))
+
+
+def test_rows_follow_each_robots_own_sequence_whatever_the_others_draw():
+    width, rng = 7, np.random.default_rng(0)
+    streams = RobotStreams([5, 9, 12], width)
+    got = {r: [] for r in range(3)}
+    for _ in range(3 * BLOCK_ROWS):
+        robots = np.flatnonzero(rng.random(3) < 0.6)  # a random subset, as partial resets
+        for r, row in zip(robots, streams.noise(robots), strict=True):
+            got[int(r)].append(row)
+    for r, seed in enumerate([5, 9, 12]):
+        count = len(got[r])
+        assert count > BLOCK_ROWS  # crossed a block boundary
+        np.testing.assert_array_equal(np.stack(got[r]), _plain_rows(seed, count, width))
+
+
+def test_starts_and_noise_are_separate_streams_and_reseeding_restarts_them():
+    streams = RobotStreams([3], 4)
+    first = streams.noise(np.array([0]))
+    streams.start_generator(0).random(10)  # start draws do not shift the noise
+    second = streams.noise(np.array([0]))
+    np.testing.assert_array_equal(np.concatenate([first, second]), _plain_rows(3, 2, 4))
+    streams.seed([3])
+    np.testing.assert_array_equal(streams.noise(np.array([0])), first)
+
+
+def test_robot_seeds_are_consecutive_and_reject_negatives():
+    assert robot_seeds(10, 3).tolist() == [10, 11, 12]
+    assert len(set(robot_seeds(None, 2).tolist())) == 2
+    with pytest.raises(ValueError, match="seed=-1"):
+        robot_seeds(-1, 2)

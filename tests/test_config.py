@@ -1,0 +1,123 @@
+"""The recipe's config check: every bad value is refused naming its key, before any heavy
+import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or OpenCV."""
+
+import copy
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from vbc_trl.config import validate_config
+from vbc_trl.options import OptionError
+
+CONFIG = Path(__file__).resolve().parents[1] / "recipes" / "config" / "dspg.yaml"
+
+
+@pytest.fixture(scope="module")
+def base_cfg() -> dict:
+    cfg = OmegaConf.to_container(OmegaConf.load(CONFIG), resolve=False)
+    cfg.pop("hydra")
+    return cfg
+
+
+def _cfg(base: dict, **overrides) -> dict:
+    """A copy of the default config with dotted-key overrides: ``_cfg(b, **{"loss.gamma": 1})``."""
+    cfg = copy.deepcopy(base)
+    for dotted, value in overrides.items():
+        *parents, leaf = dotted.split(".")
+        node = cfg
+        for key in parents:
+            node = node[key]
+        node[leaf] = value
+    return cfg
+
+
+def test_default_config_is_valid(base_cfg):
+    validate_config(base_cfg)
+
+
+@pytest.mark.parametrize(
+    "value", [{"loss.gamma": 1.0}, {"loss.gamma": 0.5}, {"optim.lr_min": 0.0},
+              {"optim.lr_min": 0.5, "optim.lr_max": 0.5}, {"collector.num_workers": 1}],
+    ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()),
+)
+def test_edge_values_are_accepted(base_cfg, value):
+    validate_config(_cfg(base_cfg, **value))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "names"),
+    [
+        ({"loss.gamma": 0}, ["loss.gamma"]),
+        ({"loss.gamma": 0.0}, ["loss.gamma"]),
+        ({"loss.gamma": 1.5}, ["loss.gamma"]),
+        ({"loss.gamma": -0.1}, ["loss.gamma"]),
+        ({"optim.lr_max": 0}, ["optim.lr_max"]),
+        ({"optim.lr_max": -0.1}, ["optim.lr_max"]),
+        ({"optim.lr_min": 1.0, "optim.lr_max": 0.5}, ["optim.lr_min", "optim.lr_max"]),
+        ({"optim.lr_min": -0.001}, ["optim.lr_min"]),
+        ({"collector.num_workers": 0}, ["collector.num_workers"]),
+        ({"collector.num_workers": -1}, ["collector.num_workers"]),
+        ({"resume": "/no/such/file.ckpt"}, ["resume"]),
+    ],
+    ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) if isinstance(v, dict) else None,
+)
+def test_bad_values_are_rejected_naming_the_key(base_cfg, overrides, names):
+    with pytest.raises(OptionError) as info:
+        validate_config(_cfg(base_cfg, **overrides))
+    message = str(info.value)
+    assert "\n" not in message
+    for name in names:
+        assert name in message, message
+    # the message starts with the offending key (the first one, for a pair)
+    assert any(message.startswith(f"{name}=") for name in names), message
+
+
+def test_missing_resume_path_message_names_the_path(base_cfg, tmp_path):
+    missing = tmp_path / "nope" / "epoch_000002.ckpt"
+    with pytest.raises(OptionError, match=r"^resume=") as info:
+        validate_config(_cfg(base_cfg, resume=str(missing)))
+    assert str(missing) in str(info.value)
+    # an existing file that is not a checkpoint is rejected too, naming the key
+    missing.parent.mkdir()
+    missing.write_bytes(b"")
+    with pytest.raises(OptionError, match=r"^resume=.*not a readable"):
+        validate_config(_cfg(base_cfg, resume=str(missing)))
+
+
+def test_config_error_is_a_value_error():
+    assert issubclass(OptionError, ValueError)
+
+
+
+
+@pytest.mark.parametrize(("overrides", "key"), [
+    ({"env.dynamics": "maybe"}, "env.dynamics"),
+    ({"env.max_steps": 0}, "env.max_steps"),
+    ({"optim.epochs": 2.5}, "optim.epochs"),
+    ({"optim.epochs": "abc"}, "optim.epochs"),
+    ({"optim.lr_max": float("inf")}, "optim.lr_max"),
+    ({"loss.reward_scale": float("nan")}, "loss.reward_scale"),
+    ({"loss.baseline": "median"}, "loss.baseline"),
+    ({"eval.features": "foo"}, "eval.features"),
+    ({"collector.ray_address": "nohost"}, "collector.ray_address"),
+    ({"env.scenario": "moon"}, "env.scenario"),
+])
+def test_more_bad_values_are_refused_at_start_up_naming_the_key(base_cfg, overrides, key):
+    with pytest.raises(OptionError, match=rf"^{key}="):
+        validate_config(_cfg(base_cfg, **overrides))
+
+
+def test_dynamics_accepts_yaml_booleans(base_cfg):
+    for value in (True, False, "on", "off"):
+        validate_config(_cfg(base_cfg, **{"env.dynamics": value}))
+
+
+def test_config_check_loads_no_heavy_library():
+    code = ("import sys, vbc_trl.config, vbc_trl.cli, vbc_trl.options; "
+            "heavy = ('torch', 'tensordict', 'torchrl', 'pybullet', 'cv2'); "
+            "print(','.join(m for m in heavy if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

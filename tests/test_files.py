@@ -1,0 +1,27 @@
+"""Atomic output: readers see the old file or the new one, never a part, and no temporary is
+left behind, whether the write succeeds or fails."""
+
+import pytest
+
+from vbc_trl.files import atomic_output
+
+
+def test_success_replaces_the_file_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "out.json"
+    path.write_text("old")
+    with atomic_output(path) as tmp:
+        assert tmp.parent == tmp_path and not tmp.exists()
+        tmp.write_text("new")
+        assert path.read_text() == "old"  # not yet
+    assert path.read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_failure_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "out.json"
+    path.write_text("old")
+    with pytest.raises(RuntimeError), atomic_output(path) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("killed mid-write")
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]

@@ -1,0 +1,58 @@
+"""The option checks: what each accepts, and the one-line message naming the option and what
+is allowed when it refuses."""
+
+import math
+
+import pytest
+
+from vbc_trl import options
+from vbc_trl.options import OptionError
+
+
+@pytest.mark.parametrize(("value", "ok"), [(3, 3), ("4", 4), (2.0, 2), (1e3, 1000)])
+def test_integer_accepts_whole_numbers(value, ok):
+    assert options.integer("k", value, minimum=1) == ok
+
+
+@pytest.mark.parametrize("value", [2.5, "abc", None, 0, float("inf"), float("nan")])
+def test_integer_refuses(value):
+    with pytest.raises(OptionError, match=r"^k=.* is not allowed: must be an integer >= 1$"):
+        options.integer("k", value, minimum=1)
+
+
+def test_number_bounds_open_and_closed():
+    assert options.number("g", 0.0, low=0.0) == 0.0
+    with pytest.raises(OptionError, match=r"g=0.0 is not allowed: must be a number > 0"):
+        options.number("g", 0.0, low=0.0, low_open=True)
+    with pytest.raises(OptionError, match=r"must be in \(0, 1\]"):
+        options.gamma(1.5)
+    assert options.gamma(1.0) == 1.0
+    for bad in (math.inf, math.nan, "x"):
+        with pytest.raises(OptionError, match="must be a finite number"):
+            options.number("r", bad)
+
+
+def test_choice_lists_what_is_allowed():
+    assert options.choice("f", "analytic", options.FEATURE_MODES) == "analytic"
+    with pytest.raises(OptionError, match=r"^f='x' is not allowed: choose one of rendered, analytic$"):
+        options.choice("f", "x", options.FEATURE_MODES)
+    assert options.loss_baseline("") is None and options.loss_baseline("mean") == "mean"
+    with pytest.raises(OptionError, match="choose one of empty, mean"):
+        options.loss_baseline("median")
+
+
+def test_dynamics_switch_and_ray_address():
+    assert [options.dynamics_switch(v) for v in (True, False, "on", "off")] == ["on", "off", "on", "off"]
+    assert options.ray_address("") is None
+    assert options.ray_address("10.0.0.2:6379") == ("10.0.0.2", 6379)
+    assert options.ray_address("[::1]:10001") == ("::1", 10001)
+    for bad in ("nohost", "host:", ":80", "host:0", "host:70000", "host:abc"):
+        with pytest.raises(OptionError, match=r"collector.ray_address=.* host:port"):
+            options.ray_address(bad)
+
+
+def test_the_lists_agree_with_what_uses_them():
+    assert set(options.DEFAULT_MOTION) == set(options.FEATURE_MODES)
+    assert set(options.DEFAULT_MOTION.values()) <= set(options.MOTION_MODELS)
+    assert options.MIX_GRID[0] == 0.0 and options.MIX_GRID[-1] == 1.0 and len(options.MIX_GRID) == 11
+    assert "paper" in options.scenario_names()

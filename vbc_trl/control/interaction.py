@@ -1,0 +1,42 @@
+"""Interaction matrices: how image features move under the camera's twist, ``ds/dt = L v``.
+
+The planar robot (``docs/geometry.md``): the camera sits on the robot's yaw axis, its optical
+axis points straight up at a planar ceiling target, and its frame is the robot frame
+(x_c = robot forward, y_c = robot left, z_c = up). A ceiling point at robot-frame position
+``(X, Y)`` and height ``Z`` above the camera projects to ``u = fx X / Z + cx``,
+``v = fy Y / Z + cy``. Under a body twist ``(vx, vy, wz)`` the point moves in the robot frame
+as ``dX = -vx + wz Y``, ``dY = -vy - wz X``, which gives the rows of the paper's eq. 6::
+
+    du = -fx/Z vx + 0 vy + (fx/fy) (v - cy) wz
+    dv = 0 vx - fy/Z vy - (fy/fx) (u - cx) wz
+
+All functions are pure numpy and accept leading batch dimensions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim.camera import CameraIntrinsics
+
+
+def interaction_matrix(s: np.ndarray, depth, camera: CameraIntrinsics) -> np.ndarray:
+    """Interaction matrix ``L`` of N image points: ``ds/dt = L @ (vx, vy, wz)``.
+
+    ``s`` is ``(..., N, 2)`` in pixels, ``depth`` the points' depths ``Z`` in metres (a scalar,
+    ``(..., N)`` or broadcastable). Returns ``(..., 2N, 3)`` with rows ordered
+    ``u_1, v_1, u_2, v_2, ...`` to match ``(s - s_star).ravel()``.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    if s.ndim < 2 or s.shape[-1] != 2:
+        raise ValueError(f"s has shape {s.shape}: expected (..., N, 2) pixel points")
+    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), s.shape[:-1])
+    if np.any(~np.isfinite(z)) or np.any(z <= 0):
+        raise ValueError("depth must be finite and > 0 for every point")
+    u = s[..., 0] - camera.cx
+    v = s[..., 1] - camera.cy
+    zeros = np.zeros_like(u)
+    row_u = np.stack((-camera.fx / z, zeros, (camera.fx / camera.fy) * v), axis=-1)
+    row_v = np.stack((zeros, -camera.fy / z, -(camera.fy / camera.fx) * u), axis=-1)
+    L = np.stack((row_u, row_v), axis=-2)  # (..., N, 2, 3)
+    return L.reshape(*s.shape[:-2], 2 * s.shape[-2], 3)

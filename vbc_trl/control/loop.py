@@ -1,0 +1,123 @@
+"""The closed servo loop of B robots, without TorchRL: the simulator measures the features,
+the servo law turns them and the controller's choice of mix ``x`` (and gain) into a twist,
+the simulator moves the robots, and the cycle's eq. 15 observation and eq. 17 reward are
+computed (``vbc_trl.control.signals``).
+
+``ServoLoop`` is the one episode layer: the TorchRL env, the Gymnasium env, the numpy
+rollouts (``vbc_trl.control.rollout``), the oracle and the bench all step it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import options
+from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
+from .law import check_gain, control_law
+from .signals import ServoSignals
+
+#: The ``make_loop`` options that belong to the loop (the rest are simulator options).
+LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward"})
+DEFAULT_GAIN = 0.35  # the paper's phi, 1/s
+
+
+@dataclass
+class Cycle:
+    """One control cycle of B robots: what was measured, what a learner observes and earns,
+    and the mix that was applied to get there."""
+
+    measurement: Measurement
+    observation: np.ndarray  # (B, 4) eq. 15
+    mix: np.ndarray  # (B,) the Jacobian mix of the step that led here; NaN after a reset
+    reward: np.ndarray | None  # (B,) eq. 17; None after a reset
+
+    @property
+    def terminated(self) -> np.ndarray:
+        return self.measurement.lost | self.measurement.success
+
+    @property
+    def done(self) -> np.ndarray:
+        return self.terminated | self.measurement.truncated
+
+
+class ServoLoop:
+    """A simulator closed by the servo law of eq. 3 with gain ``gain`` (1/s)."""
+
+    def __init__(self, sim: ServoSimulator, *, gain: float = DEFAULT_GAIN,
+                 reward_scale: float = 10.0, failure_reward: float = -10.0) -> None:
+        self.sim = sim
+        self.gain = float(check_gain(gain))
+        config = sim.config
+        self.signals = ServoSignals(
+            sim.s_star, (config.width, config.height), config.control_period,
+            reward_scale=reward_scale, failure_reward=failure_reward,
+        )
+        self.cycle: Cycle | None = None
+
+    @property
+    def batch_size(self) -> int:
+        return self.sim.batch_size
+
+    @property
+    def config(self):
+        return self.sim.config
+
+    def seed(self, seed: int | None) -> None:
+        self.sim.seed(seed)
+
+    def reset(self, mask: np.ndarray | None = None, starts: np.ndarray | None = None) -> Cycle:
+        """New episodes for the robots in ``mask`` (default: all), from ``starts`` ``(B, 3)``
+        or from the scenario (``ServoSimulator.reset``)."""
+        B = self.batch_size
+        mask = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        m = self.sim.reset(mask, starts)
+        obs = self.signals.reset(m.s, m.found, mask)
+        self.cycle = Cycle(m, obs, np.full(B, np.nan), None)
+        return self.cycle
+
+    def command(self, mix, gain=None) -> np.ndarray:
+        """The commanded twists ``(B, 3)`` of eq. 3 for the current measurement: zero for a
+        robot whose features are not all measured."""
+        sim = self.sim
+        m = sim.measurement
+        mix = np.broadcast_to(np.asarray(mix, dtype=np.float64), (self.batch_size,))
+        gain = self.gain if gain is None else np.broadcast_to(check_gain(gain), mix.shape)
+        command = np.zeros((self.batch_size, 3))
+        ok = m.measured
+        if ok.any():
+            command[ok] = control_law(
+                m.s[ok], sim.s_star, m.depth[ok], sim.camera, mix[ok],
+                gain if np.ndim(gain) == 0 else gain[ok], depth_star=sim.depth_star,
+            )
+        return command
+
+    def step(self, mix, gain=None) -> Cycle:
+        """One control cycle with the Jacobian mix ``mix`` (scalar or ``(B,)``) and the gain
+        ``gain`` (default: the loop's)."""
+        mix = np.array(np.broadcast_to(np.asarray(mix, dtype=np.float64), (self.batch_size,)))
+        m = self.sim.step(self.command(mix, gain))
+        obs, reward = self.signals.step(m.s, m.found, m.lost | m.truncated)
+        self.cycle = Cycle(m, obs, mix, reward)
+        return self.cycle
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def make_loop(
+    scenario: str = "paper", features: str = "rendered", seed: int | None = 0, *,
+    batch_size: int = 1, **overrides,
+) -> ServoLoop:
+    """A closed loop of ``batch_size`` robots. ``overrides`` are the loop's ``gain``,
+    ``reward_scale`` and ``failure_reward``, or ``make_sim`` options."""
+    unknown = set(overrides) - LOOP_FIELDS - SIM_FIELDS
+    if unknown:
+        raise options.OptionError(
+            f"unknown option(s) {', '.join(sorted(unknown))}: allowed are "
+            f"{', '.join(sorted(LOOP_FIELDS | SIM_FIELDS))}"
+        )
+    loop_kwargs = {k: overrides.pop(k) for k in LOOP_FIELDS if k in overrides}
+    sim = make_sim(scenario, features, seed, batch_size=batch_size, **overrides)
+    return ServoLoop(sim, **loop_kwargs)

@@ -1,0 +1,48 @@
+"""Numpy rollouts: a controller closes the servo loop of B robots, one episode each, and
+every episode becomes an ``EpisodeRecord``. No TorchRL, no torch.
+
+A controller is any callable ``controller(cycle) -> mix`` (``vbc_trl.control.controllers``):
+given the current ``Cycle`` of the loop it returns the Jacobian mix of each robot, ``(B,)``
+or a scalar. Every robot keeps stepping until the last one is done (or ``max_cycles``), so a
+robot's noise never depends on when the others end (``vbc_trl.sim.streams``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .loop import Cycle, ServoLoop
+from .record import EpisodeRecord, EpisodeRecorder
+
+Controller = Callable[[Cycle], np.ndarray]
+
+
+def cycle_frame(cycle: Cycle) -> dict:
+    """The ``EpisodeRecorder`` entries of one cycle."""
+    m = cycle.measurement
+    return {"s": m.s, "found": m.found, "pose": m.pose, "twist": m.twist, "mix": cycle.mix,
+            "reward": cycle.reward, "error_px": m.error_px, "success": m.success, "lost": m.lost,
+            "truncated": m.truncated}
+
+
+def rollout(
+    loop: ServoLoop, controller: Controller, *, method: str = "controller",
+    starts: np.ndarray | None = None, max_cycles: int | None = None,
+) -> list[EpisodeRecord]:
+    """One episode per robot of ``loop`` under ``controller``, from ``starts`` ``(B, 3)`` or
+    from the loop's scenario draws; each record ends at its robot's first done, or after
+    ``max_cycles`` cycles (a record with none of success, lost, truncated)."""
+    cycle = loop.reset(starts=starts)
+    sim = loop.sim
+    recorder = EpisodeRecorder(
+        method, cycle_frame(cycle),
+        goal_pose=sim.scenario.goal, s_star=sim.s_star, dt=sim.config.control_period,
+        image_size=(sim.config.width, sim.config.height),
+    )
+    limit = np.inf if max_cycles is None else int(max_cycles)
+    while not recorder.all_done and len(recorder.frames) < limit:
+        cycle = loop.step(controller(cycle))
+        recorder.add(cycle_frame(cycle), cycle.done)
+    return recorder.records()

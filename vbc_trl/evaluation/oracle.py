@@ -1,0 +1,331 @@
+"""A clairvoyant upper bound for any x-policy: per start, the piecewise-constant Jacobian-mix
+schedule ``x(t)`` that converges fastest on that start *and that noise*, found by search.
+
+Schedules hold ``x`` for ``segment`` cycles (10) over ``segments`` segments (12; the last
+value is held to the end), with ``x`` on the grid ``0, 0.1, ..., 1``. The search is a beam
+search over segments: it starts from the 11 constant schedules (so the bound is never worse
+than the best constant ``x``), then, segment by segment, tries every grid value for the next
+segment of each of the ``beam`` best schedules, completed by holding that value, by the
+schedule's own continuation or by 0, 0.5 or 1. A schedule is ranked by (converged first)
+convergence cycles, then velocity fluctuation. Analytic features only.
+
+Exact noise. Robot ``i`` of an evaluation seeded ``seed`` draws its start and all its noise
+from the seed ``seed + i`` alone (``vbc_trl.sim.streams``), so every candidate of a search
+batch (``B = population``) is given that seed and sees exactly the noise of evaluation
+episode ``i``. The search runs the numpy loop (``vbc_trl.control.rollout``); ``oracle_records``
+replays the found schedules in an ordinary TorchRL evaluation env and checks that every
+episode reproduces the searched cycles, so neither a change in the simulator's draws nor a
+difference between the two paths can silently break the pairing.
+
+Results are cached as JSON per scenario, seed and evaluation size (plus a hash of every
+setting), so re-running the evaluation is cheap.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from ..control.controllers import MixSchedule
+from ..control.loop import make_loop
+from ..control.mix import mix_to_action
+from ..control.record import EpisodeRecord
+from ..control.rollout import rollout
+from ..files import atomic_output
+from ..options import MIX_GRID
+from .metrics import convergence_cycles, velocity_fluctuation
+from .statistics import bootstrap_mean_ci
+
+GRID = MIX_GRID
+SEGMENT = 10
+SEGMENTS = 12
+BEAM = 4
+COMPLETIONS = (0.0, 0.5, 1.0)
+#: Cycles past the best schedule so far after which a candidate stops being simulated.
+SLACK_CYCLES = 40
+CACHE_VERSION = 2  # raised whenever the simulator's draws change, so stale entries are never read
+DEFAULT_CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vbc-trl"
+
+
+@dataclass(frozen=True)
+class OracleProblem:
+    """Episode ``episode`` of an evaluation with ``seed``; ``starts``
+    the evaluation's given starts (``None``: drawn from the scenario)."""
+
+    scenario: str
+    seed: int
+    episode: int
+    starts: np.ndarray | None
+    overrides: Mapping
+    segment: int = SEGMENT
+
+    def start(self) -> np.ndarray:
+        if self.starts is not None:
+            return np.asarray(self.starts[self.episode], dtype=np.float64)
+        loop = make_loop(self.scenario, "analytic", self.robot_seed, **self.overrides)
+        return loop.sim.draw_start(0)
+
+    @property
+    def robot_seed(self) -> int:
+        """The seed of the evaluation's robot that runs this episode."""
+        return int(self.seed) + int(self.episode)
+
+
+@dataclass
+class ScheduleOutcome:
+    cycles: np.ndarray  # (P,) cycles to the end of the episode (or to the cap)
+    success: np.ndarray
+    lost: np.ndarray
+    finished: np.ndarray  # ended (success, loss or truncation) before the cap
+    fluctuation: np.ndarray
+    final_error: np.ndarray
+
+    @classmethod
+    def of(cls, records: list[EpisodeRecord]) -> ScheduleOutcome:
+        def column(value, dtype=np.float64):
+            return np.array([value(r) for r in records], dtype=dtype)
+
+        return cls(
+            cycles=column(lambda r: r.cycles, np.int64),
+            success=column(lambda r: r.success, bool),
+            lost=column(lambda r: r.lost, bool),
+            finished=column(lambda r: r.success or r.lost or r.truncated, bool),
+            fluctuation=column(velocity_fluctuation),
+            final_error=np.nan_to_num(column(lambda r: r.error_px[-1]), nan=np.inf),
+        )
+
+    def order(self) -> np.ndarray:
+        """Candidates best first: converged by cycles then fluctuation, then unfinished by
+        error, then failed (lost later is better)."""
+        klass = np.where(self.success, 0, np.where(~self.finished, 1, 2))
+        primary = np.where(self.success, self.cycles, np.where(~self.finished, self.final_error, -self.cycles))
+        return np.lexsort((self.fluctuation, primary, klass))
+
+
+def run_schedules(problem: OracleProblem, schedules: np.ndarray, start: np.ndarray,
+                  cap: int | None = None) -> ScheduleOutcome:
+    """Simulate ``schedules`` ``(P, S)`` from ``start`` with episode ``problem.episode``'s
+    noise for every candidate, for at most ``cap`` cycles."""
+    schedules = np.asarray(schedules, dtype=np.float64)
+    P = len(schedules)
+    loop = make_loop(problem.scenario, "analytic", problem.seed, batch_size=P, **problem.overrides)
+    try:
+        loop.sim.seed_robots(np.full(P, problem.robot_seed))
+        records = rollout(loop, MixSchedule(schedules, problem.segment),
+                          starts=np.tile(start, (P, 1)), max_cycles=cap)
+    finally:
+        loop.close()
+    return ScheduleOutcome.of(records)
+
+
+def search_schedule(problem: OracleProblem, *, beam: int = BEAM, segments: int = SEGMENTS,
+                    grid=GRID) -> dict:
+    """The best schedule found for one start (see the module doc)."""
+    start = problem.start()
+    constants = np.repeat(np.asarray(grid, dtype=np.float64)[:, None], segments, axis=1)
+    outcome = run_schedules(problem, constants, start)
+    order = outcome.order()
+    best_constant = int(order[0])
+    constant_cycles = [int(c) if s else None for c, s in zip(outcome.cycles, outcome.success, strict=True)]
+    beam_rows = constants[order[:beam]]
+    best = (constants[order[0]], _pick(outcome, order[0]))
+    evaluated = len(constants)
+    for k in range(1, segments):
+        if best[1]["success"] and k * problem.segment >= best[1]["cycles"]:
+            break  # later segments cannot change the best episode any more
+        candidates = []
+        for row in beam_rows:
+            completions = {float(row[k + 1]) if k + 1 < segments else float(row[k]), *COMPLETIONS}
+            for v in grid:
+                for c in sorted(completions | {float(v)}):
+                    candidates.append((*row[:k], v, *([c] * (segments - k - 1))))
+        candidates = np.unique(np.asarray(candidates, dtype=np.float64), axis=0)
+        cap = best[1]["cycles"] + SLACK_CYCLES if best[1]["success"] else None
+        outcome = run_schedules(problem, candidates, start, cap=cap)
+        evaluated += len(candidates)
+        order = outcome.order()
+        top = _pick(outcome, order[0])
+        if _better(top, best[1]):
+            best = (candidates[order[0]], top)
+        beam_rows = candidates[order[:beam]]
+    schedule, result = best
+    return {
+        "episode": problem.episode,
+        "start_pose": [float(v) for v in start],
+        "schedule": [float(v) for v in schedule],
+        **result,
+        "best_constant_x": float(grid[best_constant]),
+        "best_constant_cycles": constant_cycles[best_constant],
+        "constant_cycles": dict(zip([f"{x:g}" for x in grid], constant_cycles, strict=True)),
+        "evaluated_schedules": int(evaluated),
+    }
+
+
+def _pick(outcome: ScheduleOutcome, i: int) -> dict:
+    return {"cycles": int(outcome.cycles[i]), "success": bool(outcome.success[i]),
+            "lost": bool(outcome.lost[i]), "fluctuation": float(outcome.fluctuation[i])}
+
+
+def _better(a: dict, b: dict) -> bool:
+    if a["success"] != b["success"]:
+        return a["success"]
+    if not a["success"]:
+        return False
+    return (a["cycles"], a["fluctuation"]) < (b["cycles"], b["fluctuation"])
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value if isinstance(value, str | int | float | bool | type(None)) else repr(value)
+
+
+def cache_path(cache_dir: str | os.PathLike, key: dict) -> Path:
+    """``<cache_dir>/oracle-<scenario>-<seed>-<episodes>-<hash of every setting>.json``."""
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
+    name = Path(str(key["scenario"])).stem
+    return Path(cache_dir) / f"oracle-{name}-{key['seed']}-{key['episodes']}-{digest}.json"
+
+
+def oracle_search(
+    *,
+    scenario: str,
+    seed: int,
+    episodes: int,
+    oracle_episodes: int,
+    starts: np.ndarray | None = None,
+    overrides: Mapping | None = None,
+    beam: int = BEAM,
+    segments: int = SEGMENTS,
+    segment: int = SEGMENT,
+    cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Best schedules for the first ``oracle_episodes`` episodes of an evaluation of
+    ``episodes`` episodes (``len(starts)`` if given) with ``seed``. Read from, or written to,
+    the cache in ``cache_dir`` (``None``: no cache); ``result["cached"]`` tells which."""
+    overrides = dict(overrides or {})
+    if starts is not None:
+        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        episodes = len(starts)
+    if not 1 <= int(oracle_episodes):
+        raise ValueError(f"oracle_episodes={oracle_episodes!r} is not allowed: must be >= 1")
+    if int(beam) < 1 or int(segments) < 1 or int(segment) < 1:
+        raise ValueError("oracle beam, segments and segment must be >= 1")
+    count = min(int(oracle_episodes), int(episodes))
+    key = _jsonable({
+        "version": CACHE_VERSION, "scenario": scenario, "seed": int(seed),
+        "episodes": int(episodes), "oracle_episodes": count, "starts": starts,
+        "overrides": overrides, "beam": int(beam), "segments": int(segments),
+        "segment": int(segment), "grid": list(GRID),
+    })
+    path = cache_path(cache_dir, key) if cache_dir is not None else None
+    if path is not None and path.is_file():
+        try:
+            cached = json.loads(path.read_text())
+        except (OSError, ValueError):
+            cached = None
+        if cached is not None and cached.get("key") == key:
+            if progress is not None:
+                progress(count)
+            return {**cached, "cached": True, "cache_path": str(path)}
+    per_episode = []
+    for i in range(count):
+        problem = OracleProblem(scenario, int(seed), i, starts, overrides, int(segment))
+        per_episode.append(search_schedule(problem, beam=int(beam), segments=int(segments)))
+        if progress is not None:
+            progress(1)
+    result = {"key": key, "segment": int(segment), "episodes": per_episode}
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path) as tmp:
+            tmp.write_text(json.dumps(result, indent=1))
+    return {**result, "cached": False, "cache_path": str(path) if path is not None else None}
+
+
+class _ScheduleAction(nn.Module):
+    """Per robot, the float32 action of its schedule's segment ``cycle // segment``."""
+
+    def __init__(self, schedules: np.ndarray, segment: int) -> None:
+        super().__init__()
+        actions = np.vectorize(mix_to_action, otypes=[np.float64])(np.asarray(schedules))
+        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))
+        self.segment = int(segment)
+
+    def forward(self, cycle: torch.Tensor) -> torch.Tensor:
+        index = torch.clamp(cycle.long() // self.segment, max=self.actions.shape[1] - 1)
+        return self.actions.gather(1, index.reshape(-1, 1)).reshape(*cycle.shape[:-1], 1)
+
+
+def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT) -> TensorDictModule:
+    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``."""
+    return TensorDictModule(_ScheduleAction(schedules, segment), in_keys=["cycle"], out_keys=["action"])
+
+
+def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
+                   starts: np.ndarray | None = None, method: str = "oracle (bound)",
+                   **overrides) -> list[EpisodeRecord]:
+    """Replay the found schedules in an evaluation env (analytic, ``episodes`` robots, the
+    evaluation's seed and starts) and return the records of the searched episodes. Raises
+    ``RuntimeError`` if a replay does not reproduce the searched cycles (broken pairing)."""
+    from .rollouts import evaluate
+
+    found = result["episodes"]
+    if starts is not None:
+        episodes = len(starts)
+    segments = len(found[0]["schedule"])
+    schedules = np.full((episodes, segments), 0.5)
+    for row in found:
+        schedules[row["episode"]] = row["schedule"]
+    records = evaluate(
+        {method: schedule_policy(schedules, result["segment"])}, scenario=scenario,
+        features="analytic", episodes=episodes, seed=seed, starts=starts, **overrides,
+    )[method][: len(found)]
+    for record, row in zip(records, found, strict=True):
+        if record.cycles != row["cycles"] or bool(record.success) != row["success"]:
+            raise RuntimeError(
+                f"oracle: episode {row['episode']} replays in {record.cycles} cycles "
+                f"(success={record.success}), the search found {row['cycles']} "
+                f"(success={row['success']}): the noise pairing is broken"
+            )
+    return records
+
+
+def share_of_gain(learned: list[EpisodeRecord], baseline: list[EpisodeRecord],
+                  bound: list[EpisodeRecord], seed: int) -> dict:
+    """How much of the bound's gain in cycles over ``baseline`` the learned policy achieves,
+    on the episodes where all three converged: ``mean(base - learned) / mean(base - bound)``."""
+    n = len(bound)
+    rows = [(convergence_cycles(b), convergence_cycles(x), convergence_cycles(o))
+            for b, x, o in zip(baseline[:n], learned[:n], bound, strict=True)]
+    rows = np.array([r for r in rows if all(np.isfinite(r))], dtype=np.float64).reshape(-1, 3)
+    if not len(rows):
+        return {"pairs": 0, "bound_gain": float("nan"), "learned_gain": float("nan"), "share": float("nan")}
+    bound_gain = bound_mean = float((rows[:, 0] - rows[:, 2]).mean())
+    learned_gain = float((rows[:, 0] - rows[:, 1]).mean())
+    _, lo, hi = bootstrap_mean_ci(rows[:, 0] - rows[:, 2], seed)
+    return {
+        "pairs": int(len(rows)),
+        "baseline_cycles": float(rows[:, 0].mean()),
+        "learned_cycles": float(rows[:, 1].mean()),
+        "bound_cycles": float(rows[:, 2].mean()),
+        "bound_gain": bound_gain,
+        "bound_gain_ci": [lo, hi],
+        "learned_gain": learned_gain,
+        "share": learned_gain / bound_mean if bound_mean > 0 else float("nan"),
+    }

@@ -1,0 +1,214 @@
+"""The report of an evaluation: text and Markdown tables, and the result set written to a
+folder (``results.{json,csv,md}``, ``episodes.csv``, the figures and the MCAP rollouts).
+
+Every file is written atomically (``vbc_trl.files.atomic_output``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..files import atomic_output
+from .metrics import episode_metrics
+
+BOUND = "oracle (bound)"
+
+
+def fmt(value, spec="{:.1f}") -> str:
+    """``value`` formatted, ``-`` for a missing or NaN value."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return spec.format(value)
+
+
+def _ci(s) -> str:
+    if math.isnan(s["cycles_ci_low"]):
+        return "-"
+    return f"[{s['cycles_ci_low']:.1f}, {s['cycles_ci_high']:.1f}]"
+
+
+#: (title, cell) of the per-method table.
+COLUMNS = (
+    ("method", lambda s: s["method"]),
+    ("episodes", lambda s: str(s["episodes"])),
+    ("cycles", lambda s: fmt(s["cycles_mean"])),
+    ("std", lambda s: fmt(s["cycles_std"])),
+    ("median", lambda s: fmt(s["cycles_median"])),
+    ("95% CI", _ci),
+    ("success", lambda s: fmt(s["success_rate"], "{:.2f}")),
+    ("losses", lambda s: str(s["target_losses"])),
+    ("final err px", lambda s: fmt(s["final_error_mean"], "{:.2f}")),
+    ("fluctuation", lambda s: fmt(s["fluctuation_mean"], "{:.3f}")),
+    ("deviation px", lambda s: fmt(s["deviation_mean"], "{:.2f}")),
+    ("path ratio", lambda s: fmt(s["path_ratio_mean"], "{:.3f}")),
+)
+#: (title, cell) of the paired comparison table.
+PAIRED_COLUMNS = (
+    ("method", lambda c: c["method"]),
+    ("baseline", lambda c: c["baseline"]),
+    ("pairs", lambda c: str(c["pairs"])),
+    ("diff cycles", lambda c: fmt(c["mean"], "{:+.1f}")),
+    ("95% CI", lambda c: "-" if math.isnan(c["ci_low"]) else f"[{c['ci_low']:+.1f}, {c['ci_high']:+.1f}]"),
+    ("P(improvement)", lambda c: fmt(c["prob_improvement"], "{:.2f}")),
+)
+
+
+def format_table(rows: Sequence[Mapping], columns=COLUMNS) -> str:
+    """A fixed-width text table."""
+    cells = [[title for title, _ in columns]] + [[cell(r) for _, cell in columns] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(columns))]
+    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+             for r in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def markdown_table(rows: Sequence[Mapping], columns=COLUMNS) -> str:
+    head = "| " + " | ".join(title for title, _ in columns) + " |"
+    rule = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(columns))) + "|"
+    body = ["| " + " | ".join(cell(r) for _, cell in columns) + " |" for r in rows]
+    return "\n".join([head, rule, *body])
+
+
+def slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "method"
+
+
+@dataclass
+class Report:
+    """Everything an evaluation leaves: its command and settings, the results of every method
+    (``MethodResult`` by name), their summaries, the paired comparisons, the oracle part and
+    the skipped start rows."""
+
+    command: str
+    config: dict
+    results: Mapping
+    summaries: Mapping[str, dict]
+    comparisons: list[dict]
+    learned: list[str]
+    main_methods: list[str]
+    sweep: Mapping[float, str] = field(default_factory=dict)  # constant x -> method name
+    skipped: list = field(default_factory=list)
+    oracle: dict | None = None
+    bound_summary: dict | None = None
+
+    @property
+    def rows(self) -> list[dict]:
+        rows = [dict(s, kind="method") for s in self.summaries.values()]
+        if self.bound_summary is not None:
+            rows.append(dict(self.bound_summary, kind="bound"))
+        return rows
+
+    def episode_rows(self) -> list[dict]:
+        rows = []
+        for name, result in self.results.items():
+            for i, record in enumerate(result.records):
+                x, y, yaw = record.start_pose
+                rows.append({"episode": i, "start_x_m": x, "start_y_m": y,
+                             "start_yaw_deg": math.degrees(yaw), **episode_metrics(record),
+                             "method": name})
+        return rows
+
+    def text(self) -> str:
+        """The tables and the oracle's lines, as the CLI prints them."""
+        c = self.config
+        lines = [f"scenario={c['scenario']} features={c['features']} dynamics={c['dynamics']} "
+                 f"episodes={c['episodes']} seed={c['seed']}", format_table(self.rows)]
+        if self.comparisons:
+            lines += ["", format_table(self.comparisons, PAIRED_COLUMNS)]
+        if self.oracle is not None:
+            g = self.oracle["gain_over_a_jm"]
+            lines.append(f"\n{BOUND}: analytic, first {self.oracle['episodes']} episodes"
+                         f"{' (cached)' if self.oracle['cached'] else ''}; gain over A-JM "
+                         f"{fmt(g['bound_gain'])} cycles")
+            for name, share in self.oracle["share_of_gain"].items():
+                lines.append(f"  {name}: gain over A-JM {fmt(share['learned_gain'])} cycles, share "
+                             f"of the bound's gain {fmt(share['share'], '{:.0%}')}")
+        if self.skipped:
+            lines.append(f"\nskipped (not visible): {', '.join(f'line {r.line}' for r in self.skipped)}")
+        return "\n".join(lines)
+
+    def document(self) -> dict:
+        """``results.json``."""
+        return {"command": self.command, "config": self.config, "methods": self.rows,
+                "comparisons": self.comparisons,
+                "skipped_starts": [dict(r.as_dict(), reason="not visible") for r in self.skipped],
+                "oracle": self.oracle, "episodes": self.episode_rows()}
+
+    def markdown(self, files: Sequence[str]) -> str:
+        """``results.md``, listing ``files`` beside itself."""
+        c = self.config
+        md = [f"# Evaluation: scenario `{c['scenario']}`", "", "Produced by:", "", "```",
+              self.command, "```", "",
+              f"features={c['features']}, dynamics={c['dynamics']}, episodes={c['episodes']}, "
+              f"seed={c['seed']}; every method ran the same starts with the same noise (paired). "
+              "Cycle statistics are over the converged episodes.", "", markdown_table(self.rows), ""]
+        if self.comparisons:
+            md += ["## Paired comparison (cycles, learned minus baseline; negative: learned faster)", "",
+                   markdown_table(self.comparisons, PAIRED_COLUMNS), ""]
+        if self.oracle is not None:
+            md += self._oracle_markdown()
+        if self.skipped:
+            md += ["## Skipped starts", "", "| line | x_m | y_m | yaw_deg | status |",
+                   "|---:|---:|---:|---:|---|"]
+            md += [f"| {r.line} | {r.x_m:g} | {r.y_m:g} | {r.yaw_deg:g} | not visible |" for r in self.skipped]
+            md.append("")
+        md += ["## Files", "", *[f"- `{f}`" for f in [*files, "results.md"]], ""]
+        return "\n".join(md)
+
+    def _oracle_markdown(self) -> list[str]:
+        o = self.oracle
+        g = o["gain_over_a_jm"]
+        md = ["## Oracle bound", "",
+              f"`{BOUND}` is not a method: a clairvoyant piecewise-constant x schedule per start "
+              f"({o['search']['segments']} segments of {o['search']['segment']} cycles, "
+              f"beam search over x in 0, 0.1, ..., 1), analytic features, the evaluation's noise, "
+              f"on the first {o['episodes']} episodes.", "",
+              f"Bound's gain over A-JM (analytic): {fmt(g['bound_gain'])} cycles over {g['pairs']} "
+              f"episodes (A-JM {fmt(g.get('baseline_cycles'))}, bound {fmt(g.get('bound_cycles'))}).", ""]
+        for name, share in o["share_of_gain"].items():
+            md.append(f"- {name}: gain over A-JM {fmt(share['learned_gain'])} cycles = "
+                      f"{fmt(share['share'], '{:.0%}') if math.isfinite(share['share']) else '-'} "
+                      "of the bound's gain (analytic, same episodes)")
+        return [*md, ""]
+
+
+def write_report(report: Report, out: Path) -> list[str]:
+    """Write the result set of ``report`` into the folder ``out``: the tables, the figures and
+    an MCAP file for each method with an image rollout; returns the file names."""
+    from .mcap import export_rollout
+    from .plots import plot_fig4, plot_mix, plot_pareto
+
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_output(out / "results.json") as tmp:
+        tmp.write_text(json.dumps(report.document(), indent=2, default=float))
+    rows, episodes = report.rows, report.episode_rows()
+    keys = ["kind", *report.summaries[next(iter(report.summaries))].keys()]
+    for path, fields, data in ((out / "results.csv", keys, rows),
+                               (out / "episodes.csv", list(episodes[0].keys()), episodes)):
+        with atomic_output(path) as tmp, open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(data)
+    files = ["results.json", "results.csv", "episodes.csv"]
+    results = report.results
+    files += [p.name for p in plot_fig4({n: results[n].records[0] for n in report.main_methods}, out)]
+    for name in report.learned:
+        base = "mix" if len(report.learned) == 1 else f"mix_{slug(name)}"
+        files += [p.name for p in plot_mix(results[name].records[0], out / base)]
+    if report.sweep:
+        main = {n: report.summaries[n] for n in report.main_methods}
+        sweep = {x: report.summaries[name] for x, name in report.sweep.items()}
+        files += [p.name for p in plot_pareto(main, sweep, out / "pareto")]
+    for name in report.main_methods:
+        record = results[name].image_record
+        if record is not None:
+            files.append(export_rollout(record, out / f"rollout_{slug(name)}.mcap").name)
+    with atomic_output(out / "results.md") as tmp:
+        tmp.write_text(report.markdown(files))
+    return [*files, "results.md"]

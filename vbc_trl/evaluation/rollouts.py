@@ -1,0 +1,283 @@
+"""Evaluation through TorchRL: run policies (a trained checkpoint, the fixed-Jacobian
+baselines) on the same seeded starts and the same noise, and return one ``EpisodeRecord`` per
+episode.
+
+Pairing: all episodes of a method run as one batched env (``batch_size = episodes``) built
+with the same seed, and every robot keeps stepping until the last one is done. Episode ``i``
+is robot ``i``, which draws its start and one fixed row of noise per cycle from the seed
+``seed + i`` alone (``vbc_trl.sim.streams``), whatever the policy does, so it sees the same
+start, pixel noise, depth noise and slip under every method, and the first 10 episodes of
+an evaluation of 50 are those of an evaluation of 10. A numpy rollout of the same controller
+(``vbc_trl.control.rollout``) gives the same episodes: both build their records with
+``EpisodeRecorder``.
+
+Methods can run in worker processes (``workers > 1``): each worker builds its own env with
+the same seed and batch size, so the pairing is the same as in one process. A policy that
+crosses a process boundary is given as a *spec* string (``policy_from_spec``): a fixed
+policy name (``c-jm``, ``d-jm``, ``a-jm``, ``const:<x>``) or ``checkpoint:<path>``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import queue as queue_module
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+from ..control.record import EpisodeRecord, EpisodeRecorder
+from ..rl.env import make_env
+
+PolicyLike = Callable[[TensorDictBase], TensorDictBase]
+CHECKPOINT_PREFIX = "checkpoint:"
+
+
+def _numpy(td: TensorDictBase, key) -> np.ndarray:
+    return td.get(key).detach().cpu().numpy().astype(np.float64)
+
+
+def rollout_episodes(
+    env: EnvBase,
+    policy: PolicyLike,
+    method: str,
+    *,
+    starts: np.ndarray | None = None,
+    record_images: int = 0,
+    on_step: Callable[[int], None] | None = None,
+) -> list[EpisodeRecord]:
+    """One episode per robot of a batched env, each cut at its first ``done``. The policy
+    runs deterministically (its mean action). ``starts`` ``(B, 3)`` overrides the scenario's
+    start draws; ``record_images`` keeps JPEG frames of the first that many episodes (the
+    env must have been made with ``record_images=True``); ``on_step(1)`` is called after each
+    step of the batch."""
+    reset_td = None
+    if starts is not None:
+        start_pose = torch.as_tensor(np.asarray(starts), dtype=torch.float64)
+        reset_td = TensorDict({"start_pose": start_pose}, batch_size=env.batch_size)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset(reset_td)
+        recorder = EpisodeRecorder(
+            method, {k: _numpy(td, k) for k in ("s", "found", "pose", "error_px")},
+            goal_pose=env.sim.scenario.goal, s_star=_numpy(td, "s_star")[0],
+            dt=env.config.control_period, image_size=(env.config.width, env.config.height),
+        )
+        images = [[] for _ in range(record_images)]
+        _keep_images(td, images)
+        while not recorder.all_done:
+            td = env.step(policy(td))
+            step = td.get("next")
+            recorder.add({k: _numpy(step, k) for k in _FRAME_KEYS}, _numpy(step, "done") > 0)
+            _keep_images(step, images)
+            if on_step is not None:
+                on_step(1)
+            td = step_mdp(td)
+    return recorder.records(images)
+
+
+_FRAME_KEYS = ("s", "found", "pose", "twist", "mix", "reward", "error_px", "success", "lost", "truncated")
+
+
+def _keep_images(td: TensorDictBase, images: list[list[bytes]]) -> None:
+    if not images:
+        return
+    pixels = td.get("pixels").cpu().numpy()
+    for b, frames in enumerate(images):
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(pixels[b], cv2.COLOR_RGB2BGR))
+        frames.append(jpeg.tobytes())
+
+
+# -- policies by spec ------------------------------------------------------------------------
+def policy_from_spec(spec: str) -> PolicyLike:
+    """The policy a spec string names: ``checkpoint:<path>`` (the trained actor) or a fixed
+    policy name (``vbc_trl.rl.actors.policy_from_name``). Raises ``ValueError`` on a bad name
+    or an unreadable checkpoint."""
+    if spec.startswith(CHECKPOINT_PREFIX):
+        from ..rl.checkpoint import actor_from_checkpoint
+
+        actor, _ = actor_from_checkpoint(spec[len(CHECKPOINT_PREFIX) :])
+        return actor
+    from ..rl.actors import policy_from_name
+
+    return policy_from_name(spec)
+
+
+# -- running methods -------------------------------------------------------------------------
+@dataclass
+class MethodResult:
+    """What one method left: its paired episodes and, if asked for, one extra rendered
+    single-episode rollout with camera images (for the MCAP export)."""
+
+    records: list[EpisodeRecord]
+    image_record: EpisodeRecord | None = None
+
+
+def work_units(methods: int, image_rollouts: int = 0, **env_overrides) -> int:
+    """The total ``evaluate_methods`` reports to ``on_cycles``: ``max_steps`` cycles per
+    batched rollout and per image rollout."""
+    from ..sim.simulator import SimConfig
+
+    return (methods + image_rollouts) * int(env_overrides.get("max_steps", SimConfig.max_steps))
+
+
+def _rollout(env, policy, name, on_cycles, **kwargs) -> list[EpisodeRecord]:
+    """``rollout_episodes`` reporting ``max_steps`` cycles in all to ``on_cycles``: one per
+    step, the rest when the batch is done early."""
+    steps = [0]
+
+    def on_step(n):
+        steps[0] += n
+        on_cycles(n)
+
+    records = rollout_episodes(env, policy, name, on_step=on_step if on_cycles else None, **kwargs)
+    if on_cycles is not None and env.config.max_steps > steps[0]:
+        on_cycles(env.config.max_steps - steps[0])
+    return records
+
+
+def _image_rollout(policy, name, scenario, seed, start, overrides, on_cycles) -> EpisodeRecord:
+    """One rendered episode from ``start`` with JPEG frames, whatever the evaluation's
+    feature mode."""
+    env = make_env(scenario, "rendered", seed, batch_size=1, record_images=True, **overrides)
+    try:
+        return _rollout(env, policy, name, on_cycles, starts=np.asarray(start)[None], record_images=1)[0]
+    finally:
+        env.close()
+
+
+def _run_method(
+    name: str,
+    policy,
+    scenario: str,
+    features: str,
+    episodes: int,
+    seed: int,
+    starts,
+    overrides: dict,
+    image_rollout: bool,
+    on_cycles: Callable[[int], None] | None,
+) -> MethodResult:
+    if isinstance(policy, str):
+        policy = policy_from_spec(policy)
+    env = make_env(scenario, features, seed, batch_size=episodes, **overrides)
+    try:
+        records = _rollout(env, policy, name, on_cycles, starts=starts)
+    finally:
+        env.close()
+    image_record = None
+    if image_rollout:
+        image_record = _image_rollout(
+            policy, name, scenario, seed, records[0].start_pose, overrides, on_cycles
+        )
+    return MethodResult(records, image_record)
+
+
+class _QueueCounter:
+    """Picklable ``on_cycles`` for a worker: reports through a manager queue."""
+
+    def __init__(self, queue) -> None:
+        self.queue = queue
+
+    def __call__(self, n: int) -> None:
+        self.queue.put(n)
+
+
+def _worker_main(name, spec, scenario, features, episodes, seed, starts, overrides, image_rollout, queue):
+    torch.set_num_threads(1)  # the workers share the machine's cores
+    on_cycles = _QueueCounter(queue) if queue is not None else None
+    return _run_method(
+        name, spec, scenario, features, episodes, seed, starts, overrides, image_rollout, on_cycles
+    )
+
+
+def evaluate_methods(
+    policies: Mapping[str, PolicyLike | str],
+    *,
+    scenario: str = "paper",
+    features: str = "rendered",
+    episodes: int = 50,
+    seed: int = 0,
+    starts: np.ndarray | None = None,
+    progress: Callable[[str], None] | None = None,
+    on_cycles: Callable[[int], None] | None = None,
+    image_rollouts: Sequence[str] = (),
+    workers: int = 1,
+    **env_overrides,
+) -> dict[str, MethodResult]:
+    """Every policy on the same starts and noise (see the module doc), in the order given.
+
+    ``policies`` maps a method name to a policy or a spec string; with ``workers > 1`` the
+    spec strings run in a pool of that many spawned processes (the others in this process).
+    ``image_rollouts`` names the methods that also get one rendered single-episode rollout
+    with camera images from their first episode's start. ``progress(name)`` is called when a
+    method is done; ``on_cycles(n)`` as the rollouts advance, ``work_units(...)`` in all.
+    """
+    if int(episodes) < 1:
+        raise ValueError(f"episodes={episodes!r} is not allowed: must be >= 1")
+    if int(workers) < 1:
+        raise ValueError(f"workers={workers!r} is not allowed: must be >= 1")
+    if starts is not None:
+        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        if len(starts) == 0:
+            raise ValueError("starts holds no start pose")
+        episodes = len(starts)
+    unknown = set(image_rollouts) - set(policies)
+    if unknown:
+        raise ValueError(f"image_rollouts names unknown methods: {', '.join(sorted(unknown))}")
+    args = (scenario, features, int(episodes), seed, starts, dict(env_overrides))
+    results: dict[str, MethodResult] = {}
+    remote = [n for n, p in policies.items() if isinstance(p, str)] if workers > 1 else []
+    local = [n for n in policies if n not in remote]
+
+    def run_local() -> None:
+        for name in local:
+            results[name] = _run_method(name, policies[name], *args, name in image_rollouts, on_cycles)
+            if progress is not None:
+                progress(name)
+
+    if remote:
+        context = multiprocessing.get_context("spawn")
+        with context.Manager() as manager, ProcessPoolExecutor(
+            max_workers=min(int(workers), len(remote)), mp_context=context
+        ) as pool:
+            counts = manager.Queue() if on_cycles is not None else None
+            futures = {
+                pool.submit(_worker_main, n, policies[n], *args, n in image_rollouts, counts): n
+                for n in remote
+            }
+            pending = set(futures)
+            run_local()  # meanwhile, run the in-process policies here
+            while pending:
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(counts, on_cycles)
+                for future in finished:
+                    results[futures[future]] = future.result()
+                    if progress is not None:
+                        progress(futures[future])
+            _drain(counts, on_cycles)
+    else:
+        run_local()
+    return {name: results[name] for name in policies}
+
+
+def _drain(counts, on_cycles) -> None:
+    if counts is None:
+        return
+    while True:
+        try:
+            on_cycles(counts.get_nowait())
+        except queue_module.Empty:
+            return
+
+
+def evaluate(policies: Mapping[str, PolicyLike | str], **options) -> dict[str, list[EpisodeRecord]]:
+    """Per-episode records of every policy on the same starts and noise (see the module doc);
+    ``options`` are those of ``evaluate_methods``."""
+    results = evaluate_methods(policies, **options)
+    return {name: result.records for name, result in results.items()}

@@ -1,0 +1,29 @@
+"""Writing files so that nothing already written is lost or half-replaced."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a fresh temporary path next to ``path`` for the caller to create; on success move
+    it onto ``path``.
+
+    Readers (Foxglove, a watching notebook) never see a half-written file, and a failed write
+    leaves neither a partial final file nor the temporary behind. The temporary lives in the
+    same directory so that ``os.replace`` is an atomic rename on one filesystem, and it is
+    only named here, not created (unlike ``mkstemp``), so the final file gets the usual
+    umask permissions rather than 0600.
+    """
+    final = Path(path)
+    tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)

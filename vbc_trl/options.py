@@ -1,0 +1,126 @@
+"""Every option list and every check of a single option value, in one place.
+
+The config check of the recipes (``vbc_trl.config``), the builders (``make_sim``,
+``make_env``, ``DSPGLoss``, ``make_collector``, ...) and the command-line tools all take
+their allowed values and their bounds from here, so they can never disagree. This module
+imports the standard library only: a bad value is refused before numpy, torch or PyBullet
+load.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+#: Where the scenario files live (``<name>.yaml``).
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "envs"
+#: How features are measured: PyBullet camera + OpenCV contours, or the pinhole projection.
+FEATURE_MODES = ("rendered", "analytic")
+#: How the robot moves: PyBullet joints, or the vectorised numpy twin of their integration.
+MOTION_MODELS = ("pybullet", "kinematic")
+#: The motion model each feature mode uses unless told otherwise.
+DEFAULT_MOTION = {"rendered": "pybullet", "analytic": "kinematic"}
+#: How much of the image the renderer draws (``vbc_trl.sim.render_window``).
+RENDER_WINDOWS = ("full", "target", "markers")
+#: The words that switch every disturbance (``vbc_trl.sim.dynamics``) on or off.
+DYNAMICS_SWITCHES = ("on", "off")
+#: Where collector workers run.
+COLLECTOR_BACKENDS = ("local", "ray")
+#: The optimisers of the training recipes.
+OPTIMIZERS = ("sgd", "adam")
+#: TorchRL logger backends the recipes offer (empty: no logger).
+LOGGERS = ("csv", "tensorboard")
+#: The return baselines of ``DSPGLoss`` (``None``: none, as in the paper).
+LOSS_BASELINES = (None, "mean")
+#: The Jacobian mixes of the constant-x sweep and of the oracle's schedules: 0, 0.1, ..., 1.
+MIX_GRID = tuple(round(0.1 * k, 1) for k in range(11))
+
+
+class OptionError(ValueError):
+    """A value that is not allowed; the message names the option and what is allowed."""
+
+
+def scenario_names() -> list[str]:
+    """The scenarios shipped in ``SCENARIO_DIR``, by name."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def choice(key: str, value, allowed: Sequence):
+    """``value`` if it is one of ``allowed``."""
+    if value not in allowed:
+        names = ", ".join("empty" if a in (None, "") else str(a) for a in allowed)
+        raise OptionError(f"{key}={value!r} is not allowed: choose one of {names}")
+    return value
+
+
+def integer(key: str, value, minimum: int | None = None) -> int:
+    """``value`` as an int, if it is a whole number ``>= minimum``."""
+    try:
+        number = float(value)
+        whole = int(number)
+    except (TypeError, ValueError, OverflowError):
+        whole, number = None, math.nan
+    if whole is None or whole != number or (minimum is not None and whole < minimum):
+        bound = f" >= {minimum}" if minimum is not None else ""
+        raise OptionError(f"{key}={value!r} is not allowed: must be an integer{bound}")
+    return whole
+
+
+def number(
+    key: str, value, *, low: float | None = None, high: float | None = None,
+    low_open: bool = False, high_open: bool = False,
+) -> float:
+    """``value`` as a finite float inside the interval ``low .. high`` (each end closed
+    unless ``low_open``/``high_open``; ``None``: unbounded)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    inside = math.isfinite(x)
+    if inside and low is not None:
+        inside = x > low if low_open else x >= low
+    if inside and high is not None:
+        inside = x < high if high_open else x <= high
+    if not inside:
+        raise OptionError(f"{key}={value!r} is not allowed: must be {_interval(low, high, low_open, high_open)}")
+    return x
+
+
+def _interval(low, high, low_open, high_open) -> str:
+    if low is not None and high is not None:
+        return f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    if low is not None:
+        return f"a number {'>' if low_open else '>='} {low:g}"
+    if high is not None:
+        return f"a number {'<' if high_open else '<='} {high:g}"
+    return "a finite number"
+
+
+def gamma(value, key: str = "loss.gamma") -> float:
+    """A discount factor: in ``(0, 1]``."""
+    return number(key, value, low=0.0, high=1.0, low_open=True)
+
+
+def loss_baseline(value, key: str = "loss.baseline") -> str | None:
+    """A ``DSPGLoss`` baseline; an empty value means none (``None``)."""
+    return choice(key, value or None, LOSS_BASELINES)
+
+
+def dynamics_switch(value, key: str = "env.dynamics") -> str:
+    """``on`` or ``off`` (YAML's booleans ``true``/``false`` count as ``on``/``off``)."""
+    if value is True or value is False:
+        return "on" if value else "off"
+    return choice(key, value, DYNAMICS_SWITCHES)
+
+
+def ray_address(value, key: str = "collector.ray_address") -> tuple[str, int] | None:
+    """``host:port`` of a Ray head as ``(host, port)``; empty: ``None`` (a local cluster)."""
+    text = str(value or "").strip()
+    if not text:
+        return None
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise OptionError(f"{key}={text!r} is not allowed: host:port of a Ray head, or empty")
+    return host, int(port)

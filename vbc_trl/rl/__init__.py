@@ -1,0 +1,3 @@
+"""TorchRL: the env around the closed loop (``VisualServoEnv``), actors, the DSPG loss, episodes
+rebuilt from collector batches, collectors (local and Ray), the training builders and
+checkpoints."""

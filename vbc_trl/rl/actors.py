@@ -1,0 +1,128 @@
+"""Policies that choose the Jacobian mix ``x`` of eq. 3.
+
+Two families act on the same ``"observation"`` -> ``"action"`` interface, so an env and a
+collector can run either:
+
+* the fixed baselines of the paper (current, desired and average Jacobian: ``x = 1, 0, 0.5``)
+  and any constant mix, which write the action whose eq. 16 image is that mix;
+* the DSPG actor (section 3.3): a 4 -> 20 -> 40 -> 1 sigmoid network giving the mean of a
+  Normal with a fixed exploration std (eq. 14, ``a_t = pi(s_t) + N``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import InteractionType, TensorDictModule
+from torch import nn
+from torchrl.data import Composite, TensorSpec
+from torchrl.modules import MLP, ProbabilisticActor
+
+from ..control.mix import mix_from_name, mix_to_action
+
+
+class _ConstantAction(nn.Module):
+    """Returns one fixed float32 action of shape ``[*batch, 1]`` for an observation ``[*batch, obs]``."""
+
+    def __init__(self, action: float) -> None:
+        super().__init__()
+        self.register_buffer("action", torch.tensor([action], dtype=torch.float32))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        # clone: callers (collectors) may write into the returned tensor
+        return self.action.expand(*observation.shape[:-1], 1).clone()
+
+
+def fixed_mix_policy(mix: float, *, action_key="action") -> TensorDictModule:
+    """A policy that always picks the Jacobian mix ``mix`` (in ``[0, 1]``).
+
+    The action written is ``mix_to_action(mix)`` in float32, so eq. 16 maps it back to
+    ``mix`` up to float32 resolution (``vbc_trl.control.mix.applied_mix`` gives the value).
+    """
+    return TensorDictModule(
+        _ConstantAction(mix_to_action(mix)), in_keys=["observation"], out_keys=[action_key]
+    )
+
+
+def policy_from_name(name: str) -> TensorDictModule:
+    """The fixed policy called ``name`` (``vbc_trl.control.mix.mix_from_name``: ``c-jm``, ``d-jm``,
+    ``a-jm`` or ``const:<x>``); raises ``ValueError`` on a bad name."""
+    return fixed_mix_policy(mix_from_name(name))
+
+
+class _FixedStdGaussianHead(nn.Module):
+    """Maps an observation to ``(loc, scale)``: ``loc = net(obs)``, ``scale`` a constant buffer.
+
+    The std is a buffer, not a parameter: the policy gradient never trains it, but
+    :func:`set_exploration_std` can anneal it, and it is saved in the state dict.
+    """
+
+    def __init__(self, net: nn.Module, std: float) -> None:
+        super().__init__()
+        self.net = net
+        self.register_buffer("exploration_std", torch.tensor(_check_std(std)))
+
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.net(observation)
+        return loc, self.exploration_std.expand_as(loc)
+
+
+def _check_std(std: float) -> float:
+    if not (math.isfinite(std) and std > 0):
+        raise ValueError(f"exploration std must be a finite positive number, got {std!r}")
+    return float(std)
+
+
+def _last_dim(spec: TensorSpec, key: str) -> int:
+    """Feature size of ``spec``, or of ``spec[key]`` when ``spec`` is a :class:`Composite`."""
+    if isinstance(spec, Composite):
+        spec = spec[key]
+    return spec.shape[-1]
+
+
+def make_dspg_actor(
+    observation_spec: TensorSpec,
+    action_spec: TensorSpec,
+    *,
+    hidden: Sequence[int] = (20, 40),
+    std: float = 0.5,
+) -> ProbabilisticActor:
+    """The paper's DSPG policy network, as a TorchRL actor.
+
+    An MLP ``obs -> hidden... -> action`` with Sigmoid hidden activations (4 -> 20 -> 40 -> 1 in
+    the paper; sizes are read from the specs, which may be the env's composite specs or the leaf
+    specs of ``"observation"`` and ``"action"``) outputs the mean of a Normal whose std is fixed
+    (eq. 14). The actor samples (``RANDOM``) by default, returns the mean under
+    ``set_exploration_type(ExplorationType.DETERMINISTIC)``, and writes ``"action"`` and its
+    log-prob (``"action_log_prob"`` in tensordict 0.15).
+    """
+    net = MLP(
+        in_features=_last_dim(observation_spec, "observation"),
+        out_features=_last_dim(action_spec, "action"),
+        num_cells=list(hidden),
+        activation_class=nn.Sigmoid,
+    )
+    head = TensorDictModule(
+        _FixedStdGaussianHead(net, std), in_keys=["observation"], out_keys=["loc", "scale"]
+    )
+    return ProbabilisticActor(
+        head,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        spec=action_spec,
+        distribution_class=torch.distributions.Normal,
+        return_log_prob=True,
+        default_interaction_type=InteractionType.RANDOM,
+    )
+
+
+def set_exploration_std(actor: nn.Module, std: float) -> None:
+    """Set, in place, the exploration std of an actor built by :func:`make_dspg_actor`."""
+    heads = [m for m in actor.modules() if isinstance(m, _FixedStdGaussianHead)]
+    if not heads:
+        raise ValueError("actor has no fixed-std Gaussian head; build it with make_dspg_actor")
+    std = _check_std(std)
+    for head in heads:
+        head.exploration_std.fill_(std)

@@ -1,0 +1,225 @@
+"""The TorchRL environment: a policy picks the Jacobian mix of an IBVS controller every cycle.
+
+Description
+    B holonomic robots (``batch_size=[B]``) servo an upward camera onto four ceiling markers
+    with ``v = -phi pinv(x L(s) + (1 - x) L(s*)) (s - s*)`` (paper eq. 3); the agent chooses
+    ``x`` each control cycle (0.1 s). It wraps the closed loop of ``vbc_trl.control.loop``.
+Action Space
+    ``action``: ``(B, 1)`` float32, unbounded; ``x = atan(action) / pi + 0.5`` (eq. 16).
+Observation Space
+    ``observation``: ``(B, 4)`` float32, eq. 15: ``(e_x, de_x/dt, e_y, de_y/dt)``, the mean
+    feature error along image x and y normalised by the image width and height, and its rate
+    per second. For logging: ``s``, ``s_star`` ``(B, N, 2)`` px, ``depth`` ``(B, N)`` m,
+    ``found`` ``(B, N)``, ``pose`` ``(B, 3)`` (x m, y m, yaw rad), ``twist`` ``(B, 3)``
+    (vx m/s, vy m/s, wz rad/s, executed last cycle), ``mix`` ``(B, 1)`` (x used last cycle;
+    NaN after a reset, before any action),
+    ``error_px`` ``(B, 1)``, ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with
+    ``record_images``, ``pixels`` ``(B, H, W, 3)`` uint8.
+Rewards
+    Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
+    and pixels per second over the image diagonal; ``failure_reward`` (-10) replaces it on a
+    failed step (a marker lost, or max steps reached). Observation and reward are computed by
+    ``vbc_trl.control.signals``.
+Seeding
+    Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
+    noise), so it replays a batch-1 env seeded ``seed + r``; ``set_seed`` returns ``seed + B``.
+Starting State
+    A start drawn from the scenario (``envs/<name>.yaml``) that sees all markers with margin,
+    or ``start_pose`` ``(B, 3)`` given in the reset tensordict.
+Episode End
+    ``terminated``: a marker lost (failure) or the error under ``success_threshold_px`` for
+    ``success_hold_cycles`` cycles (success); ``truncated``: ``max_steps`` cycles;
+    ``done = terminated | truncated``.
+Arguments
+    See ``make_env``; physical settings are ``SimConfig`` fields, the gain is the loop's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..control.loop import Cycle, ServoLoop, make_loop
+from ..control.mix import action_to_mix
+
+
+class VisualServoEnv(EnvBase):
+    """IBVS with a learned Jacobian mix; see the module docstring for its sections."""
+
+    _has_dynamic_specs = False
+
+    def __init__(
+        self,
+        loop: ServoLoop,
+        *,
+        seed: int = 0,
+        record_images: bool = False,
+        device: str = "cpu",
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size([loop.batch_size]))
+        self.loop = loop
+        self.sim = loop.sim
+        self.config = config = loop.config
+        self.record_images = bool(record_images)
+        if record_images and config.features != "rendered":
+            raise ValueError("record_images=True needs features='rendered'")
+        if record_images and config.render_window == "markers":
+            raise ValueError(
+                "record_images=True with render_window='markers' is not allowed: the board would "
+                "be cut at the markers' window; use render_window='target' or 'full'"
+            )
+        self._num_markers = self.sim.scenario.target.num_markers
+        self._s_star_rows = np.broadcast_to(self.sim.s_star, (loop.batch_size, *self.sim.s_star.shape))
+        self._make_specs()
+        self.set_seed(seed)
+
+    # -- specs -----------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        B, N = self.batch_size, self._num_markers
+        f32 = torch.float32
+
+        def unbounded(*shape, dtype=f32):
+            return Unbounded(shape=(*B, *shape), dtype=dtype, device=self.device)
+
+        def flag(*shape):
+            return Binary(shape=(*B, *shape), dtype=torch.bool, device=self.device)
+
+        observation = {
+            "observation": unbounded(4),
+            "s": unbounded(N, 2),
+            "s_star": unbounded(N, 2),
+            "depth": unbounded(N),
+            "found": flag(N),
+            "pose": unbounded(3),
+            "twist": unbounded(3),
+            "mix": unbounded(1),
+            "error_px": unbounded(1),
+            "cycle": unbounded(1, dtype=torch.int64),
+            "success": flag(1),
+            "lost": flag(1),
+        }
+        if self.record_images:
+            observation["pixels"] = unbounded(
+                self.config.height, self.config.width, 3, dtype=torch.uint8
+            )
+        self.observation_spec = Composite(observation, shape=B, device=self.device)
+        self.action_spec = unbounded(1)
+        self.reward_spec = unbounded(1)
+        self.done_spec = Composite(
+            done=flag(1), terminated=flag(1), truncated=flag(1), shape=B, device=self.device
+        )
+        self._packing = _packing(self.observation_spec, self.done_spec, B)
+
+    # -- seeding ---------------------------------------------------------------------------
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """Robot ``r`` draws from ``seed + r``. Returns ``seed + B``, the first seed none of
+        these robots uses, so envs seeded in a chain (the workers of a collector) never share
+        a stream; with ``static_seed`` returns ``seed``."""
+        self._set_seed(seed)
+        if seed is None or static_seed:
+            return seed
+        return int(seed) + self.batch_size[0]
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.loop.seed(seed)
+
+    # -- output ------------------------------------------------------------------------------
+    def _make_tensordict(self, cycle: Cycle) -> TensorDict:
+        """The env's output. The entries of each dtype are packed into one numpy array,
+        converted once, and handed out as views of it (numpy views: cheaper than torch's)."""
+        B = self.batch_size[0]
+        m, reward = cycle.measurement, cycle.reward
+        terminated = cycle.terminated
+        values = {
+            "observation": cycle.observation,
+            "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
+            "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "error_px": m.error_px,
+            "cycle": m.cycle, "success": m.success, "lost": m.lost, "terminated": terminated,
+            "truncated": m.truncated, "done": terminated | m.truncated, "reward": reward,
+        }
+        out = {}
+        for dtype, group in self._packing.items():
+            if reward is None and group[-1][0] == "reward":
+                group = group[:-1]
+            packed = np.concatenate([values[key].reshape(B, -1) for key, _, _ in group], axis=1)
+            packed = packed.astype(dtype, copy=False)
+            for key, columns, shape in group:
+                out[key] = torch.from_numpy(packed[:, columns].reshape(shape))
+        if self.record_images:
+            out["pixels"] = torch.from_numpy(np.stack(self.sim.last_rgb))
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    # -- the EnvBase contract --------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.batch_size[0]
+        mask = None
+        starts = None
+        if tensordict is not None:
+            if "_reset" in tensordict.keys():
+                mask = tensordict.get("_reset").reshape(B).cpu().numpy().astype(bool)
+            if "start_pose" in tensordict.keys():
+                starts = tensordict.get("start_pose").reshape(B, 3).cpu().double().numpy()
+        return self._make_tensordict(self.loop.reset(mask, starts))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(-1).detach().cpu().double().numpy()
+        return self._make_tensordict(self.loop.step(action_to_mix(action)))
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self.loop.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+_NUMPY_DTYPES = {torch.float32: np.float32, torch.bool: np.bool_, torch.int64: np.int64}
+
+
+def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -> dict:
+    """How ``_make_tensordict`` packs the env's entries: numpy dtype -> ``[(key, columns,
+    shape)]``, in spec order; images stay apart; the reward comes last, so that a reset (no
+    reward) packs a prefix."""
+    entries = [
+        (key, spec.dtype, tuple(spec.shape[len(B) :]))
+        for specs in (observation_spec, done_spec)
+        for key, spec in specs.items()
+        if key != "pixels"
+    ] + [("reward", torch.float32, (1,))]
+    packing = {}
+    for dtype in dict.fromkeys(d for _, d, _ in entries):
+        start, group = 0, []
+        for key, _, shape in (e for e in entries if e[1] == dtype):
+            group.append((key, slice(start, start + math.prod(shape)), (B[0], *shape)))
+            start += math.prod(shape)
+        packing[_NUMPY_DTYPES[dtype]] = group
+    return packing
+
+
+_ENV_ARGS = ("record_images", "device")
+
+
+def make_env(
+    scenario: str = "paper",
+    features: str = "rendered",
+    seed: int = 0,
+    *,
+    batch_size: int = 1,
+    **overrides,
+) -> VisualServoEnv:
+    """Build the env. ``overrides`` are env arguments (``record_images``, ``device``) or
+    ``make_loop`` options: the loop's ``gain``, ``reward_scale`` and ``failure_reward``, and
+    ``SimConfig`` fields (``width``, ``dynamics`` as ``"on"``/``"off"``/dict, ``motion``, ...).
+    ``render_window`` defaults to ``target`` when images are recorded (they show the whole
+    target), to the simulator's otherwise."""
+    env_kwargs = {k: overrides.pop(k) for k in _ENV_ARGS if k in overrides}
+    if env_kwargs.get("record_images"):
+        overrides.setdefault("render_window", "target")
+    loop = make_loop(scenario, features, seed, batch_size=batch_size, **overrides)
+    try:
+        return VisualServoEnv(loop, seed=seed, **env_kwargs)
+    except BaseException:
+        loop.close()
+        raise

@@ -1,0 +1,225 @@
+"""Builders of the training recipe: env factories, the actor built from a proof env, the
+loss, optimiser, LR and exploration schedules, the collector, the logger, seeds, resuming,
+checkpoints and the per-epoch metrics. The recipe (``recipes/dspg.py``) only wires them; its
+config is checked by ``vbc_trl.config`` first."""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.record.loggers import Logger
+
+from .. import options
+from .actors import make_dspg_actor
+from .checkpoint import restore_checkpoint, save_checkpoint
+from .collectors import make_collector
+from .env import make_env
+from .loss import DSPGLoss
+
+
+def env_kwargs(cfg: Mapping) -> dict:
+    """The ``make_env`` arguments of the training env (stored in checkpoints)."""
+    e = cfg["env"]
+    return {
+        "scenario": e["scenario"],
+        "features": e["features"],
+        "batch_size": int(e["batch_size"]),
+        "dynamics": options.dynamics_switch(e["dynamics"]),
+        "gain": float(e["gain"]),
+        "max_steps": int(e["max_steps"]),
+        "reward_scale": float(cfg["loss"]["reward_scale"]),
+        "failure_reward": float(cfg["loss"]["failure_reward"]),
+    }
+
+
+def env_factory(kwargs: Mapping, seed: int) -> functools.partial:
+    """A picklable env factory: workers build their own env (and PyBullet clients)."""
+    return functools.partial(make_env, seed=seed, **kwargs)
+
+
+def derive_seed(seed: int, *key: int) -> int:
+    """A 32-bit seed for stream ``key`` of run ``seed``; distinct keys give independent,
+    non-overlapping numpy streams (``SeedSequence`` spawning)."""
+    sequence = np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key))
+    return int(sequence.generate_state(1)[0])
+
+
+def make_actor(cfg: Mapping) -> tuple[torch.nn.Module, dict]:
+    """The DSPG actor sized from a throw-away proof env's specs, and the ``env`` part of the
+    checkpoints (what ``actor_from_checkpoint`` needs to rebuild it and its env)."""
+    kwargs = env_kwargs(cfg)
+    proof = env_factory(kwargs, seed=0)()
+    try:
+        actor = make_dspg_actor(
+            proof.observation_spec, proof.action_spec, hidden=tuple(cfg["policy"]["hidden"]),
+            std=exploration_std(cfg, 0),
+        )
+        meta = {
+            "make_env": kwargs,
+            "observation_dim": proof.observation_spec["observation"].shape[-1],
+            "action_dim": proof.action_spec.shape[-1],
+            "hidden": list(cfg["policy"]["hidden"]),
+            "std": float(cfg["policy"]["std"]),
+        }
+    finally:
+        proof.close()
+    return actor, meta
+
+
+def make_loss(cfg: Mapping, actor) -> DSPGLoss:
+    loss = cfg["loss"]
+    return DSPGLoss(actor, gamma=float(loss["gamma"]), normalize_returns=bool(loss["normalize_returns"]),
+                    baseline=loss["baseline"])
+
+
+def make_optimizer(cfg: Mapping, params) -> torch.optim.Optimizer:
+    """SGD is the plain gradient step of eq. 12; Adam is offered as an option."""
+    lr = float(cfg["optim"]["lr_max"])
+    if cfg["optim"]["name"] == "adam":
+        return torch.optim.Adam(params, lr=lr)
+    return torch.optim.SGD(params, lr=lr)
+
+
+def make_scheduler(cfg: Mapping, optimizer) -> torch.optim.lr_scheduler.CosineAnnealingLR:
+    """Eq. 13: cosine annealing from lr_max to lr_min over T_max = optim.epochs epochs."""
+    return torch.optim.lr_scheduler.CosineAnnealingLR(
+        optimizer, T_max=int(cfg["optim"]["epochs"]), eta_min=float(cfg["optim"]["lr_min"])
+    )
+
+
+def cosine_lr(epoch: int, *, lr_max: float, lr_min: float, epochs: int) -> float:
+    """Eq. 13 in closed form, for checks and docs."""
+    return lr_min + 0.5 * (1.0 + math.cos(math.pi * epoch / epochs)) * (lr_max - lr_min)
+
+
+def exploration_std(cfg: Mapping, epoch: int) -> float:
+    """Eq. 14's noise std at ``epoch``: linear from policy.std to policy.std_final."""
+    start, end = float(cfg["policy"]["std"]), float(cfg["policy"]["std_final"])
+    frac = min(1.0, epoch / max(1, int(cfg["optim"]["epochs"]) - 1))
+    return start + (end - start) * frac
+
+
+def make_training_collector(cfg: Mapping, actor, run_dir: Path):
+    """The collector of the recipe: ``collector.num_workers`` envs of ``env.batch_size``
+    robots, ``collector.steps_per_batch`` env steps per worker per batch."""
+    col = cfg["collector"]
+    workers = int(col["num_workers"])
+    return make_collector(
+        env_factory(env_kwargs(cfg), seed=0), actor, num_workers=workers,
+        frames_per_batch=workers * int(cfg["env"]["batch_size"]) * int(col["steps_per_batch"]),
+        backend=col["backend"], ray_address=col["ray_address"] or "",
+        cpus_per_worker=float(col["cpus_per_worker"]), max_restarts=int(col["max_restarts"]),
+        log_dir=str(run_dir),
+    )
+
+
+def make_logger(cfg: Mapping, run_dir: Path) -> Logger | None:
+    backend = cfg["logger"]["backend"] or ""
+    if not backend:
+        return None
+    from torchrl.record.loggers import get_logger
+
+    return get_logger(backend, logger_name=str(run_dir), experiment_name="logs")
+
+
+@dataclass
+class Progress:
+    """Where a run stands: epochs done, frames collected, and the learning curve so far (one
+    ``{epoch, return, success_rate}`` per epoch)."""
+
+    epoch: int = 0
+    frames: int = 0
+    history: list[dict] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"epoch": self.epoch, "frames": self.frames, "history": list(self.history)}
+
+    def finish_epoch(self, metrics: Mapping) -> None:
+        self.epoch = int(metrics["epoch"])
+        self.history.append({"epoch": self.epoch, "return": metrics["train/return"],
+                             "success_rate": metrics["train/success_rate"]})
+
+
+def resume(cfg: Mapping, actor, optimizer, scheduler) -> Progress:
+    """The progress of the run ``cfg.resume`` names, its states loaded into the live objects;
+    a fresh ``Progress`` without one."""
+    if not cfg["resume"]:
+        return Progress()
+    saved = restore_checkpoint(cfg["resume"], actor=actor, optimizer=optimizer, scheduler=scheduler)
+    progress = saved["progress"]
+    return Progress(int(progress["epoch"]), int(progress["frames"]), list(progress.get("history", [])))
+
+
+class CheckpointWriter:
+    """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts."""
+
+    def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict) -> None:
+        self.directory = Path(directory)
+        self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler}
+        self.config, self.env = config, env
+
+    def save(self, progress: Progress, metrics: dict) -> Path:
+        return save_checkpoint(
+            self.directory / f"epoch_{progress.epoch:06d}.ckpt", **self.states,
+            progress=progress.as_dict(), config=self.config, env=self.env, metrics=metrics,
+        )
+
+    def last(self) -> Path | None:
+        kept = sorted(self.directory.glob("epoch_*.ckpt"))
+        return kept[-1] if kept else None
+
+
+def next_episodes(batches, assembler, count: int, progress: Progress) -> TensorDictBase:
+    """The next ``count`` complete episodes, collecting batches (and counting their frames in
+    ``progress``) until the assembler holds them."""
+    while assembler.num_complete < count:
+        batch = next(batches)
+        progress.frames += batch.numel()
+        assembler.add(batch)
+    return assembler.pop(count)
+
+
+def epoch_metrics(cfg: Mapping, epoch: int, progress: Progress, stats: Mapping, episodes,
+                  lr: float, elapsed_s: float) -> dict:
+    """The metrics of epoch ``epoch`` (0-based): namespaced ``train/`` and ``time/`` scalars
+    plus the epoch number and the frame count."""
+    mask = episodes.get(("collector", "mask"))
+    last = mask.sum(-1) - 1
+    success = episodes.get(("next", "success"))[torch.arange(len(last)), last].float().mean()
+    return {
+        "epoch": epoch + 1,
+        "frames": progress.frames,
+        "train/return": stats["return_mean"],
+        "train/success_rate": float(success),
+        "train/episode_length": stats["episode_length_mean"],
+        "train/loss": stats["loss_objective"],
+        "train/grad_norm": stats["grad_norm"],
+        "train/lr": lr,
+        "train/exploration_std": exploration_std(cfg, epoch),
+        "time/elapsed_s": elapsed_s,
+    }
+
+
+def eval_options(cfg: Mapping, epoch: int) -> dict:
+    """The ``evaluation.evaluate`` options of the evaluation after epoch ``epoch``: the paper
+    scenario with the training env's gain and dynamics, on starts no other epoch uses."""
+    kwargs = env_kwargs(cfg)
+    return {"scenario": "paper", "features": cfg["eval"]["features"],
+            "episodes": int(cfg["eval"]["episodes"]), "seed": derive_seed(cfg["seed"], epoch, 1),
+            "dynamics": kwargs["dynamics"], "gain": kwargs["gain"]}
+
+
+def log_metrics(logger: Logger | None, metrics: Mapping) -> None:
+    """Log the namespaced scalars of ``metrics`` against the frame count."""
+    if logger is None:
+        return
+    for key, value in metrics.items():
+        if "/" in key:
+            logger.log_scalar(key, value, step=metrics["frames"])

@@ -1,0 +1,46 @@
+"""Image features of the ceiling markers: centroids in pixels, depth in metres, which were
+found; and the analytic path that measures them by projecting the known marker centres through
+the pinhole model (the fast path for training). The rendered path, OpenCV contours on a
+PyBullet image, is ``vbc_trl.sim.extraction``; both lose a marker at the same place, once its
+disc would touch the image border.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import CameraIntrinsics
+
+
+@dataclass
+class Features:
+    """Features of N markers (leading batch dimensions allowed): ``s (..., N, 2)`` pixels,
+    ``depth (..., N)`` metres and ``found (..., N)``; lost markers hold NaN."""
+
+    s: np.ndarray
+    depth: np.ndarray
+    found: np.ndarray
+
+    @property
+    def all_found(self) -> np.ndarray:
+        return self.found.all(axis=-1)
+
+
+class AnalyticProjector:
+    """Pinhole projection of known marker centres, with the extractor's loss rule: a marker is
+    lost when its image disc (radius ``marker_radius_px``) touches the image border."""
+
+    def __init__(self, camera: CameraIntrinsics, *, marker_radius_px) -> None:
+        self.camera = camera
+        self.margin = np.asarray(marker_radius_px, dtype=np.float64)
+
+    def project(self, points_camera: np.ndarray) -> Features:
+        """Features of camera-frame marker centres ``(..., N, 3)``."""
+        s = self.camera.project(points_camera)
+        depth = np.asarray(points_camera, dtype=np.float64)[..., 2].copy()
+        found = self.camera.contains(s, margin=self.margin + 1.0) & (depth > 0)
+        s = np.where(found[..., None], s, np.nan)
+        depth = np.where(found, depth, np.nan)
+        return Features(s, depth, found)
