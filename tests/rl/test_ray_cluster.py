@@ -24,15 +24,15 @@ psutil = pytest.importorskip("psutil")
 import ray  # noqa: E402
 import torch  # noqa: E402
 
-from vbc_trl.rl import ray_cluster  # noqa: E402
+from vbc_trl.rl import ray_runtime  # noqa: E402
 from vbc_trl.rl.actors import make_dspg_actor  # noqa: E402
 from vbc_trl.rl.collectors import make_collector  # noqa: E402
 from vbc_trl.rl.env import make_env  # noqa: E402
 from vbc_trl.rl.training import env_factory  # noqa: E402
 
-ray_cluster.use_loopback()
-ray_cluster.no_auto_init()  # a stray Ray call never starts a default cluster
-ray_cluster.use_private_token()  # the head, the recipes and this process share it
+ray_runtime.use_loopback()
+ray_runtime.no_auto_init()  # a stray Ray call never starts a default cluster
+ray_runtime.use_private_token()  # the head, the recipes and this process share it
 REPO = Path(__file__).resolve().parents[2]
 RAY_BIN = Path(sys.executable).with_name("ray")
 ENV_KWARGS = dict(scenario="random", features="analytic", batch_size=4, dynamics="on", gain=0.35,
@@ -56,7 +56,7 @@ def _tree(pid: int) -> set[int]:
 
 
 def _subprocess_env() -> dict:
-    return {**os.environ, **ray_cluster.LOOPBACK_ENV, "PYTHONUNBUFFERED": "1"}
+    return {**os.environ, **ray_runtime.LOOPBACK_ENV, "PYTHONUNBUFFERED": "1"}
 
 
 @pytest.fixture(scope="module")
