@@ -138,7 +138,7 @@ def main(argv=None) -> int:
         workers = args.workers or (min(2, os.cpu_count() or 1) if args.features == "rendered" else 1)
         main_methods = [n for n in specs if n in learned or n in baselines]
         images = main_methods if args.out and not args.no_mcap else []
-        with tqdm.tqdm(total=work_units(len(specs), len(images), **overrides), unit="cycle",
+        with tqdm.tqdm(total=work_units(len(specs), len(images), args.scenario, **overrides), unit="cycle",
                        desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
             results = evaluate_methods(
                 specs, scenario=args.scenario, features=args.features, episodes=episodes,

@@ -52,7 +52,9 @@ def test_dynamics_switch_and_ray_address():
 
 
 def test_the_lists_agree_with_what_uses_them():
-    assert set(options.DEFAULT_MOTION) == set(options.FEATURE_MODES)
-    assert set(options.DEFAULT_MOTION.values()) <= set(options.MOTION_MODELS)
+    assert set(options.DEFAULT_MOTION) == {(k, f) for k in options.SCENARIO_KINDS for f in options.FEATURE_MODES}
+    for (kind, _), motion in options.DEFAULT_MOTION.items():
+        assert motion in options.SCENARIO_KINDS[kind]
+    assert {m for ms in options.SCENARIO_KINDS.values() for m in ms} == set(options.MOTION_MODELS)
     assert options.MIX_GRID[0] == 0.0 and options.MIX_GRID[-1] == 1.0 and len(options.MIX_GRID) == 11
     assert "paper" in options.scenario_names()

@@ -17,10 +17,16 @@ from pathlib import Path
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "envs"
 #: How features are measured: PyBullet camera + OpenCV contours, or the pinhole projection.
 FEATURE_MODES = ("rendered", "analytic")
-#: How the robot moves: PyBullet joints, or the vectorised numpy twin of their integration.
-MOTION_MODELS = ("pybullet", "kinematic")
-#: The motion model each feature mode uses unless told otherwise.
-DEFAULT_MOTION = {"rendered": "pybullet", "analytic": "kinematic"}
+#: How the robot moves: a planar base's PyBullet joints or the vectorised numpy twin of their
+#: integration, or a free-flying camera.
+MOTION_MODELS = ("pybullet", "kinematic", "free_camera")
+#: The kinds of scenario (a scenario file's ``motion``) and the motion models each allows.
+SCENARIO_KINDS = {"planar": ("kinematic", "pybullet"), "free_camera": ("free_camera",)}
+#: The motion model of each scenario kind and feature mode unless told otherwise.
+DEFAULT_MOTION = {("planar", "rendered"): "pybullet", ("planar", "analytic"): "kinematic",
+                  ("free_camera", "rendered"): "free_camera", ("free_camera", "analytic"): "free_camera"}
+#: What the success test measures: the mean pixel error, or ViSP's ||e||^2 (normalised).
+SUCCESS_ERRORS = ("mean_px", "norm2")
 #: How much of the image the renderer draws (``vbc_trl.sim.render_window``).
 RENDER_WINDOWS = ("full", "target", "markers")
 #: The words that switch every disturbance (``vbc_trl.sim.dynamics``) on or off.

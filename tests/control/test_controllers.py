@@ -1,22 +1,50 @@
-"""The classical controllers: a fixed mix for every robot and cycle, and per-robot schedules
-switching at segment boundaries, with the mixes the TorchRL policies apply."""
+"""The classical controllers: names parsed into a mix, a gain law and sequencing (with
+one-line errors), a fixed mix for every robot and cycle, and per-robot schedules switching at
+segment boundaries, with the mixes the TorchRL policies apply."""
 
 import numpy as np
 import pytest
 
-from vbc_trl.control.controllers import FixedMix, MixSchedule, controller_from_name
+from vbc_trl.control.controllers import Classical, MixSchedule, controller_from_name
+from vbc_trl.control.gains import AdaptiveGain
 from vbc_trl.control.loop import make_loop
 from vbc_trl.control.mix import applied_mix
 
 
-def test_fixed_mix_by_name():
+def test_names_give_the_mix_the_gain_and_sequencing():
+    c = controller_from_name("c-jm")
+    assert (c.x, c.gain, c.mu) == (1.0, None, None)
+    c = controller_from_name("const:0.3@0.7")
+    assert (c.x, c.gain, c.mu) == (0.3, 0.7, None)
+    c = controller_from_name("a-jm@adaptive:4:0.4:30+seq:4")
+    assert c.x == 0.5 and c.gain == AdaptiveGain(4.0, 0.4, 30.0) and c.mu == 4.0
+
+
+@pytest.mark.parametrize(("name", "message"), [
+    ("x-jm", "unknown policy name 'x-jm'"),
+    ("c-jm@", "empty @GAIN"),
+    ("c-jm@fast", "cannot parse the gain 'fast'"),
+    ("c-jm@-0.5", "must be >= 0"),
+    ("c-jm@adaptive:4:0.4", "needs three numbers"),
+    ("c-jm@adaptive:0.4:4:30", "L0=0.4 < LINF=4"),
+    ("c-jm@0.5+seq:x", "cannot parse the sequencing mu 'x'"),
+    ("c-jm@0.5+seq:0", "must be > 0"),
+    ("c-jm@0.5+turbo", "cannot parse '\\+turbo'"),
+    ("c-jm+seq:4", "needs a gain"),
+])
+def test_bad_names_are_one_line_errors(name, message):
+    with pytest.raises(ValueError, match=message) as info:
+        controller_from_name(name)
+    assert "\n" not in str(info.value)
+
+
+def test_classical_commands_every_robot_alike():
     loop = make_loop("random", "analytic", batch_size=3)
     cycle = loop.reset()
-    np.testing.assert_array_equal(controller_from_name("c-jm")(cycle), np.full(3, applied_mix(1.0)))
-    assert controller_from_name("c-jm")(cycle)[0] == pytest.approx(1.0, abs=1e-12)
-    np.testing.assert_array_equal(FixedMix(0.3)(cycle), np.full(3, applied_mix(0.3)))
-    with pytest.raises(ValueError, match="unknown policy name"):
-        controller_from_name("x-jm")
+    command = controller_from_name("c-jm@0.7")(cycle)
+    np.testing.assert_array_equal(command.mix, np.full(3, applied_mix(1.0)))
+    assert command.mix[0] == pytest.approx(1.0, abs=1e-12) and command.gain == 0.7
+    assert Classical(0.3)(cycle).gain is None and Classical(0.3)(cycle).mix[0] == applied_mix(0.3)
 
 
 def test_schedules_switch_at_segments_and_hold_the_last_value():
@@ -25,7 +53,7 @@ def test_schedules_switch_at_segments_and_hold_the_last_value():
     cycle = loop.reset()
     seen = []
     for _ in range(8):
-        mix = schedule(cycle)
+        mix = schedule(cycle).mix
         seen.append(mix.copy())
         cycle = loop.step(mix)
     seen = np.array(seen)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from vbc_trl.control.interaction import interaction_matrix
+from vbc_trl.control.interaction import interaction_matrix, point_interaction_matrix
 from vbc_trl.sim.camera import CameraModel
 from vbc_trl.sim.extraction import ContourExtractor
 from vbc_trl.sim.motion import integrate_twist
@@ -89,3 +89,14 @@ def test_interaction_matrix_layout_and_signs():
     batch = interaction_matrix(np.stack([s, s + 1.0]), np.array([[2.0], [1.0]]), CAMERA)
     assert batch.shape == (2, 2, 3)
     np.testing.assert_allclose(batch[0], expected)
+
+
+def test_planar_matrix_is_the_6dof_one_restricted_to_its_three_columns():
+    """The upward camera's frame is the robot's: the robot twist (vx, vy, wz) is the camera
+    twist (vx, vy, 0, 0, 0, wz), and pixels are ``f`` times normalised coordinates."""
+    rng = np.random.default_rng(5)
+    s = CAMERA.project(np.column_stack([rng.uniform(-0.5, 0.5, (4, 2)), np.full(4, DEPTH)]))
+    xy = np.stack(((s[:, 0] - CAMERA.cx) / CAMERA.fx, (s[:, 1] - CAMERA.cy) / CAMERA.fy), -1)
+    L6 = point_interaction_matrix(xy, DEPTH)
+    scale = np.tile([CAMERA.fx, CAMERA.fy], 4)[:, None]
+    np.testing.assert_allclose(interaction_matrix(s, DEPTH, CAMERA), scale * L6[:, [0, 1, 5]], rtol=1e-12)

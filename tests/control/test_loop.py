@@ -137,8 +137,31 @@ def test_robot_that_lost_a_feature_gets_no_command():
     loop = _loop(batch_size=2, ideal=True)
     loop.reset()
     loop.sim.measurement.s[1, 2] = np.nan
-    command = loop.command(0.5)
+    command, gain = loop.command(0.5)
     assert np.all(command[1] == 0) and np.any(command[0] != 0)
+    assert np.isnan(gain[1]) and gain[0] == 0.35
+
+
+def test_adaptive_gain_and_sequencing_in_the_loop():
+    """An adaptive gain is evaluated at ||e1||_inf of each robot; with sequencing the first
+    command is zero (e1 - e1(0)) and later ones add back lambda e1(0) exp(-mu t)."""
+    from vbc_trl.control.gains import AdaptiveGain
+    from vbc_trl.control.law import servo_direction
+
+    loop = _loop(batch_size=2, scenario="random", ideal=True)
+    law = AdaptiveGain(2.0, 0.2, 50.0)
+    m = loop.reset().measurement
+    e1 = servo_direction(m.s, loop.sim.s_star, m.depth, loop.sim.camera, 1.0, loop.sim.depth_star)
+    command, gain = loop.command(1.0, law)
+    np.testing.assert_allclose(gain, law(np.abs(e1).max(-1)), rtol=1e-15)
+    np.testing.assert_allclose(command, -gain[:, None] * e1, rtol=1e-15)
+    first, _ = loop.command(1.0, law, mu=4.0)
+    np.testing.assert_allclose(first, 0.0, atol=1e-15)
+    m = loop.step(1.0, law, mu=4.0).measurement
+    e1_next = servo_direction(m.s, loop.sim.s_star, m.depth, loop.sim.camera, 1.0, loop.sim.depth_star)
+    later, lam = loop.command(1.0, law, mu=4.0)
+    expected = -lam[:, None] * e1_next + lam[:, None] * e1 * np.exp(-4.0 * 0.1)
+    np.testing.assert_allclose(later, expected, rtol=1e-12)
 
 
 def test_cycle_carries_the_mix_observation_and_reward():

@@ -260,7 +260,7 @@ def test_batched_env_replays_batch_one_envs_with_the_same_seeds(features, batch,
     """Robot r of a batch seeded s follows a batch-1 env seeded s + r exactly, through
     partial resets (with a high gain and a loose threshold, episodes end by success at
     different cycles for different robots), new starts, noise and slip."""
-    kwargs = dict(features=features, gain=1.0, success_threshold_px=8.0, max_steps=60, **SMALL)
+    kwargs = dict(features=features, gain=1.0, success_threshold=8.0, max_steps=60, **SMALL)
     policy = _state_dependent_policy()
     env = make_env("random", seed=11, batch_size=batch, **kwargs)
     try:

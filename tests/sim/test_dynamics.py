@@ -7,6 +7,7 @@ import pytest
 
 from vbc_trl.options import OptionError
 from vbc_trl.sim.dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
+from vbc_trl.sim.motion import saturate_planar
 
 INF = float("inf")
 
@@ -15,15 +16,20 @@ def _config(**fields):
     return DynamicsConfig(**{**vars(DynamicsConfig.ideal()), **fields})
 
 
+def _planar(config, batch_size):
+    return ActuationStage(config, batch_size, 0.1, saturate=saturate_planar,
+                          linear_axes=np.array([True, True, False]))
+
+
 def test_saturation_scales_the_linear_part_and_clips_the_angular_one():
-    stage = ActuationStage(_config(max_linear_speed=0.5, max_angular_speed=0.2), 2, 0.1)
+    stage = _planar(_config(max_linear_speed=0.5, max_angular_speed=0.2), 2)
     out = stage(np.array([[0.6, 0.8, 0.5], [0.1, 0.1, -0.1]]), np.zeros((2, 3)))
     np.testing.assert_allclose(out[0], [0.3, 0.4, 0.2])  # |v| 1 -> 0.5, direction kept
     np.testing.assert_allclose(out[1], [0.1, 0.1, -0.1])  # within the limits: untouched
 
 
 def test_acceleration_limit_is_against_the_last_executed_twist():
-    stage = ActuationStage(_config(max_linear_accel=1.0, max_angular_accel=2.0), 1, 0.1)
+    stage = _planar(_config(max_linear_accel=1.0, max_angular_accel=2.0), 1)
     command = np.array([[1.0, -1.0, 1.0]])
     first = stage(command, np.zeros((1, 3)))
     np.testing.assert_allclose(first, [[0.1, -0.1, 0.2]])
@@ -33,13 +39,13 @@ def test_acceleration_limit_is_against_the_last_executed_twist():
 
 
 def test_slip_multiplies_each_axis():
-    stage = ActuationStage(_config(slip_std=0.1), 1, 0.1)
+    stage = _planar(_config(slip_std=0.1), 1)
     out = stage(np.array([[0.2, 0.1, 0.3]]), np.array([[1.0, -2.0, 0.5]]))
     np.testing.assert_allclose(out, [[0.2 * 1.1, 0.1 * 0.8, 0.3 * 1.05]])
 
 
 def test_sensor_delays_by_the_latency_and_adds_noise():
-    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01))
+    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01), 1)
     n = 4
 
     def frame(k):
@@ -52,11 +58,31 @@ def test_sensor_delays_by_the_latency_and_adds_noise():
     assert seen == pytest.approx([0.5, 0.5, 1.5, 2.5, 3.5])  # frames 0, 0, 1, 2, 3 plus 0.5
 
 
+def test_lag_is_a_first_order_filter():
+    """With time constant tau, the executed twist covers 1 - exp(-dt / tau) of the remaining
+    way to a constant command each cycle: after k cycles, 1 - exp(-k dt / tau) of it."""
+    stage = _planar(_config(lag_s=0.3), 1)
+    command = np.array([[0.2, -0.1, 0.4]])
+    for k in range(1, 6):
+        out = stage(command, np.zeros((1, 3)))
+        np.testing.assert_allclose(out, command * (1 - np.exp(-k * 0.1 / 0.3)), rtol=1e-12)
+
+
+def test_depth_error_scales_the_depth_the_controller_gets():
+    sensor = SensorStage(_config(depth_error=0.3), 2)
+    n = 2
+    s, depth, found = np.zeros((2, n, 2)), np.full((2, n), 2.0), np.ones((2, n), bool)
+    noise = CycleNoise.from_rows(np.zeros((2, CycleNoise.width(n))), n)
+    _, seen = sensor.reset(np.arange(2), s, depth, found, noise, depth_scale=np.array([0.8, 1.25]))
+    np.testing.assert_allclose(seen, [[1.6, 1.6], [2.5, 2.5]])
+    np.testing.assert_allclose(sensor(s, depth, found, noise)[1], [[1.6, 1.6], [2.5, 2.5]])
+
+
 def test_cycle_noise_splits_one_row_into_its_draws():
     n = 3
     rows = np.arange(CycleNoise.width(n), dtype=float)[None]
     noise = CycleNoise.from_rows(rows, n)
-    assert CycleNoise.width(n) == 18
+    assert CycleNoise.width(n) == 18 and CycleNoise.width(n, twist_dim=6) == 21
     np.testing.assert_array_equal(noise.slip, [[0, 1, 2]])
     np.testing.assert_array_equal(noise.extractor.ravel(), np.arange(3, 9))
     np.testing.assert_array_equal(noise.pixel.ravel(), np.arange(9, 15))

@@ -70,7 +70,7 @@ SWEEPS = [((1, 0), 0.0), ((-1, 0), 0.0), ((0, 1), 0.0), ((0, -1), 0.0), ((0.6, 0
 
 def _both(scene, pose):
     points = camera_frame_points(pose, TARGET, camera_height())
-    analytic = AnalyticProjector(K, marker_radius_px=RADIUS_PX).project(points)
+    analytic = AnalyticProjector(K, marker_radius_m=TARGET.marker_radius).project(points)
     rendered = ContourExtractor(MARKER_COLOURS).extract(*scene.render(pose))
     return K.project(points), analytic, rendered
 

@@ -60,17 +60,18 @@ def test_both_models_move_a_batch_alike():
     camera = CameraModel(width=160, height=120)
     poses = np.array([[0.1, 0.2, 0.3], [0.3, 0.1, -1.0]])
     twists = np.array([[0.05, -0.02, 0.1], [-0.04, 0.03, -0.2]])
-    kinematic = KinematicMotion(0.1, 4)
-    bullet = PyBulletMotion([PyBulletScene(TARGET, camera) for _ in range(2)])
+    kinematic = KinematicMotion(2, 0.1, 4, TARGET, 0.25)
+    bullet = PyBulletMotion([PyBulletScene(TARGET, camera) for _ in range(2)], TARGET, 0.25)
     try:
         bullet.place(np.arange(2), poses)
         kinematic.place(np.arange(2), poses)
-        a, b, c = poses, poses, poses
+        c = poses
         for _ in range(5):
-            a, b = kinematic.advance(a, twists), bullet.advance(b, twists)
+            a, b = kinematic.advance(twists), bullet.advance(twists)
             c = integrate_twist(c, twists, 0.1, 4)
         np.testing.assert_array_equal(a, c)
         np.testing.assert_allclose(a, b, atol=1e-6)
+        np.testing.assert_allclose(kinematic.camera_points([1]), bullet.camera_points([1]), atol=1e-6)
         assert np.abs(a - poses).max() > 0.01
     finally:
         bullet.close()

@@ -114,7 +114,8 @@ def test_visibility_is_the_projection_with_the_marker_radius_and_margin():
     expected = ((s[..., 0] >= -0.5 + inside) & (s[..., 0] <= k.width - 0.5 - inside)
                 & (s[..., 1] >= -0.5 + inside) & (s[..., 1] <= k.height - 0.5 - inside)).all(-1)
     assert 0 < expected.sum() < len(poses)  # both kinds present
-    np.testing.assert_array_equal(visible_with_margin(poses, target, k, sim.config.start_margin_px), expected)
+    points = camera_frame_points(poses, target, camera_height())
+    np.testing.assert_array_equal(visible_with_margin(points, target.marker_radius, k, sim.config.start_margin_px), expected)
     np.testing.assert_array_equal(sim.visible_with_margin(poses), expected)
 
 

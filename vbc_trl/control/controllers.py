@@ -1,8 +1,13 @@
 """Classical controllers for the numpy rollouts (``vbc_trl.control.rollout``): callables that
-read the loop's current ``Cycle`` and return each robot's Jacobian mix.
+read the loop's current ``Cycle`` and return a ``Command``, each robot's Jacobian mix and the
+gain law.
 
-* ``FixedMix``: the paper's fixed Jacobians, C-JM (``x = 1``), D-JM (``x = 0``), A-JM
-  (``x = 0.5``), and any constant mix (``const:<x>``), by name with ``controller_from_name``;
+* ``Classical``: a fixed mix and a fixed gain law, by name ``MIX[@GAIN][+seq:MU]``
+  (``controller_from_name``): MIX is ``c-jm`` (x = 1, CURRENT), ``d-jm`` (x = 0, DESIRED),
+  ``a-jm`` (x = 0.5, MEAN) or ``const:<x>``; GAIN a constant gain (1/s) or
+  ``adaptive:L0:LINF:SLOPE`` (ViSP's ``vpAdaptiveGain``), the loop's gain when left out;
+  ``+seq:MU`` adds continuous sequencing. Examples: ``c-jm``, ``c-jm@0.5``,
+  ``c-jm@adaptive:4:0.4:30``, ``c-jm@adaptive:4:0.4:30+seq:4``.
 * ``MixSchedule``: per robot, a piecewise-constant ``x(t)`` (the oracle's schedules).
 
 The mixes are those the TorchRL policies of the same name apply (``mix.applied_mix``), so a
@@ -11,21 +16,42 @@ numpy rollout and a TorchRL rollout of one controller give the same episodes.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
+from .gains import AdaptiveGain, ConstantGain
 from .loop import Cycle
 from .mix import applied_mix, mix_from_name
 
+_ALLOWED = ("MIX[@GAIN][+seq:MU] with MIX c-jm, d-jm, a-jm or const:<x in [0,1]>, GAIN a number "
+            ">= 0 or adaptive:L0:LINF:SLOPE, MU > 0")
 
-class FixedMix:
-    """The constant Jacobian mix ``x`` for every robot and cycle."""
 
-    def __init__(self, x: float) -> None:
+@dataclass(frozen=True)
+class Command:
+    """What a controller chooses for every robot of one cycle: the mix ``(B,)``, the gain
+    (``None``: the loop's; a number, one per robot, or a gain law of ``||e1||_inf``) and
+    continuous sequencing's ``mu`` (``None``: none)."""
+
+    mix: np.ndarray
+    gain: object = None
+    mu: float | None = None
+
+
+class Classical:
+    """The constant Jacobian mix ``x`` with the gain law ``gain`` for every robot and cycle."""
+
+    def __init__(self, x: float, gain: ConstantGain | AdaptiveGain | None = None,
+                 mu: float | None = None) -> None:
         self.x = float(x)
         self.mix = float(applied_mix(self.x))
+        self.gain = gain.value if isinstance(gain, ConstantGain) else gain
+        self.mu = mu
 
-    def __call__(self, cycle: Cycle) -> np.ndarray:
-        return np.full(len(cycle.mix), self.mix)
+    def __call__(self, cycle: Cycle) -> Command:
+        return Command(np.full(len(cycle.mix), self.mix), self.gain, self.mu)
 
 
 class MixSchedule:
@@ -36,12 +62,50 @@ class MixSchedule:
         self.mixes = applied_mix(np.atleast_2d(schedules))
         self.segment = int(segment)
 
-    def __call__(self, cycle: Cycle) -> np.ndarray:
+    def __call__(self, cycle: Cycle) -> Command:
         index = np.minimum(cycle.measurement.cycle // self.segment, self.mixes.shape[1] - 1)
-        return self.mixes[np.arange(len(index)), index]
+        return Command(self.mixes[np.arange(len(index)), index])
 
 
-def controller_from_name(name: str) -> FixedMix:
-    """The fixed controller ``name`` stands for (``mix.mix_from_name``: ``c-jm``, ``d-jm``,
-    ``a-jm`` or ``const:<x>``); raises ``ValueError`` on a bad name."""
-    return FixedMix(mix_from_name(name))
+def _number(text: str, what: str, name: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise ValueError(f"cannot parse the {what} {text!r} in controller name {name!r}; allowed: {_ALLOWED}")
+    return value
+
+
+def parse_gain(text: str, name: str) -> ConstantGain | AdaptiveGain:
+    """The gain law of a name's ``@GAIN`` part: a number, or ``adaptive:L0:LINF:SLOPE``."""
+    if text.startswith("adaptive:"):
+        parts = text.split(":")[1:]
+        if len(parts) != 3:
+            raise ValueError(f"adaptive gain {text!r} in controller name {name!r} needs three numbers "
+                             f"L0:LINF:SLOPE; allowed: {_ALLOWED}")
+        return AdaptiveGain(*(_number(p, "adaptive gain", name) for p in parts))
+    value = _number(text, "gain", name)
+    if value < 0:
+        raise ValueError(f"gain {text!r} in controller name {name!r} is not allowed: must be >= 0")
+    return ConstantGain(value)
+
+
+def controller_from_name(name: str) -> Classical:
+    """The classical controller ``name`` stands for (see the module doc); raises
+    ``ValueError`` naming what is wrong and what is allowed."""
+    text, mu = name, None
+    if "+" in text:
+        text, _, seq = text.partition("+")
+        if not seq.startswith("seq:"):
+            raise ValueError(f"cannot parse {'+' + seq!r} in controller name {name!r}; allowed: {_ALLOWED}")
+        mu = _number(seq[len("seq:"):], "sequencing mu", name)
+        if mu <= 0:
+            raise ValueError(f"sequencing mu {mu:g} in controller name {name!r} is not allowed: must be > 0")
+    mix_text, at, gain_text = text.partition("@")
+    if at and not gain_text:
+        raise ValueError(f"controller name {name!r} has an empty @GAIN; allowed: {_ALLOWED}")
+    gain = parse_gain(gain_text, name) if at else None
+    if mu is not None and gain is None:
+        raise ValueError(f"controller name {name!r}: +seq needs a gain (@GAIN); allowed: {_ALLOWED}")
+    return Classical(mix_from_name(mix_text), gain, mu)

@@ -40,3 +40,29 @@ def interaction_matrix(s: np.ndarray, depth, camera: CameraIntrinsics) -> np.nda
     row_v = np.stack((zeros, -camera.fy / z, -(camera.fy / camera.fx) * u), axis=-1)
     L = np.stack((row_u, row_v), axis=-2)  # (..., N, 2, 3)
     return L.reshape(*s.shape[:-2], 2 * s.shape[-2], 3)
+
+
+def point_interaction_matrix(xy: np.ndarray, depth) -> np.ndarray:
+    """The interaction matrix of N image points in normalised coordinates (ViSP's
+    ``vpFeaturePoint``): ``d(x, y)/dt = L @ (vx, vy, vz, wx, wy, wz)`` for a camera twist in
+    the camera frame (z the optical axis)::
+
+        Lx = [-1/Z,    0, x/Z,     x y, -(1 + x^2),  y]
+        Ly = [   0, -1/Z, y/Z, 1 + y^2,       -x y, -x]
+
+    ``xy`` is ``(..., N, 2)``, ``depth`` the points' ``Z`` (m, broadcastable to ``(..., N)``).
+    Returns ``(..., 2N, 6)``, rows ``x_1, y_1, x_2, ...``. The planar matrix above is
+    ``diag(fx, fy)`` times its columns ``vx, vy, wz``.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim < 2 or xy.shape[-1] != 2:
+        raise ValueError(f"xy has shape {xy.shape}: expected (..., N, 2) normalised points")
+    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), xy.shape[:-1])
+    if np.any(~np.isfinite(z)) or np.any(z <= 0):
+        raise ValueError("depth must be finite and > 0 for every point")
+    x, y = xy[..., 0], xy[..., 1]
+    zero = np.zeros_like(x)
+    row_x = np.stack((-1.0 / z, zero, x / z, x * y, -(1.0 + x * x), y), axis=-1)
+    row_y = np.stack((zero, -1.0 / z, y / z, 1.0 + y * y, -x * y, -x), axis=-1)
+    L = np.stack((row_x, row_y), axis=-2)  # (..., N, 2, 6)
+    return L.reshape(*xy.shape[:-2], 2 * xy.shape[-2], 6)

@@ -1,13 +1,16 @@
-"""The servo law of the paper's eq. 3, in ViSP's vocabulary: image features ``s`` (N points,
-pixels), desired features ``s_star``, error ``e = s - s_star``, interaction matrix ``L``
+"""The servo law of the paper's eq. 3, in ViSP's vocabulary: image features ``s`` (N points),
+desired features ``s_star``, error ``e = s - s_star``, interaction matrix ``L``
 (``vbc_trl.control.interaction``), the Jacobian mix ``x`` between the current matrix
 (CURRENT, ``x = 1``, C-JM) and the desired one (DESIRED, ``x = 0``, D-JM), and the gain
 ``lambda`` (the paper's phi)::
 
-    v = -lambda pinv(x L(s) + (1 - x) L(s_star)) e
+    e1 = pinv(x L(s) + (1 - x) L(s_star)) e,    v = -lambda e1
 
-``x = 0.5`` is ViSP's MEAN (A-JM): one pseudo-inverse of the averaged matrix. Pure numpy;
-leading batch dimensions are allowed.
+``x = 0.5`` is ViSP's MEAN (A-JM): one pseudo-inverse of the averaged matrix. Two forms:
+the planar robot's, in pixels with the 2x3 matrix of eq. 6 (``servo_direction``), and the
+free camera's, in normalised coordinates with ViSP's 2x6 point matrix
+(``point_servo_direction``). ``DIRECTIONS`` names each motion model's. Pure numpy; leading
+batch dimensions are allowed.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.camera import CameraIntrinsics
-from .interaction import interaction_matrix
+from .interaction import interaction_matrix, point_interaction_matrix
 
 
 def check_mix(x) -> np.ndarray:
@@ -40,6 +43,41 @@ def mixed_interaction_matrix(L: np.ndarray, L_star: np.ndarray, x) -> np.ndarray
     return x * L + (1.0 - x) * L_star
 
 
+def servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_star=None) -> np.ndarray:
+    """``e1 = pinv(x L(s) + (1 - x) L(s_star)) (s - s_star).ravel()`` of the planar robot, pixel
+    features, ``(..., 3)``; ``depth_star`` is the depth used in ``L(s_star)`` (default ``depth``)."""
+    s = np.asarray(s, dtype=np.float64)
+    s_star = np.broadcast_to(np.asarray(s_star, dtype=np.float64), s.shape)
+    L = interaction_matrix(s, depth, camera)
+    L_star = interaction_matrix(s_star, depth if depth_star is None else depth_star, camera)
+    J = mixed_interaction_matrix(L, L_star, x)
+    e = (s - s_star).reshape(*s.shape[:-2], -1, 1)
+    return (np.linalg.pinv(J) @ e)[..., 0]
+
+
+def normalised(s: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+    """Pixel points ``(..., 2)`` in normalised coordinates ``((u - cx) / fx, (v - cy) / fy)``."""
+    s = np.asarray(s, dtype=np.float64)
+    return np.stack(((s[..., 0] - camera.cx) / camera.fx, (s[..., 1] - camera.cy) / camera.fy), -1)
+
+
+def point_servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_star=None) -> np.ndarray:
+    """``e1`` of a free camera, ``(..., 6)``: the pixel features are taken to normalised
+    coordinates, where ``e`` and ViSP's point matrix live."""
+    xy = normalised(s, camera)
+    xy_star = np.broadcast_to(normalised(s_star, camera), xy.shape)
+    L = point_interaction_matrix(xy, depth)
+    L_star = point_interaction_matrix(xy_star, depth if depth_star is None else depth_star)
+    J = mixed_interaction_matrix(L, L_star, x)
+    e = (xy - xy_star).reshape(*xy.shape[:-2], -1, 1)
+    return (np.linalg.pinv(J) @ e)[..., 0]
+
+
+#: The servo direction of each motion model.
+DIRECTIONS = {"kinematic": servo_direction, "pybullet": servo_direction,
+              "free_camera": point_servo_direction}
+
+
 def control_law(
     s: np.ndarray,
     s_star: np.ndarray,
@@ -55,13 +93,5 @@ def control_law(
     ``depth_star`` is the depth used in ``L(s_star)``; it defaults to ``depth``. Leading batch
     dimensions are allowed, with ``x`` and ``gain`` scalars or one per batch element.
     """
-    s = np.asarray(s, dtype=np.float64)
-    s_star = np.asarray(s_star, dtype=np.float64)
     gain = check_gain(gain)
-    s_star = np.broadcast_to(s_star, s.shape)
-    L = interaction_matrix(s, depth, camera)
-    L_star = interaction_matrix(s_star, depth if depth_star is None else depth_star, camera)
-    J = mixed_interaction_matrix(L, L_star, x)
-    e = (s - s_star).reshape(*s.shape[:-2], -1, 1)
-    v = np.linalg.pinv(J) @ e
-    return -gain[..., None] * v[..., 0]
+    return -gain[..., None] * servo_direction(s, s_star, depth, camera, x, depth_star)

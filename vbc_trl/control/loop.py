@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import options
 from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
-from .law import check_gain, control_law
+from .law import DIRECTIONS, check_gain
 from .signals import ServoSignals
 
 #: The ``make_loop`` options that belong to the loop (the rest are simulator options).
@@ -32,6 +32,7 @@ class Cycle:
     observation: np.ndarray  # (B, 4) eq. 15
     mix: np.ndarray  # (B,) the Jacobian mix of the step that led here; NaN after a reset
     reward: np.ndarray | None  # (B,) eq. 17; None after a reset
+    gain: np.ndarray | None = None  # (B,) the gain of that step (NaN: no command); None after a reset
 
     @property
     def terminated(self) -> np.ndarray:
@@ -43,12 +44,16 @@ class Cycle:
 
 
 class ServoLoop:
-    """A simulator closed by the servo law of eq. 3 with gain ``gain`` (1/s)."""
+    """A simulator closed by the servo law of eq. 3 with gain ``gain`` (1/s) unless a step
+    gives its own: a number, one per robot, or a gain law of ``||e1||_inf``
+    (``vbc_trl.control.gains``), optionally with continuous sequencing (``mu``)."""
 
     def __init__(self, sim: ServoSimulator, *, gain: float = DEFAULT_GAIN,
                  reward_scale: float = 10.0, failure_reward: float = -10.0) -> None:
         self.sim = sim
         self.gain = float(check_gain(gain))
+        self.direction = DIRECTIONS[sim.config.motion]
+        self._e1_initial = np.zeros((sim.batch_size, sim.motion.twist_dim))
         config = sim.config
         self.signals = ServoSignals(
             sim.s_star, (config.width, config.height), config.control_period,
@@ -77,29 +82,46 @@ class ServoLoop:
         self.cycle = Cycle(m, obs, np.full(B, np.nan), None)
         return self.cycle
 
-    def command(self, mix, gain=None) -> np.ndarray:
-        """The commanded twists ``(B, 3)`` of eq. 3 for the current measurement: zero for a
-        robot whose features are not all measured."""
+    def command(self, mix, gain=None, mu: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The commanded twists ``(B, D)`` of eq. 3 for the current measurement and the gain of
+        each robot ``(B,)``: zero and NaN for a robot whose features are not all measured.
+        ``gain``: ``None`` (the loop's), a number or one per robot, or a gain law called with
+        ``||e1||_inf``; ``mu``: continuous sequencing, ``v = -lambda (e1 - e1(0) exp(-mu t))``
+        with ``e1(0)`` the robot's first command of its episode and ``t`` its time in it."""
         sim = self.sim
         m = sim.measurement
-        mix = np.broadcast_to(np.asarray(mix, dtype=np.float64), (self.batch_size,))
-        gain = self.gain if gain is None else np.broadcast_to(check_gain(gain), mix.shape)
-        command = np.zeros((self.batch_size, 3))
+        B = self.batch_size
+        mix = np.broadcast_to(np.asarray(mix, dtype=np.float64), (B,))
+        command = np.zeros((B, sim.motion.twist_dim))
+        lam = np.full(B, np.nan)
         ok = m.measured
         if ok.any():
-            command[ok] = control_law(
-                m.s[ok], sim.s_star, m.depth[ok], sim.camera, mix[ok],
-                gain if np.ndim(gain) == 0 else gain[ok], depth_star=sim.depth_star,
-            )
-        return command
+            e1 = self.direction(m.s[ok], sim.s_star, m.depth[ok], sim.camera, mix[ok],
+                                depth_star=sim.depth_star)
+            if gain is None or not callable(gain):
+                g = check_gain(self.gain if gain is None else gain)
+                g = g if g.ndim == 0 else np.broadcast_to(g, (B,))[ok]
+                v = -g[..., None] * e1
+                lam[ok] = g
+            else:
+                lam[ok] = gain(np.abs(e1).max(axis=-1))
+                v = -lam[ok][:, None] * e1
+            if mu is not None:
+                first = ok & (m.cycle == 0)
+                self._e1_initial[first] = e1[first[ok]]
+                t = m.cycle[ok] * sim.config.control_period
+                v = v + (lam[ok][:, None] * self._e1_initial[ok]) * np.exp(-mu * t)[:, None]
+            command[ok] = v
+        return command, lam
 
-    def step(self, mix, gain=None) -> Cycle:
+    def step(self, mix, gain=None, mu: float | None = None) -> Cycle:
         """One control cycle with the Jacobian mix ``mix`` (scalar or ``(B,)``) and the gain
-        ``gain`` (default: the loop's)."""
+        ``gain`` (``command``)."""
         mix = np.array(np.broadcast_to(np.asarray(mix, dtype=np.float64), (self.batch_size,)))
-        m = self.sim.step(self.command(mix, gain))
+        command, lam = self.command(mix, gain, mu)
+        m = self.sim.step(command)
         obs, reward = self.signals.step(m.s, m.found, m.lost | m.truncated)
-        self.cycle = Cycle(m, obs, mix, reward)
+        self.cycle = Cycle(m, obs, mix, reward, lam)
         return self.cycle
 
     def close(self) -> None:

@@ -38,13 +38,15 @@ class EpisodeRecord:
 
     Attributes:
         method: name of the controller, e.g. ``"C-JM"`` or ``"VBC-DSPG"``.
-        start_pose, goal_pose: ``(3,)`` robot pose ``(x m, y m, yaw rad)``.
+        start_pose, goal_pose: ``(P,)`` pose vectors: a planar robot's ``(x m, y m, yaw rad)``,
+            or a free camera's ``wMc`` ``(tx, ty, tz m, tux, tuy, tuz rad)``.
         s: ``(T+1, N, 2)`` measured image features in pixels ``(u, v)``; rows where
             ``found`` is false carry no information.
         s_star: ``(N, 2)`` desired image features in pixels.
         found: ``(T+1, N)`` whether each marker was detected at each cycle.
-        pose: ``(T+1, 3)`` robot pose at each cycle.
-        twist: ``(T, 3)`` body twist ``(vx m/s, vy m/s, wz rad/s)`` applied at each cycle.
+        pose: ``(T+1, P)`` pose at each cycle.
+        twist: ``(T, D)`` twist applied at each cycle: planar ``(vx m/s, vy m/s, wz rad/s)``,
+            free camera ``(vx, vy, vz m/s, wx, wy, wz rad/s)`` in the camera frame.
         mix: ``(T,)`` Jacobian mix ``x`` used at each cycle.
         reward: ``(T,)`` reward received for each cycle.
         error_px: ``(T+1,)`` mean over markers of ``||s_i - s*_i||`` in pixels.
@@ -89,16 +91,21 @@ class EpisodeRecord:
     def validate(self) -> None:
         """Raise ``ValueError`` unless every array has the shape its docstring promises."""
         T, N = self.cycles, self.num_features
+        P = self.start_pose.shape[0] if self.start_pose.ndim == 1 else -1
+        D = self.twist.shape[-1] if self.twist.ndim == 2 else -1
+        if P not in (3, 6) or D not in (3, 6):
+            raise ValueError(f"start_pose {self.start_pose.shape} and twist {self.twist.shape}: "
+                             "poses of 3 or 6 numbers and twists of 3 or 6 components")
         if int(T) != T or T < 0:
             raise ValueError(f"cycles={T!r} is not allowed: must be an integer >= 0")
         expected = {
-            "start_pose": (3,),
-            "goal_pose": (3,),
+            "start_pose": (P,),
+            "goal_pose": (P,),
             "s": (T + 1, N, 2),
             "s_star": (N, 2),
             "found": (T + 1, N),
-            "pose": (T + 1, 3),
-            "twist": (T, 3),
+            "pose": (T + 1, P),
+            "twist": (T, D),
             "mix": (T,),
             "reward": (T,),
             "error_px": (T + 1,),

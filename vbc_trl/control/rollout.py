@@ -1,10 +1,10 @@
 """Numpy rollouts: a controller closes the servo loop of B robots, one episode each, and
 every episode becomes an ``EpisodeRecord``. No TorchRL, no torch.
 
-A controller is any callable ``controller(cycle) -> mix`` (``vbc_trl.control.controllers``):
-given the current ``Cycle`` of the loop it returns the Jacobian mix of each robot, ``(B,)``
-or a scalar. Every robot keeps stepping until the last one is done (or ``max_cycles``), so a
-robot's noise never depends on when the others end (``vbc_trl.sim.streams``).
+A controller is any callable ``controller(cycle) -> Command`` (``vbc_trl.control.controllers``):
+given the current ``Cycle`` of the loop it returns each robot's Jacobian mix and the gain law.
+Every robot keeps stepping until the last one is done (or ``max_cycles``), so a robot's noise
+never depends on when the others end (``vbc_trl.sim.streams``).
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .controllers import Command
 from .loop import Cycle, ServoLoop
 from .record import EpisodeRecord, EpisodeRecorder
 
-Controller = Callable[[Cycle], np.ndarray]
+Controller = Callable[[Cycle], Command]
 
 
 def cycle_frame(cycle: Cycle) -> dict:
@@ -43,6 +44,7 @@ def rollout(
     )
     limit = np.inf if max_cycles is None else int(max_cycles)
     while not recorder.all_done and len(recorder.frames) < limit:
-        cycle = loop.step(controller(cycle))
+        command = controller(cycle)
+        cycle = loop.step(command.mix, command.gain, command.mu)
         recorder.add(cycle_frame(cycle), cycle.done)
     return recorder.records()

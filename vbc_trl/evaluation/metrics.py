@@ -59,12 +59,14 @@ def image_path_deviation(record: EpisodeRecord) -> float:
 
 
 def path_length_ratio(record: EpisodeRecord) -> float:
-    """Length of the robot's (= camera's) xy path over the straight start-goal distance.
+    """Length of the camera's path over the straight start-goal distance: in xy for a planar
+    robot, in 3-D for a free camera.
 
-    1 is a straight drive; NaN when start and goal coincide in xy.
+    1 is a straight drive; NaN when start and goal coincide.
     """
-    path = np.linalg.norm(np.diff(record.pose[:, :2], axis=0), axis=-1).sum()
-    straight = np.linalg.norm(record.goal_pose[:2] - record.start_pose[:2])
+    k = 2 if record.pose.shape[1] == 3 else 3  # the position: planar (x, y), or 3-D
+    path = np.linalg.norm(np.diff(record.pose[:, :k], axis=0), axis=-1).sum()
+    straight = np.linalg.norm(record.goal_pose[:k] - record.start_pose[:k])
     return float(path / straight) if straight > 0 else float("nan")
 
 

@@ -118,12 +118,13 @@ class MethodResult:
     image_record: EpisodeRecord | None = None
 
 
-def work_units(methods: int, image_rollouts: int = 0, **env_overrides) -> int:
+def work_units(methods: int, image_rollouts: int = 0, scenario: str = "paper", **env_overrides) -> int:
     """The total ``evaluate_methods`` reports to ``on_cycles``: ``max_steps`` cycles per
     batched rollout and per image rollout."""
     from ..sim.simulator import SimConfig
 
-    return (methods + image_rollouts) * int(env_overrides.get("max_steps", SimConfig.max_steps))
+    steps = SimConfig(scenario=scenario, features="analytic", max_steps=env_overrides.get("max_steps")).max_steps
+    return (methods + image_rollouts) * int(steps)
 
 
 def _rollout(env, policy, name, on_cycles, **kwargs) -> list[EpisodeRecord]:

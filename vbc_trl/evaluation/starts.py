@@ -95,15 +95,23 @@ def split_visible(
     inside the image with the start margin, and the others. Only the camera fields of
     ``sim_overrides`` (width, height, fov_deg, start_margin_px) matter; others are ignored.
     A geometric check: no simulator is built."""
+    from ..sim.robot import camera_height
     from ..sim.scenarios import load_scenario
     from ..sim.simulator import SimConfig, visible_with_margin
+    from ..sim.target import camera_frame_points
 
+    loaded = load_scenario(scenario)
+    if loaded.kind != "planar":
+        raise ValueError(f"start files give planar poses (x_m, y_m, yaw_deg): scenario {scenario!r} "
+                         f"is a {loaded.kind} scenario")
+    target = loaded.target
     geometry = {k: v for k, v in sim_overrides.items() if k in _VISIBILITY_FIELDS}
     config = SimConfig(scenario=scenario, features="analytic", **geometry)
     if not rows:
         return [], []
-    ok = visible_with_margin(np.stack([r.pose for r in rows]), load_scenario(scenario).target,
-                             config.camera_model().intrinsics(), config.start_margin_px)
+    points = camera_frame_points(np.stack([r.pose for r in rows]), target, camera_height())
+    ok = visible_with_margin(points, target.marker_radius, config.camera_model().intrinsics(),
+                             config.start_margin_px)
     return [r for r, v in zip(rows, ok, strict=True) if v], [
         r for r, v in zip(rows, ok, strict=True) if not v
     ]

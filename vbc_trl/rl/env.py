@@ -27,7 +27,7 @@ Starting State
     A start drawn from the scenario (``envs/<name>.yaml``) that sees all markers with margin,
     or ``start_pose`` ``(B, 3)`` given in the reset tensordict.
 Episode End
-    ``terminated``: a marker lost (failure) or the error under ``success_threshold_px`` for
+    ``terminated``: a marker lost (failure) or the error under ``success_threshold`` for
     ``success_hold_cycles`` cycles (success); ``truncated``: ``max_steps`` cycles;
     ``done = terminated | truncated``.
 Arguments
@@ -95,8 +95,8 @@ class VisualServoEnv(EnvBase):
             "s_star": unbounded(N, 2),
             "depth": unbounded(N),
             "found": flag(N),
-            "pose": unbounded(3),
-            "twist": unbounded(3),
+            "pose": unbounded(self.sim.motion.pose_dim),
+            "twist": unbounded(self.sim.motion.twist_dim),
             "mix": unbounded(1),
             "error_px": unbounded(1),
             "cycle": unbounded(1, dtype=torch.int64),
@@ -163,7 +163,7 @@ class VisualServoEnv(EnvBase):
             if "_reset" in tensordict.keys():
                 mask = tensordict.get("_reset").reshape(B).cpu().numpy().astype(bool)
             if "start_pose" in tensordict.keys():
-                starts = tensordict.get("start_pose").reshape(B, 3).cpu().double().numpy()
+                starts = tensordict.get("start_pose").reshape(B, -1).cpu().double().numpy()
         return self._make_tensordict(self.loop.reset(mask, starts))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -1,5 +1,6 @@
-"""What stands between the servo law and the robot: actuation limits, camera latency, sensor
-noise and wheel slip, as one small vectorised stage shared by every motion backend.
+"""What stands between the servo law and the robot: actuation limits and lag, camera latency,
+sensor noise, depth errors and wheel slip, as small vectorised stages shared by every motion
+model.
 
 Defaults follow a KUKA youBot omnidirectional base and a Kinect-class RGB-D camera; the
 sources and the choices they left open are listed in ``docs/dynamics.md``. The stages draw no
@@ -33,6 +34,12 @@ class DynamicsConfig:
     #: that a policy trained there meets the features it will see on rendered images
     #: (docs/geometry.md: 0.05 px mean distance at 320x240).
     extractor_noise_px: float = 0.05
+    #: Time constant (s) of a first-order actuator lag: each cycle the executed twist moves
+    #: ``1 - exp(-dt / lag_s)`` of the way to the command (0: no lag).
+    lag_s: float = 0.0
+    #: Relative error of the depth the controller gets, drawn per episode and robot from
+    #: ``uniform(-depth_error, depth_error)`` (a miscalibrated depth; 0: none).
+    depth_error: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -50,7 +57,7 @@ class DynamicsConfig:
     def ideal(cls) -> DynamicsConfig:
         """No limits, latency, noise or slip: the textbook kinematic loop."""
         inf = float("inf")
-        return cls(inf, inf, inf, inf, 0, 0.0, 0.0, 0.0, 0.0)
+        return cls(inf, inf, inf, inf, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     @classmethod
     def from_option(cls, value) -> DynamicsConfig:
@@ -67,7 +74,8 @@ class DynamicsConfig:
 
 @dataclass(frozen=True)
 class CycleNoise:
-    """The standard normals of one control cycle for k robots of N markers: ``slip (k, 3)``,
+    """The standard normals of one control cycle for k robots of N markers and twists of D
+    components: ``slip (k, D)``,
     ``extractor (k, N, 2)`` (analytic features only), ``pixel (k, N, 2)``, ``depth (k, N)``."""
 
     slip: np.ndarray
@@ -76,80 +84,89 @@ class CycleNoise:
     depth: np.ndarray
 
     @staticmethod
-    def width(num_markers: int) -> int:
+    def width(num_markers: int, twist_dim: int = 3) -> int:
         """Normals per robot and cycle."""
-        return 3 + 5 * int(num_markers)
+        return int(twist_dim) + 5 * int(num_markers)
 
     @classmethod
-    def from_rows(cls, rows: np.ndarray, num_markers: int) -> CycleNoise:
+    def from_rows(cls, rows: np.ndarray, num_markers: int, twist_dim: int = 3) -> CycleNoise:
         """Split rows ``(k, width)`` of a noise stream into the cycle's draws."""
-        k, n = rows.shape[0], int(num_markers)
+        k, n, d = rows.shape[0], int(num_markers), int(twist_dim)
         return cls(
-            slip=rows[:, :3],
-            extractor=rows[:, 3 : 3 + 2 * n].reshape(k, n, 2),
-            pixel=rows[:, 3 + 2 * n : 3 + 4 * n].reshape(k, n, 2),
-            depth=rows[:, 3 + 4 * n :],
+            slip=rows[:, :d],
+            extractor=rows[:, d : d + 2 * n].reshape(k, n, 2),
+            pixel=rows[:, d + 2 * n : d + 4 * n].reshape(k, n, 2),
+            depth=rows[:, d + 4 * n :],
         )
 
 
 class ActuationStage:
-    """Turns commanded body twists ``(B, 3)`` into executed ones: saturation, acceleration
-    limits against the last executed twist, then multiplicative wheel slip."""
+    """Turns commanded twists ``(B, D)`` into executed ones: the platform's speed limits
+    (``saturate(v, linear, angular)`` of its motion model), the actuator lag and the
+    acceleration limits against the last executed twist, then multiplicative slip.
+    ``linear_axes`` ``(D,)`` marks the linear components (the others are angular)."""
 
-    def __init__(self, config: DynamicsConfig, batch_size: int, dt: float) -> None:
+    def __init__(self, config: DynamicsConfig, batch_size: int, dt: float, *, saturate,
+                 linear_axes: np.ndarray) -> None:
         self.config = config
         self.dt = float(dt)
-        self.previous = np.zeros((batch_size, 3))
+        self.saturate = saturate
+        linear_axes = np.asarray(linear_axes, dtype=bool)
+        self.previous = np.zeros((batch_size, len(linear_axes)))
         c = config
-        self._speed = np.array([c.max_linear_speed, c.max_linear_speed, c.max_angular_speed])
-        self._accel = np.array([c.max_linear_accel, c.max_linear_accel, c.max_angular_accel])
+        self._accel = np.where(linear_axes, c.max_linear_accel, c.max_angular_accel)
+        self._lag = 1.0 - np.exp(-self.dt / c.lag_s) if c.lag_s > 0 else None
 
     def reset(self, mask: np.ndarray) -> None:
         self.previous[mask] = 0.0
 
     def __call__(self, command: np.ndarray, slip_normals: np.ndarray) -> np.ndarray:
-        """Executed twists for ``command`` ``(B, 3)``; ``slip_normals`` ``(B, 3)``."""
-        v = np.asarray(command, dtype=np.float64).copy()
-        # Linear saturation scales (vx, vy) together so the direction is kept.
-        speed = np.hypot(v[:, 0], v[:, 1])
-        scale = np.minimum(1.0, self._speed[0] / np.maximum(speed, 1e-300))
-        v[:, :2] *= scale[:, None]
-        v[:, 2] = np.clip(v[:, 2], -self._speed[2], self._speed[2])
+        """Executed twists for ``command`` ``(B, D)``; ``slip_normals`` ``(B, D)``."""
+        c = self.config
+        v = self.saturate(command, c.max_linear_speed, c.max_angular_speed)
+        if self._lag is not None:
+            v = self.previous + self._lag * (v - self.previous)
         step = self._accel * self.dt
         v = np.clip(v, self.previous - step, self.previous + step)
         self.previous = v
-        if self.config.slip_std > 0:
-            v = v * (1.0 + self.config.slip_std * slip_normals)
+        if c.slip_std > 0:
+            v = v * (1.0 + c.slip_std * slip_normals)
         return v
 
 
 class SensorStage:
-    """Delays measurements by ``latency_cycles`` and adds pixel and depth noise."""
+    """Delays measurements by ``latency_cycles``, scales the depths by each robot's depth
+    error of the episode, and adds pixel and depth noise."""
 
-    def __init__(self, config: DynamicsConfig) -> None:
+    def __init__(self, config: DynamicsConfig, batch_size: int) -> None:
         self.config = config
         self._queue: deque | None = None
+        self.depth_scale = np.ones(batch_size)
 
-    def reset(self, robots: np.ndarray, s, depth, found, noise: CycleNoise):
+    def reset(self, robots: np.ndarray, s, depth, found, noise: CycleNoise, depth_scale=None):
         """Fill the delay line of ``robots`` with their first measurement (no older one
-        exists) from the full-batch ``s, depth, found``; return what those robots see now,
-        ``(s[robots], depth[robots])`` with noise."""
+        exists) from the full-batch ``s, depth, found``, and give them their depth error of
+        the episode, ``depth_scale`` ``(len(robots),)`` (default 1); return what those robots
+        see now, ``(s[robots], depth[robots])`` with noise."""
         if self._queue is None:
             latency = int(self.config.latency_cycles)
             self._queue = deque((s.copy(), depth.copy(), found.copy()) for _ in range(latency))
         for qs, qd, qf in self._queue:
             qs[robots], qd[robots], qf[robots] = s[robots], depth[robots], found[robots]
-        return self._noisy(s[robots], depth[robots], noise)
+        self.depth_scale[robots] = 1.0 if depth_scale is None else depth_scale
+        return self._noisy(s[robots], depth[robots], noise, robots)
 
     def __call__(self, s, depth, found, noise: CycleNoise):
         """Push the newest measurement of every robot; return the one the controller sees
         now, ``(s, depth, found)`` with noise on ``s`` and ``depth``."""
         self._queue.append((s, depth, found))
         s, depth, found = self._queue.popleft()
-        return (*self._noisy(s, depth, noise), found)
+        return (*self._noisy(s, depth, noise, slice(None)), found)
 
-    def _noisy(self, s, depth, noise: CycleNoise):
+    def _noisy(self, s, depth, noise: CycleNoise, robots):
         c = self.config
+        if c.depth_error > 0:
+            depth = depth * self.depth_scale[robots][:, None]
         if c.pixel_noise_std > 0:
             s = s + c.pixel_noise_std * noise.pixel
         if c.depth_noise_std > 0:

@@ -30,17 +30,22 @@ class Features:
 
 class AnalyticProjector:
     """Pinhole projection of known marker centres, with the extractor's loss rule: a marker is
-    lost when its image disc (radius ``marker_radius_px``) touches the image border."""
+    lost when its image disc (radius ``marker_radius_m`` seen at the point's depth) touches
+    the image border, or when it lies behind the camera."""
 
-    def __init__(self, camera: CameraIntrinsics, *, marker_radius_px) -> None:
+    def __init__(self, camera: CameraIntrinsics, *, marker_radius_m: float) -> None:
         self.camera = camera
-        self.margin = np.asarray(marker_radius_px, dtype=np.float64)
+        self.marker_radius_m = float(marker_radius_m)
 
     def project(self, points_camera: np.ndarray) -> Features:
         """Features of camera-frame marker centres ``(..., N, 3)``."""
-        s = self.camera.project(points_camera)
-        depth = np.asarray(points_camera, dtype=np.float64)[..., 2].copy()
-        found = self.camera.contains(s, margin=self.margin + 1.0) & (depth > 0)
+        points = np.asarray(points_camera, dtype=np.float64)
+        depth = points[..., 2].copy()
+        ahead = depth > 0
+        safe = np.where(ahead, depth, 1.0)
+        s = self.camera.project(np.concatenate([points[..., :2], safe[..., None]], -1))
+        radius_px = self.marker_radius_m * self.camera.fx / safe
+        found = self.camera.contains(s, margin=radius_px + 1.0) & ahead
         s = np.where(found[..., None], s, np.nan)
         depth = np.where(found, depth, np.nan)
         return Features(s, depth, found)

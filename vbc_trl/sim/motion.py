@@ -1,12 +1,18 @@
-"""Motion models: how a batch of robots moves under the body twists it executes during one
-control period.
+"""Motion models: how a batch of robots (or cameras) moves under the twists it executes during
+one control period, and where the target's points lie in each camera's frame.
 
-Each model keeps nothing but what it needs to move the robots; the simulator owns the poses.
+Every model keeps its own state and has the same small interface: ``pose_dim`` and
+``twist_dim``; ``place(robots, poses)`` puts robots at rest at pose vectors; ``advance(twists)``
+moves every robot for one period and returns the new pose vectors; ``camera_points(robots)``
+gives the target's points in those robots' camera frames; ``saturate(twists, linear, angular)``
+applies the speed limits the way that platform does.
 
-* ``KinematicMotion``: the vectorised numpy twin of the PyBullet base's integration, the body
-  twist re-expressed in the world frame at each substep (explicit Euler). No PyBullet.
-* ``PyBulletMotion``: one ``PyBulletScene`` per robot under velocity-controlled joints; the
-  scenes also render the rendered features.
+* ``KinematicMotion``: planar holonomic bases, ``(x, y, yaw)``, the vectorised numpy twin of
+  the PyBullet base's integration (the body twist re-expressed in the world frame at each
+  substep, explicit Euler). No PyBullet.
+* ``PyBulletMotion``: the same bases, one ``PyBulletScene`` per robot under velocity-controlled
+  joints; the scenes also render the rendered features.
+* ``FreeCameraMotion``: free-flying cameras (``vbc_trl.sim.free_camera``).
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
+from .target import TargetGeometry, camera_frame_points
 
 
 def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt: float, substeps: int) -> np.ndarray:
@@ -29,39 +37,83 @@ def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt: float, substeps: in
     return pose
 
 
-class KinematicMotion:
+def saturate_planar(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
+    """A planar base's speed limits: ``(vx, vy)`` scaled together to at most ``linear`` (the
+    direction kept), ``wz`` clipped to ``angular``."""
+    v = np.asarray(v, dtype=np.float64).copy()
+    speed = np.hypot(v[:, 0], v[:, 1])
+    scale = np.minimum(1.0, linear / np.maximum(speed, 1e-300))
+    v[:, :2] *= scale[:, None]
+    v[:, 2] = np.clip(v[:, 2], -angular, angular)
+    return v
+
+
+class _PlanarBase:
+    """What the planar models share: the pose and twist layout, the limits, and the camera
+    frame of a base under the ceiling target."""
+
+    pose_dim = 3
+    twist_dim = 3
+    #: per twist component: a linear (True) or an angular (False) speed
+    linear_axes = np.array([True, True, False])
+
+    def __init__(self, target: TargetGeometry, camera_height: float) -> None:
+        self.target = target
+        self.camera_height = float(camera_height)
+
+    def points_at(self, poses: np.ndarray) -> np.ndarray:
+        """The target's points ``(..., N, 3)`` in the camera frames of pose vectors ``(..., 3)``."""
+        return camera_frame_points(poses, self.target, self.camera_height)
+
+    @staticmethod
+    def saturate(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
+        return saturate_planar(v, linear, angular)
+
+
+class KinematicMotion(_PlanarBase):
     """Planar holonomic bases integrated in numpy (``integrate_twist``)."""
 
-    def __init__(self, control_period: float, substeps: int) -> None:
+    def __init__(self, batch_size: int, control_period: float, substeps: int,
+                 target: TargetGeometry, camera_height: float) -> None:
+        super().__init__(target, camera_height)
         self.control_period = float(control_period)
         self.substeps = int(substeps)
+        self.pose = np.zeros((batch_size, 3))
 
     def place(self, robots: np.ndarray, poses: np.ndarray) -> None:
-        """Put robots ``robots`` at rest at ``poses`` ``(len(robots), 3)``: nothing to do."""
+        self.pose[robots] = poses
 
-    def advance(self, poses: np.ndarray, twists: np.ndarray) -> np.ndarray:
-        """The poses ``(B, 3)`` one control period after ``poses`` under ``twists``."""
-        return integrate_twist(poses, twists, self.control_period, self.substeps)
+    def advance(self, twists: np.ndarray) -> np.ndarray:
+        self.pose = integrate_twist(self.pose, twists, self.control_period, self.substeps)
+        return self.pose.copy()
+
+    def camera_points(self, robots) -> np.ndarray:
+        return self.points_at(self.pose[robots])
 
     def close(self) -> None:
         pass
 
 
-class PyBulletMotion:
+class PyBulletMotion(_PlanarBase):
     """Planar holonomic bases, one PyBullet scene each (``PyBulletScene.apply_twist``)."""
 
-    def __init__(self, scenes: Sequence) -> None:
+    def __init__(self, scenes: Sequence, target: TargetGeometry, camera_height: float) -> None:
+        super().__init__(target, camera_height)
         self.scenes = list(scenes)
+        self.pose = np.zeros((len(self.scenes), 3))
 
     def place(self, robots: np.ndarray, poses: np.ndarray) -> None:
         for r, pose in zip(robots, poses, strict=True):
             self.scenes[r].reset(pose)
+            self.pose[r] = pose
 
-    def advance(self, poses: np.ndarray, twists: np.ndarray) -> np.ndarray:
-        out = np.empty_like(poses)
+    def advance(self, twists: np.ndarray) -> np.ndarray:
         for r, scene in enumerate(self.scenes):
-            out[r] = scene.apply_twist(twists[r])
-        return out
+            self.pose[r] = scene.apply_twist(twists[r])
+        return self.pose.copy()
+
+    def camera_points(self, robots) -> np.ndarray:
+        return self.points_at(self.pose[robots])
 
     def close(self) -> None:
         for scene in self.scenes:

@@ -46,6 +46,29 @@ def _import_pybullet():
 pybullet = _import_pybullet()
 
 
+def camera_buffers(client: int, view: list[float], w: int, h: int, projection: list[float], *,
+                   segmentation: bool = False):
+    """PyBullet's raw ``(rgba, depth buffer, segmentation mask or None)`` of a ``w x h`` image
+    with the settings of every render: tiny renderer, ``shadow=0`` (always passed: PyBullet
+    keeps the last value), flat lighting so that marker colours are exact."""
+    _, _, rgba, depth, seg = pybullet.getCameraImage(
+        w, h, viewMatrix=view, projectionMatrix=projection,
+        renderer=pybullet.ER_TINY_RENDERER, shadow=0,
+        lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0,
+        flags=0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=client,
+    )
+    return rgba, depth, (seg if segmentation else None)
+
+
+def rgb_and_depth(client: int, camera: CameraModel, view: list[float], w: int, h: int,
+                  projection: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """RGB ``(h, w, 3) uint8`` and metric depth ``(h, w)`` of a ``w x h`` image."""
+    rgba, depth, _ = camera_buffers(client, view, w, h, projection)
+    rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)
+    return rgb, camera.depth_from_buffer(np.asarray(depth).reshape(h, w))
+
+
 class PyBulletScene:
     """The robot, its camera and the ceiling target in one PyBullet client.
 
@@ -224,25 +247,16 @@ class PyBulletScene:
     ) -> tuple[np.ndarray, np.ndarray]:
         """RGB ``(h, w, 3) uint8`` and metric depth ``(h, w)`` of a ``w x h`` image from
         ``pose`` through ``projection`` (the full image's, or a window's)."""
-        rgba, depth, _ = self.camera_buffers(pose, w, h, projection)
-        rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)
-        return rgb, self.camera.depth_from_buffer(np.asarray(depth).reshape(h, w))
+        return rgb_and_depth(self.client, self.camera, self.view_matrix(pose), w, h, projection)
 
     def camera_buffers(
         self, pose: np.ndarray, w: int, h: int, projection: list[float], *,
         segmentation: bool = False,
     ):
-        """PyBullet's raw ``(rgba, depth buffer, segmentation mask or None)`` with the settings
-        of every render: tiny renderer, ``shadow=0`` (always passed: PyBullet keeps the last
-        value), flat lighting so that marker colours are exact."""
-        _, _, rgba, depth, seg = pybullet.getCameraImage(
-            w, h, viewMatrix=self.view_matrix(pose), projectionMatrix=projection,
-            renderer=pybullet.ER_TINY_RENDERER, shadow=0,
-            lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0,
-            flags=0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK,
-            physicsClientId=self.client,
-        )
-        return rgba, depth, (seg if segmentation else None)
+        """PyBullet's raw ``(rgba, depth buffer, segmentation mask or None)`` from ``pose``
+        (``camera_buffers``)."""
+        return camera_buffers(self.client, self.view_matrix(pose), w, h, projection,
+                              segmentation=segmentation)
 
     def close(self) -> None:
         if self.client is not None and pybullet.isConnected(physicsClientId=self.client):

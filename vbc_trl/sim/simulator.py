@@ -1,20 +1,23 @@
-"""B robots under the ceiling target, without TorchRL and without a controller: each control
-cycle takes the commanded body twists and returns what the camera measures next.
+"""B robots (or free cameras) before the target of a scenario, without TorchRL and without a
+controller: each control cycle takes the commanded twists and returns what the camera
+measures next.
 
-    commanded twist -> dynamics (limits, slip) -> motion -> features -> latency, noise
+    commanded twist -> dynamics (limits, lag, slip) -> motion -> features -> latency, noise
 
 Feature modes (``options.FEATURE_MODES``): ``rendered`` (PyBullet camera + OpenCV contours;
 needs the ``pybullet`` motion model) and ``analytic`` (pinhole projection of the known marker
 centres). Motion models (``options.MOTION_MODELS``): ``pybullet`` (one ``PyBulletScene`` per
-robot) and ``kinematic`` (the numpy twin of the same integration); by default each feature
-mode takes its own (``options.DEFAULT_MOTION``), so analytic features never open PyBullet.
-``make_sim`` builds a simulator from option values.
+robot) and ``kinematic`` (the numpy twin of the same integration) for the planar scenarios,
+``free_camera`` for the free-camera ones; by default the scenario's kind and the feature mode
+choose (``options.DEFAULT_MOTION``), so analytic features never open PyBullet. A scenario file
+may set the simulator's defaults (its ``sim:`` block); ``make_sim`` builds a simulator from
+option values.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -22,31 +25,47 @@ from .. import options
 from .camera import CameraIntrinsics, CameraModel
 from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, Features
+from .free_camera import FreeCameraMotion
 from .motion import KinematicMotion, PyBulletMotion
 from .robot import camera_height
-from .scenarios import Scenario, load_scenario
+from .scenarios import CameraScenario, Scenario, load_scenario
 from .streams import RobotStreams, robot_seeds
-from .target import MARKER_COLOURS, TargetGeometry, camera_frame_points
+from .target import MARKER_COLOURS
+
+#: The defaults of the ``SimConfig`` fields a scenario file's ``sim:`` block may set.
+SIM_DEFAULTS = {
+    "width": 320, "height": 240, "fov_deg": 45.0,
+    "control_period": 0.1,  # s, 10 Hz
+    "max_steps": 300,
+    "success_error": "mean_px", "success_threshold": 2.0, "success_hold_cycles": 5,
+    "start_margin_px": 10.0,
+    "dynamics": "on",
+}
 
 
 @dataclass(frozen=True)
 class SimConfig:
     """Everything that fixes the physical loop; the controller's settings (the gain) live in
-    ``vbc_trl.control.loop`` and the RL settings in the env."""
+    ``vbc_trl.control.loop`` and the RL settings in the env. A field left ``None`` takes the
+    scenario's value (its file's ``sim:`` block), else ``SIM_DEFAULTS``."""
 
     scenario: str = "paper"
     features: str = "rendered"
-    #: ``None``: the feature mode's motion model (``options.DEFAULT_MOTION``).
+    #: ``None``: the scenario kind's and feature mode's model (``options.DEFAULT_MOTION``).
     motion: str | None = None
-    width: int = 320
-    height: int = 240
-    fov_deg: float = 45.0
-    control_period: float = 0.1  # s, 10 Hz
+    width: int | None = None
+    height: int | None = None
+    fov_deg: float | None = None
+    control_period: float | None = None  # s
     substeps: int = 4
-    max_steps: int = 300
-    success_threshold_px: float = 2.0
-    success_hold_cycles: int = 5
-    start_margin_px: float = 10.0
+    max_steps: int | None = None
+    #: What the success test measures (``options.SUCCESS_ERRORS``): ``mean_px``, the mean
+    #: over markers of ``|s_i - s*_i|`` in pixels, or ``norm2``, ViSP's ``||e||^2`` in
+    #: normalised coordinates; below ``success_threshold`` for ``success_hold_cycles`` cycles.
+    success_error: str | None = None
+    success_threshold: float | None = None
+    success_hold_cycles: int | None = None
+    start_margin_px: float | None = None
     #: How much of the image the renderer draws (``options.RENDER_WINDOWS``): ``markers``, the
     #: window of the marker discs, gives the same features as ``full`` for 2.6x less at
     #: 320x240 but leaves the board cut off outside that window; ``target`` keeps the whole
@@ -58,21 +77,35 @@ class SimConfig:
     #: Run the per-marker OpenCV passes on the bounding box of marker-coloured pixels only
     #: (same features).
     extractor_crop: bool = True
-    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    #: Anything ``DynamicsConfig.from_option`` takes; resolved to a ``DynamicsConfig``.
+    dynamics: DynamicsConfig | str | dict | bool | None = None
 
     def __post_init__(self) -> None:
         options.choice("features", self.features, options.FEATURE_MODES)
+        kind = load_scenario(self.scenario).kind
+        defaults = {**SIM_DEFAULTS, **load_scenario(self.scenario).sim_defaults}
+        for name, value in defaults.items():
+            if getattr(self, name, None) is None:
+                object.__setattr__(self, name, value)
+        object.__setattr__(self, "dynamics", DynamicsConfig.from_option(self.dynamics))
         if self.motion is None:
-            object.__setattr__(self, "motion", options.DEFAULT_MOTION[self.features])
-        options.choice("motion", self.motion, options.MOTION_MODELS)
+            object.__setattr__(self, "motion", options.DEFAULT_MOTION[(kind, self.features)])
+        options.choice("motion", self.motion, options.SCENARIO_KINDS[kind])
         options.choice("render_window", self.render_window, options.RENDER_WINDOWS)
-        if self.features == "rendered" and self.motion != "pybullet":
+        options.choice("success_error", self.success_error, options.SUCCESS_ERRORS)
+        if self.features == "rendered" and self.motion == "kinematic":
             raise options.OptionError(
-                "features='rendered' needs motion='pybullet' (a scene to render)"
+                "features='rendered' is not allowed with motion='kinematic': a planar base renders "
+                "with motion='pybullet' (a scene to render)"
+            )
+        if self.motion == "free_camera" and self.render_window == "target":
+            raise options.OptionError(
+                "render_window='target' is not allowed for a free camera: choose full or markers"
             )
         for name in ("max_steps", "success_hold_cycles", "substeps"):
             options.integer(name, getattr(self, name), minimum=1)
         options.number("control_period", self.control_period, low=0.0, low_open=True)
+        options.number("success_threshold", self.success_threshold, low=0.0, low_open=True)
         self.camera_model().intrinsics()  # validates the image size
 
     def camera_model(self) -> CameraModel:
@@ -104,71 +137,99 @@ class StartNotVisibleError(ValueError):
     """A start pose from which the target is not fully visible."""
 
 
-def marker_radius_px(target: TargetGeometry, camera: CameraIntrinsics, height: float) -> float:
-    """The image radius (px) of a marker disc seen from a camera ``height`` above the floor."""
-    return target.marker_radius * camera.fx / (target.ceiling_height - height)
+def visible_with_margin(points: np.ndarray, marker_radius: float, camera: CameraIntrinsics,
+                        margin_px: float) -> np.ndarray:
+    """Whether, for camera-frame target points ``(..., N, 3)``, every marker disc (radius
+    ``marker_radius`` m) lies in front of the camera and ``margin_px`` inside the image: a
+    start from which all markers are in view."""
+    points = np.asarray(points, dtype=np.float64)
+    z = points[..., 2]
+    ahead = z > 0
+    safe = np.where(ahead, z, 1.0)
+    s = camera.project(np.concatenate([points[..., :2], safe[..., None]], -1))
+    radius_px = marker_radius * camera.fx / safe
+    return (ahead & camera.contains(s, margin=radius_px + margin_px)).all(-1)
 
 
-def visible_with_margin(
-    poses: np.ndarray, target: TargetGeometry, camera: CameraIntrinsics, margin_px: float
-) -> np.ndarray:
-    """Whether, from each robot pose ``(..., 3)``, every marker disc lies ``margin_px`` inside
-    the image: a start from which all markers are in view."""
-    height = camera_height()
-    s = camera.project(camera_frame_points(poses, target, height))
-    return camera.contains(s, margin=marker_radius_px(target, camera, height) + margin_px).all(-1)
+def _describe(pose: np.ndarray) -> str:
+    if len(pose) == 3:
+        x, y, yaw = pose
+        return f"start pose (x={x:.4f} m, y={y:.4f} m, yaw={math.degrees(yaw):.2f} deg)"
+    t, tu = pose[:3], np.degrees(pose[3:])
+    return (f"start pose (t=({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m, "
+            f"theta-u=({tu[0]:.2f}, {tu[1]:.2f}, {tu[2]:.2f}) deg)")
 
 
 class ServoSimulator:
-    """B robots under the ceiling target of one scenario. Robot ``r`` draws its starts and
-    noise from its own streams, seeded ``seed + r`` (``vbc_trl.sim.streams``)."""
+    """B robots (or free cameras) before the target of one scenario. Robot ``r`` draws its
+    starts and noise from its own streams, seeded ``seed + r`` (``vbc_trl.sim.streams``)."""
 
     def __init__(self, config: SimConfig, batch_size: int = 1, seed: int | None = 0) -> None:
         B = options.integer("batch_size", batch_size, minimum=1)
         self.config = config
         self.batch_size = B
-        self.scenario: Scenario = load_scenario(config.scenario)
+        self.scenario: Scenario | CameraScenario = load_scenario(config.scenario)
         self.camera = config.camera_model().intrinsics()
-        target = self.scenario.target
-        self.camera_height = camera_height()
-        self.depth_star = target.ceiling_height - self.camera_height
-        self.projector = AnalyticProjector(
-            self.camera, marker_radius_px=marker_radius_px(target, self.camera, self.camera_height)
-        )
         self.scenes: list = []
-        if config.motion == "pybullet":
-            from .scene import PyBulletScene
-
-            self.scenes = [
-                PyBulletScene(
-                    target, config.camera_model(), control_period=config.control_period,
-                    substeps=config.substeps, window=config.render_window, board=config.board,
-                )
-                for _ in range(B)
-            ]
-            self.motion = PyBulletMotion(self.scenes)
-        else:
-            self.motion = KinematicMotion(config.control_period, config.substeps)
+        self.motion = self._make_motion(config, B)
         self.extractor = None
         if config.features == "rendered":
             from .extraction import ContourExtractor
 
             self.extractor = ContourExtractor(
-                MARKER_COLOURS[: target.num_markers], crop=config.extractor_crop
+                MARKER_COLOURS[: self.scenario.num_markers], crop=config.extractor_crop
             )
-        self.actuation = ActuationStage(config.dynamics, B, config.control_period)
-        self.sensor = SensorStage(config.dynamics)
-        self._num_markers = target.num_markers
-        self.streams = RobotStreams(robot_seeds(seed, B), CycleNoise.width(target.num_markers))
+        self.projector = AnalyticProjector(self.camera, marker_radius_m=self.scenario.marker_radius)
+        self.actuation = ActuationStage(config.dynamics, B, config.control_period,
+                                        saturate=self.motion.saturate,
+                                        linear_axes=self.motion.linear_axes)
+        self.sensor = SensorStage(config.dynamics, B)
+        self._num_markers = self.scenario.num_markers
+        self._twist_dim = self.motion.twist_dim
+        self.streams = RobotStreams(robot_seeds(seed, B), CycleNoise.width(self._num_markers, self._twist_dim))
         self.last_rgb: list[np.ndarray | None] = [None] * B
-        self.s_star = self._measure(self.scenario.goal[None]).s[0]
+        goal = self.motion.points_at(self.scenario.goal[None])
+        self.s_star = self._measure_points(goal, self.scenario.goal[None]).s[0]
         if not np.all(np.isfinite(self.s_star)):
             raise ValueError(f"the goal pose of scenario {self.scenario.name!r} does not see all markers")
-        self.pose = np.zeros((B, 3))
-        self.twist = np.zeros((B, 3))
+        self.depth_star = self._depth_star(goal[0])
+        self.pose = np.zeros((B, self.motion.pose_dim))
+        self.twist = np.zeros((B, self._twist_dim))
         self.cycle = np.zeros(B, dtype=np.int64)
         self.hold = np.zeros(B, dtype=np.int64)
         self.measurement: Measurement | None = None
+
+    def _make_motion(self, config: SimConfig, B: int):
+        if config.motion == "free_camera":
+            self.camera_height = None
+            if config.features == "rendered":
+                from .camera_scene import CameraScene
+
+                self.scenes = [CameraScene(self.scenario.points, self.scenario.marker_radius,
+                                           config.camera_model(), window=config.render_window,
+                                           board=config.board) for _ in range(B)]
+            return FreeCameraMotion(B, config.control_period, self.scenario.points)
+        self.camera_height = camera_height()
+        target = self.scenario.target
+        if config.motion == "kinematic":
+            return KinematicMotion(B, config.control_period, config.substeps, target, self.camera_height)
+        from .scene import PyBulletScene
+
+        self.scenes = [
+            PyBulletScene(
+                target, config.camera_model(), control_period=config.control_period,
+                substeps=config.substeps, window=config.render_window, board=config.board,
+            )
+            for _ in range(B)
+        ]
+        return PyBulletMotion(self.scenes, target, self.camera_height)
+
+    def _depth_star(self, goal_points: np.ndarray):
+        """The desired depths for ``L(s_star)``: one number for the planar target (every marker
+        lies at the ceiling's depth), one per point for a free camera."""
+        if self.config.motion == "free_camera":
+            return goal_points[:, 2].copy()
+        return self.scenario.target.ceiling_height - self.camera_height
 
     # -- seeding ---------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
@@ -183,13 +244,13 @@ class ServoSimulator:
         self.streams.seed(seeds)
 
     def _noise(self, robots: np.ndarray) -> CycleNoise:
-        return CycleNoise.from_rows(self.streams.noise(robots), self._num_markers)
+        return CycleNoise.from_rows(self.streams.noise(robots), self._num_markers, self._twist_dim)
 
     # -- features --------------------------------------------------------------------------
-    def _measure(self, poses: np.ndarray, robots=None) -> Features:
-        """True (undelayed, noise-free) features of robots ``robots`` at ``poses`` (k, 3)."""
+    def _measure_points(self, points: np.ndarray, poses: np.ndarray, robots=None) -> Features:
+        """True (undelayed, noise-free) features of the camera-frame target ``points``
+        ``(k, N, 3)``, seen by robots ``robots`` at ``poses`` ``(k, P)``."""
         if self.extractor is None:
-            points = camera_frame_points(poses, self.scenario.target, self.camera_height)
             return self.projector.project(points)
         robots = range(len(poses)) if robots is None else robots
         out = []
@@ -204,17 +265,14 @@ class ServoSimulator:
 
     def visible_with_margin(self, poses: np.ndarray) -> np.ndarray:
         """Whether every marker lies ``start_margin_px`` inside the image from ``poses``."""
-        return visible_with_margin(
-            poses, self.scenario.target, self.camera, self.config.start_margin_px
-        )
+        return visible_with_margin(self.motion.points_at(poses), self.scenario.marker_radius,
+                                   self.camera, self.config.start_margin_px)
 
     def check_start(self, pose: np.ndarray) -> None:
         if not self.visible_with_margin(np.asarray(pose, dtype=np.float64)[None])[0]:
-            x, y, yaw = pose
             raise StartNotVisibleError(
-                f"start pose (x={x:.4f} m, y={y:.4f} m, yaw={math.degrees(yaw):.2f} deg) does not "
-                f"see all {self.scenario.target.num_markers} markers "
-                f"{self.config.start_margin_px:g} px inside the image: choose a start under the target"
+                f"{_describe(pose)} does not see all {self._num_markers} markers "
+                f"{self.config.start_margin_px:g} px inside the image: choose a start in view of the target"
             )
 
     def draw_start(self, robot: int) -> np.ndarray:
@@ -231,16 +289,22 @@ class ServoSimulator:
     # -- loop ------------------------------------------------------------------------------
     def reset(self, mask: np.ndarray | None = None, starts: np.ndarray | None = None) -> Measurement:
         """Start new episodes for the robots in ``mask`` (default: all), from ``starts``
-        ``(B, 3)`` where given (rows of other robots are ignored) or from the scenario."""
+        ``(B, P)`` where given (rows of other robots are ignored) or from the scenario."""
         B = self.batch_size
         mask = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         idx = np.flatnonzero(mask)
-        for r in idx:
+        depth_scale = None
+        error = self.config.dynamics.depth_error
+        if error > 0:
+            depth_scale = np.empty(len(idx))
+        for k, r in enumerate(idx):
             if starts is not None:
                 self.check_start(starts[r])
                 self.pose[r] = starts[r]
             else:
                 self.pose[r] = self.draw_start(r)
+            if depth_scale is not None:  # drawn after the start: the starts stay those of error 0
+                depth_scale[k] = 1.0 + self.streams.start_generator(r).uniform(-error, error)
         self.motion.place(idx, self.pose[idx])
         self.twist[mask] = 0.0
         self.cycle[mask] = 0
@@ -252,20 +316,21 @@ class ServoSimulator:
             s, depth = fresh.s.copy(), fresh.depth.copy()
         else:  # robots outside the mask keep what they saw
             s, depth = self.measurement.s.copy(), self.measurement.depth.copy()
-        s[idx], depth[idx] = self.sensor.reset(idx, fresh.s, fresh.depth, fresh.found, noise)
+        s[idx], depth[idx] = self.sensor.reset(idx, fresh.s, fresh.depth, fresh.found, noise, depth_scale)
         return self._record(s, depth, fresh.found, mask)
 
     def _fresh_features(self, idx: np.ndarray, extractor_normals: np.ndarray) -> Features:
         """Full-batch features where only robots ``idx`` are re-measured; in analytic mode
         with the rendered extractor's error drawn from ``extractor_normals`` ``(len(idx), N, 2)``."""
         prev = self.measurement
-        B, N = self.batch_size, self.scenario.target.num_markers
+        B, N = self.batch_size, self._num_markers
         if prev is None:
             s, depth, found = np.full((B, N, 2), np.nan), np.full((B, N), np.nan), np.zeros((B, N), bool)
         else:
             s, depth, found = self._fresh.s.copy(), self._fresh.depth.copy(), self._fresh.found.copy()
         if len(idx):
-            f = self._measure(self.pose[idx], robots=idx)
+            points = None if self.extractor is not None else self.motion.camera_points(idx)
+            f = self._measure_points(points, self.pose[idx], robots=idx)
             extractor_noise = self.config.dynamics.extractor_noise_px
             if self.config.features == "analytic" and extractor_noise > 0:
                 f.s = f.s + extractor_noise * extractor_normals
@@ -274,22 +339,32 @@ class ServoSimulator:
         return self._fresh
 
     def step(self, command: np.ndarray) -> Measurement:
-        """One control cycle under the commanded body twists ``command`` ``(B, 3)`` (vx m/s,
-        vy m/s, wz rad/s), which the dynamics limit before the robots move."""
+        """One control cycle under the commanded twists ``command`` ``(B, D)`` (planar: vx m/s,
+        vy m/s, wz rad/s; free camera: vx, vy, vz m/s, wx, wy, wz rad/s in the camera frame),
+        which the dynamics limit before the robots move."""
         robots = np.arange(self.batch_size)
         noise = self._noise(robots)
         self.twist = self.actuation(command, noise.slip)
-        self.pose = self.motion.advance(self.pose, self.twist)
+        self.pose = self.motion.advance(self.twist)
         self.cycle += 1
         fresh = self._fresh_features(robots, noise.extractor)
         s, depth, found = self.sensor(fresh.s, fresh.depth, fresh.found, noise)
         return self._record(s, depth, fresh.found, np.ones(self.batch_size, dtype=bool))
 
+    def success_error(self, s: np.ndarray) -> np.ndarray:
+        """``(B,)`` what the success test compares with ``success_threshold``: the mean pixel
+        error, or ``||e||^2`` in normalised coordinates (ViSP's stop test)."""
+        if self.config.success_error == "norm2":
+            scale = np.array([self.camera.fx, self.camera.fy])
+            return (((s - self.s_star) / scale) ** 2).sum(axis=(-1, -2))
+        return np.linalg.norm(s - self.s_star, axis=-1).mean(-1)
+
     def _record(self, s, depth, found, updated: np.ndarray) -> Measurement:
         cfg = self.config
         error_px = np.linalg.norm(s - self.s_star, axis=-1).mean(-1)
+        error = error_px if cfg.success_error == "mean_px" else self.success_error(s)
         lost = ~found.all(-1)
-        below = np.nan_to_num(error_px, nan=np.inf) < cfg.success_threshold_px
+        below = np.nan_to_num(error, nan=np.inf) < cfg.success_threshold
         self.hold = np.where(updated, np.where(below, self.hold + 1, 0), self.hold)
         success = ~lost & (self.hold >= cfg.success_hold_cycles)
         truncated = ~lost & ~success & (self.cycle >= cfg.max_steps)
@@ -302,6 +377,8 @@ class ServoSimulator:
 
     def close(self) -> None:
         self.motion.close()
+        for scene in self.scenes:
+            scene.close()
         self.scenes = []
 
 
@@ -322,7 +399,5 @@ def make_sim(
             f"unknown simulator option(s) {', '.join(sorted(unknown))}: allowed are "
             f"{', '.join(sorted(SIM_FIELDS))}"
         )
-    if "dynamics" in overrides:
-        overrides["dynamics"] = DynamicsConfig.from_option(overrides["dynamics"])
     config = SimConfig(scenario=scenario, features=features, **overrides)
     return ServoSimulator(config, batch_size=batch_size, seed=seed)
