@@ -36,16 +36,17 @@ import sys
 from pathlib import Path
 
 from vbc_trl.cli import ArgumentParser, fail, int_at_least
-from vbc_trl.control.mix import mix_from_name
+from vbc_trl.control.controllers import controller_from_name
 from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES
 
 
 def policy_names(text: str) -> list[str]:
-    """An argparse type: comma-separated fixed policy names, each checked (``mix_from_name``)."""
+    """An argparse type: comma-separated classical controller names, each checked
+    (``controller_from_name``)."""
     names = [n.strip() for n in text.split(",") if n.strip()]
     for name in names:
         try:
-            mix_from_name(name)
+            controller_from_name(name)
         except ValueError as err:
             raise argparse.ArgumentTypeError(str(err)) from None
     return names
@@ -54,7 +55,9 @@ def policy_names(text: str) -> list[str]:
 def parse_args(argv):
     p = ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--policy", type=policy_names, default="c-jm,d-jm,a-jm",
-                   help="comma-separated fixed policies: c-jm, d-jm, a-jm, const:<x>; empty for none")
+                   help="comma-separated classical controllers MIX[@GAIN][+seq:MU]: MIX c-jm, d-jm, "
+                        "a-jm or const:<x>; GAIN a number or adaptive:L0:LINF:SLOPE (e.g. "
+                        "c-jm@adaptive:4:0.4:30+seq:4); empty for none")
     p.add_argument("--checkpoint", action="append", default=[],
                    help="a trained checkpoint to add to the table (repeatable)")
     p.add_argument("--episodes", type=int_at_least(1), default=50)
@@ -70,8 +73,18 @@ def parse_args(argv):
     p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
                    help="episodes (the first ones) the oracle searches (default 10)")
     p.add_argument("--oracle-beam", type=int_at_least(1), default=4, help="beam width of the oracle search")
+    p.add_argument("--oracle-space", choices=("mix", "mix_gain"), default=None,
+                   help="what the oracle schedules: the mix, or the mix and the gain (default: mix_gain "
+                        "when a tuning file or a controller with @GAIN is evaluated, else mix)")
     p.add_argument("--oracle-cache", default=None, metavar="DIR",
                    help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
+    p.add_argument("--tune-baselines", default=None, metavar="FILE.json",
+                   help="add the best constant and adaptive gains tuned on training starts (read from "
+                        "FILE, or tuned and written there first); every method is compared with the "
+                        "tuned adaptive gain")
+    p.add_argument("--tune-episodes", type=int_at_least(1), default=50,
+                   help="training starts of a new tuning (default 50)")
+    p.add_argument("--floor", action="store_true", help="add the time-optimal floor (vbc_trl.evaluation.floor)")
     p.add_argument("--workers", type=int_at_least(1), default=None,
                    help="worker processes for the methods (default: 2 rendered, 1 analytic)")
     p.add_argument("--out", default=None, metavar="DIR",
@@ -79,36 +92,6 @@ def parse_args(argv):
     p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
     p.add_argument("--json", default=None, help="write the summaries to this JSON file")
     return p.parse_args(argv)
-
-
-def env_overrides(args) -> dict:
-    """The env options of every method: dynamics, and the gain (``--gain``, else the first
-    checkpoint's, else the loop's default)."""
-    from vbc_trl.control.law import check_gain
-    from vbc_trl.rl.checkpoint import read_checkpoint
-
-    overrides = {"dynamics": args.dynamics}
-    if args.checkpoint:
-        overrides["gain"] = read_checkpoint(args.checkpoint[0])["env"]["make_env"]["gain"]
-    if args.gain is not None:
-        overrides["gain"] = float(check_gain(args.gain))
-    return overrides
-
-
-def load_starts(args):
-    """The visible starts of ``--starts`` as poses, and the skipped rows; exits 2 when none sees
-    the target."""
-    import numpy as np
-
-    from vbc_trl.evaluation.starts import read_starts_csv, split_visible
-
-    visible, skipped = split_visible(read_starts_csv(args.starts), args.scenario)
-    for row in skipped:
-        print(f"warning: {args.starts} line {row.line}: start (x={row.x_m:g} m, y={row.y_m:g} m, "
-              f"yaw={row.yaw_deg:g} deg) does not see the target: skipped (not visible)", file=sys.stderr)
-    if not visible:
-        fail(f"{args.starts}: no start sees the target ({len(skipped)} row(s) not visible)")
-    return np.stack([r.pose for r in visible]), skipped
 
 
 def main(argv=None) -> int:
@@ -120,20 +103,39 @@ def main(argv=None) -> int:
         load_scenario(args.scenario)
     except ValueError as err:
         fail(str(err))
+    import numpy as np
     import tqdm
 
-    from vbc_trl.evaluation.compare import method_specs, paired_comparisons, run_oracle
+    from vbc_trl.evaluation.compare import (
+        env_overrides,
+        floor_summary,
+        load_or_tune,
+        method_specs,
+        paired_comparisons,
+        reference_method,
+        run_oracle,
+        visible_starts,
+    )
     from vbc_trl.evaluation.metrics import summarise
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
     from vbc_trl.evaluation.report import BOUND, Report, write_report
     from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
 
     try:
-        specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep)
+        overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
+        tuning = None
+        if args.tune_baselines:
+            tuning = load_or_tune(args.tune_baselines, scenario=args.scenario, overrides=overrides,
+                                  episodes=args.tune_episodes, seed=args.seed,
+                                  log=lambda line: print(line, file=sys.stderr))
+        specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep,
+                                                        tuning=tuning)
         if not specs:
             fail("no policy to evaluate: give --policy and/or --checkpoint")
-        overrides = env_overrides(args)
-        starts, skipped = load_starts(args) if args.starts else (None, [])
+        starts, skipped = visible_starts(args.starts, args.scenario) if args.starts else (None, [])
+        for row in skipped:
+            print(f"warning: {args.starts} line {row.line}: start (x={row.x_m:g} m, y={row.y_m:g} m, "
+                  f"yaw={row.yaw_deg:g} deg) does not see the target: skipped (not visible)", file=sys.stderr)
         episodes = len(starts) if starts is not None else args.episodes
         workers = args.workers or (min(2, os.cpu_count() or 1) if args.features == "rendered" else 1)
         main_methods = [n for n in specs if n in learned or n in baselines]
@@ -146,7 +148,7 @@ def main(argv=None) -> int:
                 workers=workers, **overrides,
             )
         summaries = {name: summarise(r.records, seed=args.seed) for name, r in results.items()}
-        oracle, bound_summary = None, None
+        oracle, bound_summary, bound = None, None, None
         if args.oracle:
             cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
             cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
@@ -157,11 +159,17 @@ def main(argv=None) -> int:
                     oracle_episodes=count, beam=args.oracle_beam, cache_dir=cache, starts=starts,
                     overrides=overrides, records={n: r.records for n, r in results.items()},
                     specs=specs, learned=learned, analytic=args.features == "analytic",
-                    progress=bar.update,
+                    space=args.oracle_space or ("mix_gain" if tuning or any("@" in n for n in args.policy) else "mix"),
+                    baseline=reference_method(tuning) or "A-JM", progress=bar.update,
                 )
             bound_summary = summarise(bound, seed=args.seed)
             bound_summary["method"] = f"{BOUND}: first {oracle['episodes']} episodes, analytic"
-    except ValueError as err:  # bad names, checkpoints, start files and option values
+        floor_row, floor = None, None
+        if args.floor:
+            first = next(iter(results.values())).records
+            floor_row, floor = floor_summary(args.scenario, np.stack([r.start_pose for r in first]),
+                                             overrides, args.seed)
+    except ValueError as err:  # bad names, checkpoints, start files, tuning files and option values
         fail(str(err))
 
     report = Report(
@@ -169,9 +177,10 @@ def main(argv=None) -> int:
         config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
                 "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain},
         results=results, summaries=summaries,
-        comparisons=paired_comparisons(results, learned, baselines, args.seed), learned=learned,
-        main_methods=main_methods, sweep=sweep, skipped=skipped, oracle=oracle,
-        bound_summary=bound_summary,
+        comparisons=paired_comparisons(results, learned, baselines, args.seed, reference_method(tuning),
+                                       extra={BOUND: bound} if bound else None),
+        learned=learned, main_methods=main_methods, sweep=sweep, skipped=skipped, oracle=oracle,
+        bound_summary=bound_summary, floor_summary=floor_row, floor=floor, tuning=tuning,
     )
     print(report.text())
     if args.out:

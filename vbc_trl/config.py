@@ -20,6 +20,13 @@ def validate_config(cfg: Mapping) -> None:
     options.dynamics_switch(env["dynamics"], "env.dynamics")
     options.number("env.gain", env["gain"], low=0.0)
     options.integer("env.max_steps", env["max_steps"], minimum=1)
+    options.choice("env.action", env["action"], options.ACTIONS)
+    options.choice("env.observation", env["observation"], options.OBSERVATIONS)
+    gain_min = options.number("env.gain_min", env["gain_min"], low=0.0)
+    if options.number("env.gain_max", env["gain_max"]) <= gain_min:
+        raise OptionError(f"env.gain_max={env['gain_max']!r} is not allowed: must be > env.gain_min={gain_min:g}")
+    options.number("env.mix", env["mix"], low=0.0, high=1.0)
+    options.number("loss.w_fluctuation", loss["w_fluctuation"], low=0.0)
     options.gamma(loss["gamma"], "loss.gamma")
     options.loss_baseline(loss["baseline"], "loss.baseline")
     options.number("loss.reward_scale", loss["reward_scale"])

@@ -25,6 +25,10 @@ SCENARIO_KINDS = {"planar": ("kinematic", "pybullet"), "free_camera": ("free_cam
 #: The motion model of each scenario kind and feature mode unless told otherwise.
 DEFAULT_MOTION = {("planar", "rendered"): "pybullet", ("planar", "analytic"): "kinematic",
                   ("free_camera", "rendered"): "free_camera", ("free_camera", "analytic"): "free_camera"}
+#: What the policy of the env chooses each cycle: the Jacobian mix, the gain, or both.
+ACTIONS = ("mix", "gain", "mix_gain")
+#: What it observes: eq. 15, or eq. 15 and what a gain scheduler needs.
+OBSERVATIONS = ("paper", "full")
 #: What the success test measures: the mean pixel error, or ViSP's ||e||^2 (normalised).
 SUCCESS_ERRORS = ("mean_px", "norm2")
 #: How much of the image the renderer draws (``vbc_trl.sim.render_window``).

@@ -8,8 +8,13 @@ env:
   features: analytic    # analytic (fast, default for training) or rendered
   batch_size: 8         # robots stepped together by one env instance (per worker)
   dynamics: on          # limits, latency, noise, slip (docs/dynamics.md); off for the ideal loop
-  gain: 0.35            # phi, 1/s
+  gain: 0.35            # phi, 1/s (when the policy does not choose the gain)
   max_steps: 300        # cycles before truncation (reward -10)
+  action: mix           # what the policy chooses: mix (the paper), gain, or mix_gain
+  observation: paper    # paper (eq. 15) or full (eq. 15 and what a gain scheduler needs)
+  gain_min: 0.05        # the gain an action maps to lies in (gain_min, gain_max), 1/s
+  gain_max: 8.0
+  mix: 1.0              # the Jacobian mix when the policy chooses the gain only
 
 policy:
   hidden: [20, 40]      # the paper's 4 -> 20 -> 40 -> 1 sigmoid network
@@ -32,6 +37,7 @@ loss:
   baseline: ""          # "" (none, as in the paper) or "mean"
   reward_scale: 10.0    # R of eq. 17
   failure_reward: -10.0
+  w_fluctuation: 0.0    # weight of -||v_t - v_(t-1)||_1 in the reward (0: eq. 17 as printed)
 
 optim:
   name: sgd             # sgd: plain gradient ascent of eq. 12; adam as an option

@@ -14,6 +14,7 @@ from vbc_trl.evaluation.oracle import (
     oracle_records,
     oracle_search,
     run_schedules,
+    search_space,
 )
 from vbc_trl.evaluation.rollouts import evaluate
 
@@ -32,12 +33,12 @@ def constants():
 
 def test_candidates_see_the_noise_of_the_evaluation_episode(constants):
     """Every candidate of a batch sees exactly the noise of evaluation episode i."""
-    schedules = np.repeat(np.asarray(GRID)[:, None], 2, axis=1)
+    schedules = np.repeat(np.arange(len(GRID))[:, None], 2, axis=1)  # every constant x
     for i in (0, 2):
         problem = OracleProblem("random", SEED, i, None, {}, segment=30)
         start = problem.start()
         np.testing.assert_allclose(start, constants[0.0][i].start_pose, atol=1e-6)  # float32 record
-        outcome = run_schedules(problem, schedules, start)
+        outcome = run_schedules(problem, search_space("mix"), schedules, start)
         assert list(outcome.cycles) == [constants[x][i].cycles for x in GRID]
 
 
@@ -52,7 +53,8 @@ def test_oracle_beats_or_ties_the_best_constant_and_is_cached(tmp_path, constant
     # the replay in an ordinary env reproduces the searched episode (raises otherwise)
     records = oracle_records(result, scenario="random", seed=SEED, episodes=EPISODES)
     assert records[0].cycles == row["cycles"]
-    np.testing.assert_array_equal(records[0].s[0], constants[0.5][0].s[0])
+    # the replay runs the TorchRL env: float32 records
+    np.testing.assert_allclose(records[0].s[0], constants[0.5][0].s[0], rtol=1e-6)
 
     def no_search(*args, **kwargs):
         raise AssertionError("the cache was not used")
@@ -66,3 +68,15 @@ def test_oracle_beats_or_ties_the_best_constant_and_is_cached(tmp_path, constant
     with pytest.raises(AssertionError, match="cache"):
         oracle_search(scenario="random", seed=SEED + 1, episodes=EPISODES, oracle_episodes=1,
                       cache_dir=tmp_path, **SMALL)
+
+
+def test_gain_schedules_search_and_replay_exactly(tmp_path):
+    """The (x, lambda) search: at least as good as its best constant, and its schedule replays
+    to the same cycles through a TorchRL env whose action is the mix and the gain."""
+    result = oracle_search(scenario="hard", seed=SEED, episodes=2, oracle_episodes=1, cache_dir=None,
+                           space="mix_gain", beam=1, segments=3, segment=10)
+    row = result["episodes"][0]
+    assert row["success"] and row["cycles"] <= row["best_constant_cycles"]
+    assert all(len(v) == 2 for v in row["schedule"])
+    records = oracle_records(result, scenario="hard", seed=SEED, episodes=2)
+    assert records[0].cycles == row["cycles"]

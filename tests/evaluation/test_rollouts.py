@@ -1,5 +1,6 @@
-"""Paired evaluation: every method sees the same starts and the same noise; worker processes
-do not change the records; starts from a CSV file are read with line-numbered errors."""
+"""Paired evaluation: every method sees the same starts and the same noise, whether it runs
+through the numpy loop (classical controllers by name) or the TorchRL env (a policy module);
+worker processes do not change the records."""
 
 from __future__ import annotations
 
@@ -24,9 +25,11 @@ def test_every_method_sees_the_same_starts_and_noise(paired):
     for name, records in paired.items():
         assert [r.method for r in records] == [name] * 3
         for ref, rec in zip(reference, records, strict=True):
-            np.testing.assert_array_equal(rec.start_pose, ref.start_pose)
-            # s[0] is measured with pixel noise: identical only if the noise is paired
-            np.testing.assert_array_equal(rec.s[0], ref.s[0])
+            # the TorchRL env's records pass through float32; the numpy loop's do not
+            tolerance = 0 if name != "x=0.3" else 1e-5
+            np.testing.assert_allclose(rec.start_pose, ref.start_pose, rtol=0, atol=tolerance)
+            # s[0] is measured with pixel noise: the same only if the noise is paired
+            np.testing.assert_allclose(rec.s[0], ref.s[0], rtol=tolerance, atol=tolerance)
     # ... and the episodes are not all the same: different starts, different noise
     assert not np.allclose(reference[0].start_pose, reference[1].start_pose)
     # the methods really differ after the first step
@@ -54,13 +57,22 @@ def test_given_starts_are_used_for_every_method():
     np.testing.assert_array_equal(out["C-JM"][1].s[0], out["A-JM"][1].s[0])
 
 
+def test_classical_names_and_policy_modules_give_the_same_episodes():
+    """A controller by name (numpy loop) and the TorchRL policy of the same mix (env)."""
+    out = evaluate({"numpy": "const:0.3", "torchrl": fixed_mix_policy(0.3)}, scenario="random",
+                   features="analytic", episodes=4, seed=5)
+    for a, b in zip(out["numpy"], out["torchrl"], strict=True):
+        assert (a.cycles, a.success) == (b.cycles, b.success)
+        np.testing.assert_allclose(a.s, b.s, rtol=1e-5, atol=1e-4)
+
+
 def test_worker_processes_give_the_same_records(paired):
     """C-JM (a spec) runs in a spawned worker, D-JM (a module) in this process."""
     done = []
-    out = evaluate_methods({"C-JM": "c-jm", "D-JM": fixed_mix_policy(0.0)}, scenario="random",
+    out = evaluate_methods({"C-JM": "c-jm", "x=0.3": fixed_mix_policy(0.3)}, scenario="random",
                            features="analytic", episodes=3, seed=5, workers=2, progress=done.append)
-    assert sorted(done) == ["C-JM", "D-JM"] and list(out) == ["C-JM", "D-JM"]
-    for name in ("C-JM", "D-JM"):
+    assert sorted(done) == ["C-JM", "x=0.3"] and list(out) == ["C-JM", "x=0.3"]
+    for name in ("C-JM", "x=0.3"):
         for a, b in zip(out[name].records, paired[name], strict=True):
             assert a.cycles == b.cycles
             np.testing.assert_array_equal(a.s, b.s)

@@ -303,3 +303,58 @@ def test_recorded_images_show_the_whole_target():
         env.close()
     with pytest.raises(ValueError, match="render_window='markers' is not allowed"):
         make_env("paper", features="rendered", record_images=True, render_window="markers")
+
+
+@pytest.mark.parametrize("action", ["gain", "mix_gain"])
+def test_gain_actions_reach_the_servo_law(action):
+    """The gain an action maps to is the bounded map of eq. 16 into (gain_min, gain_max), and
+    the executed twist is the servo law's with that gain (dynamics off)."""
+    env = make_env(features="analytic", dynamics="off", action=action, gain_min=0.1, gain_max=3.0,
+                   mix=0.5, **SMALL)
+    try:
+        td = env.reset()
+        width = 2 if action == "mix_gain" else 1
+        assert env.action_spec.shape == (1, width)
+        a = torch.tensor([[0.7, -1.5]])[:, :width] if width == 2 else torch.tensor([[-1.5]])
+        td["action"] = a
+        out = env.step(td)["next"]
+        gain = 0.1 + 2.9 * (math.atan(-1.5) / math.pi + 0.5)
+        x = math.atan(0.7) / math.pi + 0.5 if width == 2 else 0.5
+        assert out["gain"].item() == pytest.approx(gain, rel=1e-6)
+        assert out["mix"].item() == pytest.approx(x, rel=1e-6)
+        expected = control_law(td["s"].double().numpy(), td["s_star"][0].double().numpy(),
+                               td["depth"].double().numpy(), env.sim.camera, x, gain, depth_star=DEPTH_STAR)
+        np.testing.assert_allclose(out["twist"].double().numpy(), expected, rtol=1e-4, atol=1e-7)
+    finally:
+        env.close()
+
+
+def test_full_observation_and_reward_terms():
+    """The full observation holds eq. 15, ||L^+ e||_inf, log(||e|| / diag), the executed twist
+    and its executed share; the reward's terms sum to the reward, the fluctuation term being
+    minus the weight times the L1 change of the executed twist."""
+    env = make_env("random", features="analytic", seed=2, observation="full", w_fluctuation=0.5,
+                   **SMALL)
+    try:
+        assert env.observation_spec["observation"].shape == (1, 10)
+        check_env_specs(env, seed=0)
+        td = env.rollout(6, policy=_constant_policy(0.0))
+        obs = td["next", "observation"][0].double()
+        np.testing.assert_allclose(obs[:, 6:9], td["next", "twist"][0].double(), rtol=1e-6)
+        assert (obs[:, 4] > 0).all() and ((obs[:, 9] > 0) & (obs[:, 9] < 1.5)).all()  # slip: above 1 too
+        assert obs[0, 9] < 0.9  # the first command is cut by the acceleration limit
+        error = torch.linalg.norm((td["next", "s"][0] - td["next", "s_star"][0]).reshape(6, -1).double(), dim=-1)
+        np.testing.assert_allclose(obs[:, 5], torch.log(error / math.hypot(160, 120) + 1e-9), rtol=1e-5)
+        terms = td["next", "reward_terms"][0].double()
+        np.testing.assert_allclose(terms.sum(-1), td["next", "reward"][0, :, 0].double(), rtol=1e-5, atol=1e-6)
+        twist = td["next", "twist"][0].double()
+        change = (twist[1:] - twist[:-1]).abs().sum(-1)
+        np.testing.assert_allclose(terms[1:, 2], -0.5 * change, rtol=1e-5, atol=1e-7)
+        assert terms[0, 2] == 0  # the first twist of an episode has nothing to change from
+    finally:
+        env.close()
+
+
+def test_bad_gain_range_is_refused():
+    with pytest.raises(ValueError, match="gain_max=0.1 is not allowed: must be > gain_min=0.2"):
+        make_env(features="analytic", action="gain", gain_min=0.2, gain_max=0.1)

@@ -49,3 +49,18 @@ def test_bad_files_are_refused_naming_the_field(tmp_path, kwargs, message):
 def test_unknown_name_lists_the_known_ones():
     with pytest.raises(ValueError, match="scenario 'moon' is not known: choose one of .*paper"):
         load_scenario("moon")
+
+
+def test_camera_scenarios_draw_starts_within_their_spreads():
+    from vbc_trl.sim.se3 import homogeneous, thetau_from_rotation
+
+    tutorial, random = load_scenario("visp_tutorial"), load_scenario("visp_random")
+    assert tutorial.kind == random.kind == "free_camera" and tutorial.fixed_start and not random.fixed_start
+    np.testing.assert_allclose(tutorial.goal[:3], [0.0, 0.0, -0.75])  # wMc: 0.75 m before the target
+    nominal = homogeneous(random.start)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        move = np.linalg.inv(nominal) @ homogeneous(random.sample_start(rng))
+        assert np.linalg.norm(move[:3, 3]) <= 0.2 + 1e-9
+        assert np.linalg.norm(thetau_from_rotation(move[:3, :3])) <= math.radians(60.0) + 1e-9
+    assert random.sim_defaults["control_period"] == 0.04

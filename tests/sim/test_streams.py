@@ -42,3 +42,15 @@ def test_robot_seeds_are_consecutive_and_reject_negatives():
     assert len(set(robot_seeds(None, 2).tolist())) == 2
     with pytest.raises(ValueError, match="seed=-1"):
         robot_seeds(-1, 2)
+
+
+def test_the_episode_stream_leaves_starts_and_noise_as_they_were():
+    """A third child of each robot's seed: the first two, starts and noise, are those of two
+    children (SeedSequence children depend on their index only)."""
+    streams = RobotStreams([7], 4)
+    start, noise = np.random.SeedSequence(7).spawn(2)
+    np.testing.assert_array_equal(streams.start_generator(0).uniform(size=5),
+                                  np.random.Generator(np.random.PCG64(start)).uniform(size=5))
+    rows = streams.noise(np.array([0]))
+    np.testing.assert_array_equal(rows[0], np.random.Generator(np.random.PCG64(noise)).standard_normal((BLOCK_ROWS, 4))[0])
+    assert streams.episode_generator(0).uniform() != np.random.Generator(np.random.PCG64(start)).uniform()

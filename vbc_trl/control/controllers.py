@@ -54,17 +54,27 @@ class Classical:
         return Command(np.full(len(cycle.mix), self.mix), self.gain, self.mu)
 
 
-class MixSchedule:
-    """Robot ``b`` applies ``schedules[b, k]`` during cycles ``k * segment .. (k + 1) *
-    segment - 1``, and the last value after the schedule's end."""
+class ValueSchedule:
+    """Robot ``b`` applies ``values[b, k]`` during cycles ``k * segment .. (k + 1) * segment -
+    1``, and the last value after the schedule's end: ``values`` ``(B, S, 1)`` mixes, or
+    ``(B, S, 2)`` mixes and gains, as applied (no further mapping)."""
 
-    def __init__(self, schedules: np.ndarray, segment: int) -> None:
-        self.mixes = applied_mix(np.atleast_2d(schedules))
+    def __init__(self, values: np.ndarray, segment: int) -> None:
+        self.values = np.asarray(values, dtype=np.float64)
         self.segment = int(segment)
 
     def __call__(self, cycle: Cycle) -> Command:
-        index = np.minimum(cycle.measurement.cycle // self.segment, self.mixes.shape[1] - 1)
-        return Command(self.mixes[np.arange(len(index)), index])
+        index = np.minimum(cycle.measurement.cycle // self.segment, self.values.shape[1] - 1)
+        row = self.values[np.arange(len(index)), index]
+        return Command(row[:, 0], row[:, 1] if row.shape[1] == 2 else None)
+
+
+class MixSchedule(ValueSchedule):
+    """Robot ``b`` applies the mix ``schedules[b, k]`` (``(B, S)``) in segment ``k``, as the
+    TorchRL policy of that mix does (``mix.applied_mix``)."""
+
+    def __init__(self, schedules: np.ndarray, segment: int) -> None:
+        super().__init__(applied_mix(np.atleast_2d(schedules))[..., None], segment)
 
 
 def _number(text: str, what: str, name: str) -> float:

@@ -10,52 +10,65 @@ evaluated at ``x = ||e1||_inf`` (``vpServo::computeControlLaw`` calls ``lambda(e
 infinity norm is of ``pinv(J) e``, not of ``e``). Continuous sequencing (``computeControlLaw(t)``)
 subtracts the decaying first command, ``v = -lambda (e1 - e1(0) exp(-mu t))``, so the twist
 starts from zero instead of jumping.
+
+A gain law is called as ``law(e1_inf, robots)``: ``e1_inf`` ``(k,)`` of the robots ``robots``
+``(k,)`` of the batch. Its parameters are numbers, or one per robot of the batch, so a batch
+can run many candidate laws at once (``vbc_trl.evaluation.tuning``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def _per_robot(value, robots) -> np.ndarray:
+    """A parameter (a number, or one per robot of the batch) for the robots ``robots``."""
+    value = np.asarray(value, dtype=np.float64)
+    return value if value.ndim == 0 else value[robots]
 
 
 @dataclass(frozen=True)
 class ConstantGain:
     """``lambda(x) = value``."""
 
-    value: float
+    value: float | np.ndarray
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.value) and self.value >= 0):
+        value = np.asarray(self.value, dtype=np.float64)
+        if not (np.all(np.isfinite(value)) and np.all(value >= 0)):
             raise ValueError(f"gain={self.value!r} is not allowed: the servo gain must be >= 0")
 
-    def __call__(self, e1_inf: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(e1_inf), float(self.value))
+    def __call__(self, e1_inf: np.ndarray, robots=slice(None)) -> np.ndarray:
+        return np.broadcast_to(_per_robot(self.value, robots), np.shape(e1_inf)).astype(np.float64)
 
 
 @dataclass(frozen=True)
 class AdaptiveGain:
     """ViSP's ``vpAdaptiveGain(gain_at_zero, gain_at_infinity, slope_at_zero)``."""
 
-    gain_at_zero: float
-    gain_at_infinity: float
-    slope_at_zero: float
+    gain_at_zero: float | np.ndarray
+    gain_at_infinity: float | np.ndarray
+    slope_at_zero: float | np.ndarray
 
     def __post_init__(self) -> None:
-        values = (self.gain_at_zero, self.gain_at_infinity, self.slope_at_zero)
-        if not all(math.isfinite(v) and v > 0 for v in values):
-            raise ValueError(f"adaptive gain {values!r} is not allowed: L0, LINF and SLOPE must be > 0")
-        if self.gain_at_zero < self.gain_at_infinity:
+        values = [np.asarray(v, dtype=np.float64) for v in
+                  (self.gain_at_zero, self.gain_at_infinity, self.slope_at_zero)]
+        if not all(np.all(np.isfinite(v)) and np.all(v > 0) for v in values):
+            raise ValueError(f"adaptive gain ({self.gain_at_zero!r}, {self.gain_at_infinity!r}, "
+                             f"{self.slope_at_zero!r}) is not allowed: L0, LINF and SLOPE must be > 0")
+        if np.any(values[0] < values[1]):
             raise ValueError(f"adaptive gain L0={self.gain_at_zero:g} < LINF={self.gain_at_infinity:g} "
                              "is not allowed: the gain at zero must be at least the gain at infinity")
 
-    def __call__(self, e1_inf: np.ndarray) -> np.ndarray:
-        a = self.gain_at_zero - self.gain_at_infinity
-        if a == 0.0:
-            return np.full(np.shape(e1_inf), float(self.gain_at_infinity))
-        b = self.slope_at_zero / a
-        return a * np.exp(-b * np.asarray(e1_inf, dtype=np.float64)) + self.gain_at_infinity
+    def __call__(self, e1_inf: np.ndarray, robots=slice(None)) -> np.ndarray:
+        zero = _per_robot(self.gain_at_zero, robots)
+        infinity = _per_robot(self.gain_at_infinity, robots)
+        a = zero - infinity
+        b = _per_robot(self.slope_at_zero, robots) / np.where(a == 0.0, 1.0, a)
+        value = a * np.exp(-b * np.asarray(e1_inf, dtype=np.float64)) + infinity
+        return np.broadcast_to(value, np.shape(e1_inf)).astype(np.float64)
 
 
 def sequencing_term(e1_initial: np.ndarray, mu: float, t: np.ndarray) -> np.ndarray:

@@ -70,7 +70,25 @@ def point_servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_s
     L_star = point_interaction_matrix(xy_star, depth if depth_star is None else depth_star)
     J = mixed_interaction_matrix(L, L_star, x)
     e = (xy - xy_star).reshape(*xy.shape[:-2], -1, 1)
-    return (np.linalg.pinv(J) @ e)[..., 0]
+    return least_squares(J, e)[..., 0]
+
+
+def least_squares(J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """``pinv(J) @ e`` for stacks of tall matrices. Where ``J`` has full column rank and is
+    well conditioned (the Cholesky factor of ``J^T J`` exists and its diagonal spans less
+    than six decades), by the normal equations: the same vector, a batched 6x6 solve instead
+    of an SVD each. Elsewhere by the pseudo-inverse."""
+    JT = np.swapaxes(J, -1, -2)
+    A, b = JT @ J, JT @ e
+    try:
+        diagonal = np.diagonal(np.linalg.cholesky(A), axis1=-2, axis2=-1)
+    except np.linalg.LinAlgError:  # some matrix of the stack is singular
+        return np.linalg.pinv(J) @ e
+    out = np.linalg.solve(A, b)
+    bad = diagonal.min(-1) < 1e-6 * diagonal.max(-1)
+    if np.any(bad):
+        out[bad] = np.linalg.pinv(J[bad]) @ e[bad]
+    return out
 
 
 #: The servo direction of each motion model.

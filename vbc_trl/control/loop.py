@@ -16,10 +16,10 @@ import numpy as np
 from .. import options
 from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
 from .law import DIRECTIONS, check_gain
-from .signals import ServoSignals
+from .signals import RewardTerms, Scheduling, ServoSignals
 
 #: The ``make_loop`` options that belong to the loop (the rest are simulator options).
-LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward"})
+LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "observation"})
 DEFAULT_GAIN = 0.35  # the paper's phi, 1/s
 
 
@@ -33,6 +33,7 @@ class Cycle:
     mix: np.ndarray  # (B,) the Jacobian mix of the step that led here; NaN after a reset
     reward: np.ndarray | None  # (B,) eq. 17; None after a reset
     gain: np.ndarray | None = None  # (B,) the gain of that step (NaN: no command); None after a reset
+    terms: RewardTerms | None = None  # the reward's terms; None after a reset
 
     @property
     def terminated(self) -> np.ndarray:
@@ -49,16 +50,22 @@ class ServoLoop:
     (``vbc_trl.control.gains``), optionally with continuous sequencing (``mu``)."""
 
     def __init__(self, sim: ServoSimulator, *, gain: float = DEFAULT_GAIN,
-                 reward_scale: float = 10.0, failure_reward: float = -10.0) -> None:
+                 reward_scale: float = 10.0, failure_reward: float = -10.0,
+                 w_fluctuation: float = 0.0, observation: str = "paper") -> None:
         self.sim = sim
         self.gain = float(check_gain(gain))
         self.direction = DIRECTIONS[sim.config.motion]
         self._e1_initial = np.zeros((sim.batch_size, sim.motion.twist_dim))
         config = sim.config
+        options.choice("observation", observation, options.OBSERVATIONS)
+        options.number("w_fluctuation", w_fluctuation, low=0.0)
         self.signals = ServoSignals(
             sim.s_star, (config.width, config.height), config.control_period,
             reward_scale=reward_scale, failure_reward=failure_reward,
+            w_fluctuation=w_fluctuation, observation=observation,
         )
+        #: whether the signals need the step's twists (the full observation, the fluctuation term)
+        self._scheduling = observation == "full" or w_fluctuation > 0
         self.cycle: Cycle | None = None
 
     @property
@@ -78,9 +85,23 @@ class ServoLoop:
         B = self.batch_size
         mask = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         m = self.sim.reset(mask, starts)
-        obs = self.signals.reset(m.s, m.found, mask)
+        zeros = np.zeros((B, self.sim.motion.twist_dim))
+        obs = self.signals.reset(m.s, m.found, mask, self._describe(m, zeros, zeros))
         self.cycle = Cycle(m, obs, np.full(B, np.nan), None)
         return self.cycle
+
+    def _describe(self, m: Measurement, twist: np.ndarray, command: np.ndarray) -> Scheduling | None:
+        """The step's twists for the signals, and ``||L^+ e||_inf`` of the current matrix
+        (zero for a robot without all its features), when they need them."""
+        if not self._scheduling:
+            return None
+        sim = self.sim
+        e1_inf = np.zeros(self.batch_size)
+        ok = m.measured
+        if ok.any():
+            e1 = self.direction(m.s[ok], sim.s_star, m.depth[ok], sim.camera, 1.0, depth_star=sim.depth_star)
+            e1_inf[ok] = np.abs(e1).max(axis=-1)
+        return Scheduling(e1_inf, twist, command)
 
     def command(self, mix, gain=None, mu: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The commanded twists ``(B, D)`` of eq. 3 for the current measurement and the gain of
@@ -104,7 +125,7 @@ class ServoLoop:
                 v = -g[..., None] * e1
                 lam[ok] = g
             else:
-                lam[ok] = gain(np.abs(e1).max(axis=-1))
+                lam[ok] = gain(np.abs(e1).max(axis=-1), np.flatnonzero(ok))
                 v = -lam[ok][:, None] * e1
             if mu is not None:
                 first = ok & (m.cycle == 0)
@@ -120,8 +141,9 @@ class ServoLoop:
         mix = np.array(np.broadcast_to(np.asarray(mix, dtype=np.float64), (self.batch_size,)))
         command, lam = self.command(mix, gain, mu)
         m = self.sim.step(command)
-        obs, reward = self.signals.step(m.s, m.found, m.lost | m.truncated)
-        self.cycle = Cycle(m, obs, mix, reward, lam)
+        obs, reward = self.signals.step(m.s, m.found, m.lost | m.truncated,
+                                        self._describe(m, m.twist, command))
+        self.cycle = Cycle(m, obs, mix, reward, lam, self.signals.terms)
         return self.cycle
 
     def close(self) -> None:

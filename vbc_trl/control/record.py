@@ -182,31 +182,30 @@ class EpisodeRecorder:
         ``len(images)`` robots."""
         if not self.frames:
             raise ValueError("no cycle recorded: step the robots at least once")
+        stacked = {k: np.stack([f[k] for f in self.frames]) for k in FRAME_KEYS}  # (T, B, ...)
         out = []
         for b in range(self.batch_size):
             T = int(self.end[b]) + 1 if self.end[b] >= 0 else len(self.frames)
-            steps = self.frames[:T]
 
-            def stack(key, b=b, steps=steps, with_first=False):
-                rows = [f[key][b] for f in steps]
-                return np.stack([self.first[key][b], *rows] if with_first else rows)
+            def rows(key, b=b, T=T, with_first=False):
+                steps = stacked[key][:T, b]
+                return np.concatenate([self.first[key][b][None], steps]) if with_first else steps
 
-            last = steps[-1]
             out.append(EpisodeRecord(
                 method=self.method,
                 start_pose=self.first["pose"][b],
                 goal_pose=self.goal_pose,
-                s=stack("s", with_first=True),
+                s=rows("s", with_first=True),
                 s_star=self.s_star,
-                found=stack("found", with_first=True),
-                pose=stack("pose", with_first=True),
-                twist=stack("twist"),
-                mix=stack("mix"),
-                reward=stack("reward"),
-                error_px=stack("error_px", with_first=True),
-                success=bool(last["success"][b]),
-                lost=bool(last["lost"][b]),
-                truncated=bool(last["truncated"][b]),
+                found=rows("found", with_first=True),
+                pose=rows("pose", with_first=True),
+                twist=rows("twist"),
+                mix=rows("mix"),
+                reward=rows("reward"),
+                error_px=rows("error_px", with_first=True),
+                success=bool(stacked["success"][T - 1, b]),
+                lost=bool(stacked["lost"][T - 1, b]),
+                truncated=bool(stacked["truncated"][T - 1, b]),
                 cycles=T,
                 dt=self.dt,
                 image_size=self.image_size,

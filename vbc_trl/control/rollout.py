@@ -30,11 +30,14 @@ def cycle_frame(cycle: Cycle) -> dict:
 
 def rollout(
     loop: ServoLoop, controller: Controller, *, method: str = "controller",
-    starts: np.ndarray | None = None, max_cycles: int | None = None,
+    starts: np.ndarray | None = None, max_cycles: int | None = None, record_images: int = 0,
+    on_step: Callable[[int], None] | None = None,
 ) -> list[EpisodeRecord]:
-    """One episode per robot of ``loop`` under ``controller``, from ``starts`` ``(B, 3)`` or
+    """One episode per robot of ``loop`` under ``controller``, from ``starts`` ``(B, P)`` or
     from the loop's scenario draws; each record ends at its robot's first done, or after
-    ``max_cycles`` cycles (a record with none of success, lost, truncated)."""
+    ``max_cycles`` cycles (a record with none of success, lost, truncated). With rendered
+    features, ``record_images`` keeps JPEG frames of the first that many robots;
+    ``on_step(1)`` is called after each step of the batch."""
     cycle = loop.reset(starts=starts)
     sim = loop.sim
     recorder = EpisodeRecorder(
@@ -42,9 +45,25 @@ def rollout(
         goal_pose=sim.scenario.goal, s_star=sim.s_star, dt=sim.config.control_period,
         image_size=(sim.config.width, sim.config.height),
     )
+    images = [[] for _ in range(record_images)]
+    _keep_images(sim, images)
     limit = np.inf if max_cycles is None else int(max_cycles)
     while not recorder.all_done and len(recorder.frames) < limit:
         command = controller(cycle)
         cycle = loop.step(command.mix, command.gain, command.mu)
         recorder.add(cycle_frame(cycle), cycle.done)
-    return recorder.records()
+        _keep_images(sim, images)
+        if on_step is not None:
+            on_step(1)
+    return recorder.records(images)
+
+
+def _keep_images(sim, images: list[list[bytes]]) -> None:
+    """Append the newest camera image of the first ``len(images)`` robots, JPEG-encoded."""
+    if not images:
+        return
+    import cv2
+
+    for b, frames in enumerate(images):
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(sim.last_rgb[b], cv2.COLOR_RGB2BGR))
+        frames.append(jpeg.tobytes())

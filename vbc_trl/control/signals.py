@@ -1,18 +1,30 @@
-"""What a control cycle tells a learner, as pure numpy: the paper's eq. 15 observation and its
-eq. 17 reward. The TorchRL env, the Gymnasium env and the numpy rollouts all take them from
-here.
+"""What a control cycle tells a learner, as pure numpy: the observation and the reward. The
+TorchRL env, the Gymnasium env and the numpy rollouts all take them from here.
 
-Eq. 15, ``(e_x, de_x/dt, e_y, de_y/dt)``: the mean feature error along image x and y over the
-found markers, normalised by the image width and height, and its rate per second.
+Observations (``options.OBSERVATIONS``):
 
-Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels and
-pixels per second over the image diagonal; ``failure_reward`` replaces it on a failed step (a
-marker lost, or the step limit reached).
+* ``paper``, eq. 15, ``(e_x, de_x/dt, e_y, de_y/dt)``: the mean feature error along image x and
+  y over the found markers, normalised by the image width and height, and its rate per second;
+* ``full``: eq. 15 and what a gain scheduler needs, ``||L^+ e||_inf`` (of the current matrix,
+  velocity units), ``log(||e|| / diag)``, the previous executed twist, and how much of the
+  last command was executed (``||v_executed|| / ||v_commanded||``, 1 unsaturated).
+
+The reward is eq. 17 with ``R = reward_scale``, ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``
+(pixels and pixels per second over the image diagonal), plus ``-w_fluctuation * ||v_t -
+v_(t-1)||_1`` of the executed twists; ``failure_reward`` replaces it on a failed step (a
+marker lost, or the step limit reached). Its terms are reported apart (``RewardTerms``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+def observation_size(observation: str, twist_dim: int) -> int:
+    """Entries of an observation: eq. 15's four, and for ``full`` three more plus the twist."""
+    return 4 if observation == "paper" else 7 + int(twist_dim)
 
 
 def norm_or_zero(v: np.ndarray) -> np.ndarray:
@@ -34,6 +46,27 @@ def observation(mean_error: np.ndarray, rate: np.ndarray) -> np.ndarray:
     return np.stack((mean_error[:, 0], rate[:, 0], mean_error[:, 1], rate[:, 1]), axis=-1)
 
 
+@dataclass
+class Scheduling:
+    """What the ``full`` observation adds, per robot: ``e1_inf`` ``(B,)`` (``||L^+ e||_inf``),
+    the executed twist ``(B, D)`` and the commanded one."""
+
+    e1_inf: np.ndarray
+    twist: np.ndarray
+    command: np.ndarray
+
+
+@dataclass
+class RewardTerms:
+    """The terms of the reward ``(B,)``, each zero on a failed step, where ``failure`` holds
+    ``failure_reward``: error, rate and fluctuation sum to the shaped reward."""
+
+    error: np.ndarray
+    rate: np.ndarray
+    fluctuation: np.ndarray
+    failure: np.ndarray
+
+
 class ServoSignals:
     """Eq. 15 and eq. 17 of B robots, with the previous cycle's features they need.
 
@@ -46,17 +79,23 @@ class ServoSignals:
     """
 
     def __init__(self, s_star: np.ndarray, image_size, dt: float, *, reward_scale: float = 10.0,
-                 failure_reward: float = -10.0) -> None:
+                 failure_reward: float = -10.0, w_fluctuation: float = 0.0,
+                 observation: str = "paper") -> None:
         self.s_star = np.asarray(s_star, dtype=np.float64)
         self.scale = np.array(image_size, dtype=np.float64)
         self.diagonal = float(np.hypot(*image_size))
         self.dt = float(dt)
         self.reward_scale = float(reward_scale)
         self.failure_reward = float(failure_reward)
+        self.w_fluctuation = float(w_fluctuation)
+        self.observation = observation
         self._previous_mean_error: np.ndarray | None = None
         self._previous_s: np.ndarray | None = None
+        self._previous_twist: np.ndarray | None = None  # NaN: no twist yet this episode
+        self.terms: RewardTerms | None = None
 
-    def reset(self, s: np.ndarray, found: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def reset(self, s: np.ndarray, found: np.ndarray, mask: np.ndarray,
+              scheduling: Scheduling | None = None) -> np.ndarray:
         """The observation after a reset of the robots in ``mask``: their rate is zero."""
         if self._previous_s is None:
             self._previous_s = s.copy()
@@ -64,22 +103,57 @@ class ServoSignals:
         self._previous_s[mask] = s[mask]
         mean_error = mean_feature_error(s, found, self.s_star, self.scale)
         self._previous_mean_error[mask] = mean_error[mask]
-        return observation(mean_error, np.zeros((len(s), 2)))
+        if scheduling is not None:
+            if self._previous_twist is None:
+                self._previous_twist = np.full(scheduling.twist.shape, np.nan)
+            self._previous_twist[mask] = np.nan
+        return self._observation(s, mean_error, np.zeros((len(s), 2)), scheduling)
 
-    def step(self, s: np.ndarray, found: np.ndarray, failed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(observation (B, 4), reward (B,))`` of a step that measured ``s``, ``found``;
-        ``failed`` ``(B,)`` marks the failed steps."""
+    def step(self, s: np.ndarray, found: np.ndarray, failed: np.ndarray,
+             scheduling: Scheduling | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(observation, reward (B,))`` of a step that measured ``s``, ``found``; ``failed``
+        ``(B,)`` marks the failed steps. ``scheduling`` (needed by the ``full`` observation
+        and the fluctuation term) describes the step's twists; ``terms`` keeps the reward's."""
         mean_error = mean_feature_error(s, found, self.s_star, self.scale)
         rate = (mean_error - self._previous_mean_error) / self.dt
         rate_px = (s - self._previous_s) / self.dt
         self._previous_mean_error = mean_error
         self._previous_s = s.copy()
-        return observation(mean_error, rate), self.reward(s, rate_px, failed)
+        fluctuation = np.zeros(len(s))
+        if scheduling is not None:
+            previous = self._previous_twist
+            change = np.abs(scheduling.twist - previous).sum(-1)
+            fluctuation = -self.w_fluctuation * np.nan_to_num(change, nan=0.0)
+            self._previous_twist = scheduling.twist.copy()
+        reward = self.reward(s, rate_px, failed, fluctuation)
+        return self._observation(s, mean_error, rate, scheduling), reward
 
-    def reward(self, s: np.ndarray, rate_px: np.ndarray, failed: np.ndarray) -> np.ndarray:
-        """Eq. 17 per robot from the features and their rate (px/s); ``failure_reward`` where
-        ``failed``."""
+    def _observation(self, s, mean_error, rate, scheduling: Scheduling | None) -> np.ndarray:
+        obs = observation(mean_error, rate)
+        if self.observation != "full":
+            return obs
+        error = norm_or_zero((s - self.s_star).reshape(len(s), -1)) / self.diagonal
+        executed = np.linalg.norm(scheduling.twist, axis=-1)
+        commanded = np.linalg.norm(scheduling.command, axis=-1)
+        executed_share = np.where(commanded > 0, executed / np.where(commanded > 0, commanded, 1.0), 1.0)
+        return np.concatenate([obs, scheduling.e1_inf[:, None], np.log(error + 1e-9)[:, None],
+                               scheduling.twist, executed_share[:, None]], axis=-1)
+
+    def reward(self, s: np.ndarray, rate_px: np.ndarray, failed: np.ndarray,
+               fluctuation: np.ndarray | None = None) -> np.ndarray:
+        """Eq. 17 per robot from the features and their rate (px/s), plus the ``fluctuation``
+        term (``(B,)``, default none); ``failure_reward`` where ``failed``. Sets ``terms``."""
         e = norm_or_zero(s - self.s_star)
         de = norm_or_zero(rate_px)
-        shaped = -self.reward_scale / 2.0 * (e + de).sum(-1) / (len(self.s_star) * self.diagonal)
+        scale = -self.reward_scale / 2.0
+        denominator = len(self.s_star) * self.diagonal
+        shaped = scale * (e + de).sum(-1) / denominator
+        fluctuation = np.zeros(len(s)) if fluctuation is None else fluctuation
+        if self.w_fluctuation:
+            shaped = shaped + fluctuation
+        ok = ~np.asarray(failed, dtype=bool)
+        self.terms = RewardTerms(error=np.where(ok, scale * e.sum(-1) / denominator, 0.0),
+                                 rate=np.where(ok, scale * de.sum(-1) / denominator, 0.0),
+                                 fluctuation=np.where(ok, fluctuation, 0.0),
+                                 failure=np.where(ok, 0.0, self.failure_reward))
         return np.where(failed, self.failure_reward, shaped)

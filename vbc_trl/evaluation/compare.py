@@ -1,5 +1,6 @@
-"""An evaluation as ``recipes/evaluate.py`` runs it: the methods by name, their paired
-comparisons, and the oracle bound with the learned policies' share of its gain."""
+"""An evaluation as ``recipes/evaluate.py`` runs it: the methods by name (with the tuned
+baselines of a tuning file), their paired comparisons, the time-optimal floor, and the oracle
+bound with the learned policies' share of its gain."""
 
 from __future__ import annotations
 
@@ -15,13 +16,28 @@ from .report import BOUND
 FIXED_NAMES = {"c-jm": "C-JM", "d-jm": "D-JM", "a-jm": "A-JM"}
 #: The single learned method's name.
 LEARNED_NAME = "VBC-DSPG"
+#: The method names of a tuning file's baselines: ``TUNED + <controller name>``.
+TUNED = "tuned "
 
 
-def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, sweep: bool
+def tuned_names(tuning: Mapping) -> dict[str, str]:
+    """``{method: controller name}`` of a tuning file's best constant and best adaptive gain."""
+    return {TUNED + tuning[f"best_{f}"]["name"]: tuning[f"best_{f}"]["name"] for f in ("constant", "adaptive")}
+
+
+def reference_method(tuning: Mapping | None) -> str | None:
+    """The method every other is compared with when a tuning file is given: the tuned
+    adaptive gain."""
+    return None if tuning is None else TUNED + tuning["best_adaptive"]["name"]
+
+
+def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, sweep: bool,
+                 tuning: Mapping | None = None
                  ) -> tuple[dict[str, str], list[str], list[str], dict[float, str]]:
     """``(specs, learned, baselines, sweep)``: the policy spec string of every method by name
-    (``rollouts.policy_from_spec``), the learned and the baseline methods, and the constant-x
-    sweep's methods by ``x``. Raises ``ValueError`` on a bad name or checkpoint."""
+    (``rollouts.policy_from_spec``), the learned and the baseline methods (with the tuned
+    baselines of ``tuning``), and the constant-x sweep's methods by ``x``. Raises
+    ``ValueError`` on a bad name or checkpoint."""
     from .rollouts import CHECKPOINT_PREFIX, policy_from_spec
 
     specs, learned, baselines = {}, [], []
@@ -36,6 +52,10 @@ def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, swe
         method = FIXED_NAMES.get(name, name)
         specs[method] = name
         baselines.append(method)
+    for method, name in (tuned_names(tuning) if tuning is not None else {}).items():
+        policy_from_spec(name)
+        specs[method] = name
+        baselines.append(method)
     grid = {}
     for x in MIX_GRID if sweep else ():
         grid[x] = f"const:{x:g}"
@@ -44,52 +64,126 @@ def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, swe
 
 
 def paired_comparisons(results: Mapping, learned: Sequence[str], baselines: Sequence[str],
-                       seed: int) -> list[dict]:
-    """Each learned method against each baseline: the paired difference in cycles."""
+                       seed: int, reference: str | None = None, extra: Mapping | None = None) -> list[dict]:
+    """The paired difference in cycles of each learned method against each baseline, and of
+    every other method (and ``extra`` records, e.g. the oracle's) against ``reference``."""
     from .metrics import convergence_cycles
     from .statistics import paired_difference
 
+    records = {name: r.records for name, r in results.items()} | dict(extra or {})
+    pairs = [(name, base) for name in learned for base in baselines]
+    if reference is not None:
+        pairs += [(name, reference) for name in records if name != reference and (name, reference) not in pairs]
     out = []
-    for name in learned:
-        mine = [convergence_cycles(r) for r in results[name].records]
-        for base in baselines:
-            theirs = [convergence_cycles(r) for r in results[base].records]
-            out.append({"method": name, "baseline": base, **paired_difference(mine, theirs, seed=seed)})
+    for name, base in pairs:
+        n = min(len(records[name]), len(records[base]))
+        mine = [convergence_cycles(r) for r in records[name][:n]]
+        theirs = [convergence_cycles(r) for r in records[base][:n]]
+        out.append({"method": name, "baseline": base, **paired_difference(mine, theirs, seed=seed)})
     return out
+
+
+def floor_summary(scenario: str, starts: np.ndarray, overrides: Mapping, seed: int) -> tuple[dict, list[int]]:
+    """The floor's row (``summarise``'s keys; cycle statistics only) and its cycles per start."""
+    from ..control.loop import make_loop
+    from .floor import floor_cycles
+    from .statistics import bootstrap_mean_ci
+
+    loop_options = {k: v for k, v in overrides.items() if k in ("dynamics", "max_steps")}
+    loop = make_loop(scenario, "analytic", seed, **loop_options)
+    cycles = floor_cycles(loop.sim, starts).astype(np.float64)
+    mean, low, high = bootstrap_mean_ci(cycles, seed)
+    nan = float("nan")
+    row = {"method": "floor", "episodes": len(cycles), "successes": len(cycles), "success_rate": 1.0,
+           "target_losses": 0, "cycles_mean": mean, "cycles_std": float(cycles.std(ddof=1)) if len(cycles) > 1 else nan,
+           "cycles_median": float(np.median(cycles)), "cycles_ci_low": low, "cycles_ci_high": high,
+           "final_error_mean": nan, "fluctuation_mean": nan, "deviation_mean": nan, "path_ratio_mean": nan}
+    return row, [int(c) for c in cycles]
 
 
 def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int, beam: int,
                cache_dir: Path | None, starts: np.ndarray | None, overrides: Mapping,
                records: Mapping[str, list], specs: Mapping[str, str], learned: Sequence[str],
-               analytic: bool, progress: Callable[[int], None] | None = None) -> tuple[dict, list]:
-    """The oracle's search on the first ``oracle_episodes`` episodes, its records, and each
-    learned method's share of its gain over A-JM. The share compares like with like: analytic
-    runs of A-JM and the learned policies on the oracle's episodes (``records`` reused when the
+               analytic: bool, space: str = "mix", baseline: str = "A-JM",
+               progress: Callable[[int], None] | None = None) -> tuple[dict, list]:
+    """The oracle's search in ``space`` (``mix`` or ``mix_gain``) on the first ``oracle_episodes``
+    episodes, its records, and each learned method's share of its gain over ``baseline`` (a
+    method of ``specs``, or A-JM). The share compares like with like: analytic runs of the
+    baseline and the learned policies on the oracle's episodes (``records`` reused when the
     evaluation itself was ``analytic``)."""
     from .oracle import oracle_records, oracle_search, share_of_gain
     from .rollouts import evaluate
 
     count = min(int(oracle_episodes), int(episodes))
+    gain_range = (float(overrides.get("gain_min", 0.05)), float(overrides.get("gain_max", 8.0)))
+    loop_overrides = {k: v for k, v in overrides.items() if k not in ("gain_min", "gain_max")}
     result = oracle_search(scenario=scenario, seed=seed, episodes=episodes, oracle_episodes=count,
-                           starts=starts, overrides=overrides, beam=beam, cache_dir=cache_dir,
-                           progress=progress)
+                           starts=starts, overrides=loop_overrides, beam=beam, cache_dir=cache_dir,
+                           space=space, gain_range=gain_range, progress=progress)
     bound = oracle_records(result, scenario=scenario, seed=seed, episodes=episodes, starts=starts,
-                           method=BOUND, **overrides)
-    need = {"A-JM": "a-jm", **{n: specs[n] for n in learned}}
+                           method=BOUND, **loop_overrides)
+    need = {baseline: specs.get(baseline, "a-jm"), **{n: specs[n] for n in learned}}
     runs = {n: records[n] for n in need if analytic and n in records}
     missing = {n: spec for n, spec in need.items() if n not in runs}
     if missing:
         runs.update(evaluate(missing, scenario=scenario, features="analytic", episodes=episodes,
-                             seed=seed, starts=starts, **overrides))
-    shares = {n: share_of_gain(runs[n], runs["A-JM"], bound, seed=seed) for n in learned}
-    gain = share_of_gain(runs["A-JM"], runs["A-JM"], bound, seed=seed)
+                             seed=seed, starts=starts, **loop_overrides))
+    shares = {n: share_of_gain(runs[n], runs[baseline], bound, seed=seed) for n in learned}
+    gain = share_of_gain(runs[baseline], runs[baseline], bound, seed=seed)
     return {
         "episodes": count,
         "cached": result["cached"],
         "cache_path": result["cache_path"],
-        "search": {"beam": beam, "segment": result["segment"],
+        "search": {"space": space, "beam": beam, "segment": result["segment"],
                    "segments": len(result["episodes"][0]["schedule"])},
         "per_episode": result["episodes"],
-        "gain_over_a_jm": {k: gain[k] for k in gain if k not in ("learned_gain", "share", "learned_cycles")},
+        "baseline": baseline,
+        "gain_over_baseline": {k: gain[k] for k in gain if k not in ("learned_gain", "share", "learned_cycles")},
         "share_of_gain": shares,
     }, bound
+
+
+def load_or_tune(path: str | Path, *, scenario: str, overrides: Mapping, episodes: int, seed: int,
+                 log: Callable[[str], None] | None = None) -> dict:
+    """The tuned baselines of ``path``, tuned on the training starts and written there first
+    when the file does not exist. Raises ``ValueError`` for an unreadable file or one tuned
+    for another scenario."""
+    from .tuning import read_tuning, tune_baselines, write_tuning
+
+    path = Path(path)
+    if not path.exists():
+        if log is not None:
+            log(f"tuning the baselines of {scenario} on {episodes} training starts -> {path}")
+        tuned = tune_baselines(scenario=scenario, episodes=episodes, seed=seed,
+                               overrides={k: v for k, v in overrides.items() if k != "gain"})
+        write_tuning(tuned, path)
+    tuning = read_tuning(path)
+    if tuning["scenario"] != scenario:
+        raise ValueError(f"{str(path)!r} holds baselines tuned for scenario {tuning['scenario']!r}, "
+                         f"not {scenario!r}")
+    return tuning
+
+
+def env_overrides(checkpoints: Sequence[str], gain: float | None, dynamics: str) -> dict:
+    """The env options of every method: ``dynamics``, and the gain (``gain``, else the first
+    checkpoint's, else the loop's default)."""
+    from ..control.law import check_gain
+    from ..rl.checkpoint import read_checkpoint
+
+    overrides = {"dynamics": dynamics}
+    if checkpoints:
+        overrides["gain"] = read_checkpoint(checkpoints[0])["env"]["make_env"]["gain"]
+    if gain is not None:
+        overrides["gain"] = float(check_gain(gain))
+    return overrides
+
+
+def visible_starts(path: str, scenario: str) -> tuple[np.ndarray, list]:
+    """The poses of a start file's rows that see the target, and the rows that do not; a
+    ``ValueError`` when none does."""
+    from .starts import read_starts_csv, split_visible
+
+    visible, skipped = split_visible(read_starts_csv(path), scenario)
+    if not visible:
+        raise ValueError(f"{path}: no start sees the target ({len(skipped)} row(s) not visible)")
+    return np.stack([r.pose for r in visible]), skipped

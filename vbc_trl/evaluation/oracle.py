@@ -1,12 +1,16 @@
-"""A clairvoyant upper bound for any x-policy: per start, the piecewise-constant Jacobian-mix
-schedule ``x(t)`` that converges fastest on that start *and that noise*, found by search.
+"""A clairvoyant bound for any policy that chooses the Jacobian mix (and the gain): per start,
+the piecewise-constant schedule that converges fastest on that start *and that noise*,
+found by search.
 
-Schedules hold ``x`` for ``segment`` cycles (10) over ``segments`` segments (12; the last
-value is held to the end), with ``x`` on the grid ``0, 0.1, ..., 1``. The search is a beam
-search over segments: it starts from the 11 constant schedules (so the bound is never worse
-than the best constant ``x``), then, segment by segment, tries every grid value for the next
-segment of each of the ``beam`` best schedules, completed by holding that value, by the
-schedule's own continuation or by 0, 0.5 or 1. A schedule is ranked by (converged first)
+Two search spaces: ``mix``, the schedules of ``x(t)`` on the grid ``0, 0.1, ..., 1`` (the gain
+the loop's); ``mix_gain``, of ``(x, lambda)(t)`` with ``x`` in 0, 0.5, 1 and ``lambda`` on a
+log grid of ``GAINS`` values inside the env's gain range. Schedules hold a value for
+``segment`` cycles (10) over ``segments`` segments (12; the last value is held to the end).
+The search is a beam search over segments: it starts from the constant schedules (so the
+bound is never worse than the best constant), then, segment by segment, tries every value for
+the next segment of each of the ``beam`` best schedules, completed by holding that value, by
+the schedule's own continuation or by the space's completions (x = 0, 0.5, 1; for
+``mix_gain``, the three best constants). A schedule is ranked by (converged first)
 convergence cycles, then velocity fluctuation. Analytic features only.
 
 Exact noise. Robot ``i`` of an evaluation seeded ``seed`` draws its start and all its noise
@@ -35,9 +39,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from ..control.controllers import MixSchedule
+from ..control.controllers import ValueSchedule
 from ..control.loop import make_loop
-from ..control.mix import mix_to_action
+from ..control.mix import action_to_gain, applied_mix, gain_to_action, mix_to_action
 from ..control.record import EpisodeRecord
 from ..control.rollout import rollout
 from ..files import atomic_output
@@ -46,13 +50,16 @@ from .metrics import convergence_cycles, velocity_fluctuation
 from .statistics import bootstrap_mean_ci
 
 GRID = MIX_GRID
+#: The gains of the ``mix_gain`` space, and its mixes.
+GAINS = 10
+GAIN_MIXES = (0.0, 0.5, 1.0)
 SEGMENT = 10
 SEGMENTS = 12
 BEAM = 4
 COMPLETIONS = (0.0, 0.5, 1.0)
 #: Cycles past the best schedule so far after which a candidate stops being simulated.
 SLACK_CYCLES = 40
-CACHE_VERSION = 2  # raised whenever the simulator's draws change, so stale entries are never read
+CACHE_VERSION = 3  # raised whenever the simulator's draws change, so stale entries are never read
 DEFAULT_CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vbc-trl"
 
 
@@ -111,46 +118,84 @@ class ScheduleOutcome:
         return np.lexsort((self.fluctuation, primary, klass))
 
 
-def run_schedules(problem: OracleProblem, schedules: np.ndarray, start: np.ndarray,
+@dataclass(frozen=True)
+class SearchSpace:
+    """The values a schedule's segment can take, ``(K, d)`` (``d = 1``: x; ``d = 2``: x and
+    lambda), in the order of their indices; the values the env applies for them (through
+    float32 actions); and the completions of the beam search, by index (``None``: the three
+    best constants)."""
+
+    name: str
+    values: np.ndarray
+    applied: np.ndarray
+    completions: tuple[int, ...] | None
+
+    def as_json(self, index: int):
+        row = self.values[index]
+        return float(row[0]) if len(row) == 1 else [float(row[0]), float(row[1])]
+
+
+def applied_gain(gain, gain_min: float, gain_max: float) -> np.ndarray:
+    """The gain the env applies for ``gain``: through the float32 action of the bounded map."""
+    actions = np.asarray(gain_to_action(np.asarray(gain, dtype=np.float64), gain_min, gain_max),
+                         dtype=np.float32)
+    return action_to_gain(actions.astype(np.float64), gain_min, gain_max)
+
+
+def search_space(name: str, gain_min: float = 0.05, gain_max: float = 8.0) -> SearchSpace:
+    if name == "mix":
+        values = np.asarray(GRID, dtype=np.float64)[:, None]
+        completions = tuple(int(np.flatnonzero(values[:, 0] == c)[0]) for c in COMPLETIONS)
+        return SearchSpace(name, values, applied_mix(values), completions)
+    span = gain_max / gain_min
+    gains = np.geomspace(gain_min * span ** 0.02, gain_max / span ** 0.02, GAINS)
+    values = np.array([(x, g) for x in GAIN_MIXES for g in gains], dtype=np.float64)
+    applied = np.stack([applied_mix(values[:, 0]), applied_gain(values[:, 1], gain_min, gain_max)], -1)
+    return SearchSpace(name, values, applied, None)
+
+
+def run_schedules(problem: OracleProblem, space: SearchSpace, schedules: np.ndarray, start: np.ndarray,
                   cap: int | None = None) -> ScheduleOutcome:
-    """Simulate ``schedules`` ``(P, S)`` from ``start`` with episode ``problem.episode``'s
-    noise for every candidate, for at most ``cap`` cycles."""
-    schedules = np.asarray(schedules, dtype=np.float64)
+    """Simulate ``schedules`` ``(P, S)`` (indices into ``space``) from ``start`` with episode
+    ``problem.episode``'s noise for every candidate, for at most ``cap`` cycles."""
+    schedules = np.asarray(schedules, dtype=np.int64)
     P = len(schedules)
     loop = make_loop(problem.scenario, "analytic", problem.seed, batch_size=P, **problem.overrides)
     try:
         loop.sim.seed_robots(np.full(P, problem.robot_seed))
-        records = rollout(loop, MixSchedule(schedules, problem.segment),
+        records = rollout(loop, ValueSchedule(space.applied[schedules], problem.segment),
                           starts=np.tile(start, (P, 1)), max_cycles=cap)
     finally:
         loop.close()
     return ScheduleOutcome.of(records)
 
 
-def search_schedule(problem: OracleProblem, *, beam: int = BEAM, segments: int = SEGMENTS,
-                    grid=GRID) -> dict:
+def search_schedule(problem: OracleProblem, space: SearchSpace, *, beam: int = BEAM,
+                    segments: int = SEGMENTS) -> dict:
     """The best schedule found for one start (see the module doc)."""
     start = problem.start()
-    constants = np.repeat(np.asarray(grid, dtype=np.float64)[:, None], segments, axis=1)
-    outcome = run_schedules(problem, constants, start)
+    K = len(space.values)
+    constants = np.repeat(np.arange(K)[:, None], segments, axis=1)
+    outcome = run_schedules(problem, space, constants, start)
     order = outcome.order()
     best_constant = int(order[0])
     constant_cycles = [int(c) if s else None for c, s in zip(outcome.cycles, outcome.success, strict=True)]
+    completions = space.completions or tuple(int(i) for i in order[:3])
     beam_rows = constants[order[:beam]]
     best = (constants[order[0]], _pick(outcome, order[0]))
-    evaluated = len(constants)
+    evaluated = K
     for k in range(1, segments):
         if best[1]["success"] and k * problem.segment >= best[1]["cycles"]:
             break  # later segments cannot change the best episode any more
         candidates = []
         for row in beam_rows:
-            completions = {float(row[k + 1]) if k + 1 < segments else float(row[k]), *COMPLETIONS}
-            for v in grid:
-                for c in sorted(completions | {float(v)}):
+            ends = {int(row[k + 1]) if k + 1 < segments else int(row[k]), *completions}
+            for v in range(K):
+                for c in sorted(ends | {v}):
                     candidates.append((*row[:k], v, *([c] * (segments - k - 1))))
-        candidates = np.unique(np.asarray(candidates, dtype=np.float64), axis=0)
+        candidates = np.unique(np.asarray(candidates, dtype=np.int64), axis=0)
         cap = best[1]["cycles"] + SLACK_CYCLES if best[1]["success"] else None
-        outcome = run_schedules(problem, candidates, start, cap=cap)
+        outcome = run_schedules(problem, space, candidates, start, cap=cap)
         evaluated += len(candidates)
         order = outcome.order()
         top = _pick(outcome, order[0])
@@ -158,14 +203,16 @@ def search_schedule(problem: OracleProblem, *, beam: int = BEAM, segments: int =
             best = (candidates[order[0]], top)
         beam_rows = candidates[order[:beam]]
     schedule, result = best
+    labels = [f"{v:g}" if isinstance(v, float) else f"{v[0]:g}@{v[1]:.4g}"
+              for v in (space.as_json(i) for i in range(K))]
     return {
         "episode": problem.episode,
         "start_pose": [float(v) for v in start],
-        "schedule": [float(v) for v in schedule],
+        "schedule": [space.as_json(int(i)) for i in schedule],
         **result,
-        "best_constant_x": float(grid[best_constant]),
+        f"best_constant_{'x' if space.name == 'mix' else 'value'}": space.as_json(best_constant),
         "best_constant_cycles": constant_cycles[best_constant],
-        "constant_cycles": dict(zip([f"{x:g}" for x in grid], constant_cycles, strict=True)),
+        "constant_cycles": dict(zip(labels, constant_cycles, strict=True)),
         "evaluated_schedules": int(evaluated),
     }
 
@@ -213,15 +260,18 @@ def oracle_search(
     beam: int = BEAM,
     segments: int = SEGMENTS,
     segment: int = SEGMENT,
+    space: str = "mix",
+    gain_range: tuple[float, float] = (0.05, 8.0),
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Best schedules for the first ``oracle_episodes`` episodes of an evaluation of
-    ``episodes`` episodes (``len(starts)`` if given) with ``seed``. Read from, or written to,
-    the cache in ``cache_dir`` (``None``: no cache); ``result["cached"]`` tells which."""
+    ``episodes`` episodes (``len(starts)`` if given) with ``seed``, in the search space
+    ``space`` (``mix`` or ``mix_gain``, its gains inside ``gain_range``). Read from, or written
+    to, the cache in ``cache_dir`` (``None``: no cache); ``result["cached"]`` tells which."""
     overrides = dict(overrides or {})
     if starts is not None:
-        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        starts = np.asarray(starts, dtype=np.float64)
         episodes = len(starts)
     if not 1 <= int(oracle_episodes):
         raise ValueError(f"oracle_episodes={oracle_episodes!r} is not allowed: must be >= 1")
@@ -233,7 +283,10 @@ def oracle_search(
         "episodes": int(episodes), "oracle_episodes": count, "starts": starts,
         "overrides": overrides, "beam": int(beam), "segments": int(segments),
         "segment": int(segment), "grid": list(GRID),
+        **({} if space == "mix" else {"space": space, "gain_range": list(gain_range), "gains": GAINS,
+                                       "gain_mixes": list(GAIN_MIXES)}),
     })
+    searched = search_space(space, *gain_range)
     path = cache_path(cache_dir, key) if cache_dir is not None else None
     if path is not None and path.is_file():
         try:
@@ -247,10 +300,11 @@ def oracle_search(
     per_episode = []
     for i in range(count):
         problem = OracleProblem(scenario, int(seed), i, starts, overrides, int(segment))
-        per_episode.append(search_schedule(problem, beam=int(beam), segments=int(segments)))
+        per_episode.append(search_schedule(problem, searched, beam=int(beam), segments=int(segments)))
         if progress is not None:
             progress(1)
-    result = {"key": key, "segment": int(segment), "episodes": per_episode}
+    result = {"key": key, "segment": int(segment), "space": space, "gain_range": list(gain_range),
+              "episodes": per_episode}
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_output(path) as tmp:
@@ -259,22 +313,30 @@ def oracle_search(
 
 
 class _ScheduleAction(nn.Module):
-    """Per robot, the float32 action of its schedule's segment ``cycle // segment``."""
+    """Per robot, the float32 action ``(A,)`` of its schedule's segment ``cycle // segment``."""
 
-    def __init__(self, schedules: np.ndarray, segment: int) -> None:
+    def __init__(self, actions: np.ndarray, segment: int) -> None:
         super().__init__()
-        actions = np.vectorize(mix_to_action, otypes=[np.float64])(np.asarray(schedules))
-        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))
+        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))  # (B, S, A)
         self.segment = int(segment)
 
     def forward(self, cycle: torch.Tensor) -> torch.Tensor:
         index = torch.clamp(cycle.long() // self.segment, max=self.actions.shape[1] - 1)
-        return self.actions.gather(1, index.reshape(-1, 1)).reshape(*cycle.shape[:-1], 1)
+        index = index.reshape(-1, 1, 1).expand(-1, 1, self.actions.shape[2])
+        return self.actions.gather(1, index).reshape(*cycle.shape[:-1], self.actions.shape[2])
 
 
-def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT) -> TensorDictModule:
-    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``."""
-    return TensorDictModule(_ScheduleAction(schedules, segment), in_keys=["cycle"], out_keys=["action"])
+def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT,
+                    gain_range: tuple[float, float] | None = None) -> TensorDictModule:
+    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``,
+    ``(B, S)`` mixes, or ``(B, S, 2)`` mixes and gains for an env of action ``mix_gain`` with
+    the gain range ``gain_range``."""
+    schedules = np.asarray(schedules, dtype=np.float64)
+    mixes = schedules if schedules.ndim == 2 else schedules[..., 0]
+    actions = np.vectorize(mix_to_action, otypes=[np.float64])(mixes)[..., None]
+    if schedules.ndim == 3:
+        actions = np.concatenate([actions, gain_to_action(schedules[..., 1], *gain_range)[..., None]], -1)
+    return TensorDictModule(_ScheduleAction(actions, segment), in_keys=["cycle"], out_keys=["action"])
 
 
 def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
@@ -288,12 +350,15 @@ def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
     found = result["episodes"]
     if starts is not None:
         episodes = len(starts)
-    segments = len(found[0]["schedule"])
-    schedules = np.full((episodes, segments), 0.5)
+    first = np.asarray(found[0]["schedule"], dtype=np.float64)
+    schedules = np.broadcast_to(first, (episodes, *first.shape)).copy()  # unsearched: any schedule
     for row in found:
         schedules[row["episode"]] = row["schedule"]
+    gain_range = tuple(result.get("gain_range", (0.05, 8.0)))
+    if result.get("space", "mix") == "mix_gain":
+        overrides = {**overrides, "action": "mix_gain", "gain_min": gain_range[0], "gain_max": gain_range[1]}
     records = evaluate(
-        {method: schedule_policy(schedules, result["segment"])}, scenario=scenario,
+        {method: schedule_policy(schedules, result["segment"], gain_range)}, scenario=scenario,
         features="analytic", episodes=episodes, seed=seed, starts=starts, **overrides,
     )[method][: len(found)]
     for record, row in zip(records, found, strict=True):

@@ -96,12 +96,17 @@ class Report:
     skipped: list = field(default_factory=list)
     oracle: dict | None = None
     bound_summary: dict | None = None
+    floor_summary: dict | None = None
+    floor: list[int] | None = None  # the floor of each episode
+    tuning: dict | None = None  # the tuned baselines file's content
 
     @property
     def rows(self) -> list[dict]:
         rows = [dict(s, kind="method") for s in self.summaries.values()]
         if self.bound_summary is not None:
             rows.append(dict(self.bound_summary, kind="bound"))
+        if self.floor_summary is not None:
+            rows.append(dict(self.floor_summary, kind="floor"))
         return rows
 
     def episode_rows(self) -> list[dict]:
@@ -122,12 +127,12 @@ class Report:
         if self.comparisons:
             lines += ["", format_table(self.comparisons, PAIRED_COLUMNS)]
         if self.oracle is not None:
-            g = self.oracle["gain_over_a_jm"]
+            g, base = self.oracle["gain_over_baseline"], self.oracle["baseline"]
             lines.append(f"\n{BOUND}: analytic, first {self.oracle['episodes']} episodes"
-                         f"{' (cached)' if self.oracle['cached'] else ''}; gain over A-JM "
+                         f"{' (cached)' if self.oracle['cached'] else ''}; gain over {base} "
                          f"{fmt(g['bound_gain'])} cycles")
             for name, share in self.oracle["share_of_gain"].items():
-                lines.append(f"  {name}: gain over A-JM {fmt(share['learned_gain'])} cycles, share "
+                lines.append(f"  {name}: gain over {base} {fmt(share['learned_gain'])} cycles, share "
                              f"of the bound's gain {fmt(share['share'], '{:.0%}')}")
         if self.skipped:
             lines.append(f"\nskipped (not visible): {', '.join(f'line {r.line}' for r in self.skipped)}")
@@ -135,10 +140,15 @@ class Report:
 
     def document(self) -> dict:
         """``results.json``."""
-        return {"command": self.command, "config": self.config, "methods": self.rows,
-                "comparisons": self.comparisons,
-                "skipped_starts": [dict(r.as_dict(), reason="not visible") for r in self.skipped],
-                "oracle": self.oracle, "episodes": self.episode_rows()}
+        document = {"command": self.command, "config": self.config, "methods": self.rows,
+                    "comparisons": self.comparisons,
+                    "skipped_starts": [dict(r.as_dict(), reason="not visible") for r in self.skipped],
+                    "oracle": self.oracle, "episodes": self.episode_rows()}
+        if self.floor is not None:
+            document["floor"] = self.floor
+        if self.tuning is not None:
+            document["tuning"] = self.tuning
+        return document
 
     def markdown(self, files: Sequence[str]) -> str:
         """``results.md``, listing ``files`` beside itself."""
@@ -148,8 +158,18 @@ class Report:
               f"features={c['features']}, dynamics={c['dynamics']}, episodes={c['episodes']}, "
               f"seed={c['seed']}; every method ran the same starts with the same noise (paired). "
               "Cycle statistics are over the converged episodes.", "", markdown_table(self.rows), ""]
+        if self.tuning is not None:
+            t = self.tuning
+            md += ["## Tuned baselines", "",
+                   f"Tuned on {t['episodes']} training starts (robot seeds from {t['train_seed']}, none of "
+                   f"the evaluation's): the best constant gain `{t['best_constant']['name']}` and the best "
+                   f"adaptive gain `{t['best_adaptive']['name']}` over C-JM, D-JM and A-JM "
+                   "(`vbc_trl.evaluation.tuning`).", ""]
+        if self.floor_summary is not None:
+            md += ["`floor` is not a method: the fewest cycles any controller could need from each start "
+                   "under the speed and acceleration limits (`vbc_trl.evaluation.floor`).", ""]
         if self.comparisons:
-            md += ["## Paired comparison (cycles, learned minus baseline; negative: learned faster)", "",
+            md += ["## Paired comparison (cycles, method minus baseline; negative: the method is faster)", "",
                    markdown_table(self.comparisons, PAIRED_COLUMNS), ""]
         if self.oracle is not None:
             md += self._oracle_markdown()
@@ -163,16 +183,18 @@ class Report:
 
     def _oracle_markdown(self) -> list[str]:
         o = self.oracle
-        g = o["gain_over_a_jm"]
+        g, base = o["gain_over_baseline"], o["baseline"]
+        searched = ("x in 0, 0.1, ..., 1" if o["search"].get("space", "mix") == "mix"
+                    else "x in 0, 0.5, 1 and the gain on a log grid")
         md = ["## Oracle bound", "",
-              f"`{BOUND}` is not a method: a clairvoyant piecewise-constant x schedule per start "
+              f"`{BOUND}` is not a method: a clairvoyant piecewise-constant schedule per start "
               f"({o['search']['segments']} segments of {o['search']['segment']} cycles, "
-              f"beam search over x in 0, 0.1, ..., 1), analytic features, the evaluation's noise, "
+              f"beam search over {searched}), analytic features, the evaluation's noise, "
               f"on the first {o['episodes']} episodes.", "",
-              f"Bound's gain over A-JM (analytic): {fmt(g['bound_gain'])} cycles over {g['pairs']} "
-              f"episodes (A-JM {fmt(g.get('baseline_cycles'))}, bound {fmt(g.get('bound_cycles'))}).", ""]
+              f"Bound's gain over {base} (analytic): {fmt(g['bound_gain'])} cycles over {g['pairs']} "
+              f"episodes ({base} {fmt(g.get('baseline_cycles'))}, bound {fmt(g.get('bound_cycles'))}).", ""]
         for name, share in o["share_of_gain"].items():
-            md.append(f"- {name}: gain over A-JM {fmt(share['learned_gain'])} cycles = "
+            md.append(f"- {name}: gain over {base} {fmt(share['learned_gain'])} cycles = "
                       f"{fmt(share['share'], '{:.0%}') if math.isfinite(share['share']) else '-'} "
                       "of the bound's gain (analytic, same episodes)")
         return [*md, ""]

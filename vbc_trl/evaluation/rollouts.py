@@ -32,8 +32,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from ..control.controllers import controller_from_name
+from ..control.loop import make_loop
 from ..control.record import EpisodeRecord, EpisodeRecorder
-from ..rl.env import make_env
+from ..control.rollout import rollout
+from ..rl.env import ENV_ARGS, make_env
+from ..sim.scenarios import load_scenario
 
 PolicyLike = Callable[[TensorDictBase], TensorDictBase]
 CHECKPOINT_PREFIX = "checkpoint:"
@@ -94,18 +98,31 @@ def _keep_images(td: TensorDictBase, images: list[list[bytes]]) -> None:
 
 
 # -- policies by spec ------------------------------------------------------------------------
-def policy_from_spec(spec: str) -> PolicyLike:
-    """The policy a spec string names: ``checkpoint:<path>`` (the trained actor) or a fixed
-    policy name (``vbc_trl.rl.actors.policy_from_name``). Raises ``ValueError`` on a bad name
-    or an unreadable checkpoint."""
+#: The env options that are a trained policy's interface: what it observes and chooses.
+POLICY_ENV_OPTIONS = ("action", "observation", "gain_min", "gain_max", "mix")
+
+
+def policy_from_spec(spec: str):
+    """What a spec string names: ``checkpoint:<path>``, the trained actor (TorchRL), or a
+    classical controller by name (``vbc_trl.control.controllers.controller_from_name``,
+    numpy). Raises ``ValueError`` on a bad name or an unreadable checkpoint."""
     if spec.startswith(CHECKPOINT_PREFIX):
         from ..rl.checkpoint import actor_from_checkpoint
 
         actor, _ = actor_from_checkpoint(spec[len(CHECKPOINT_PREFIX) :])
         return actor
-    from ..rl.actors import policy_from_name
+    return controller_from_name(spec)
 
-    return policy_from_name(spec)
+
+def policy_env_options(spec: str) -> dict:
+    """The env options a checkpoint's policy was trained with (``POLICY_ENV_OPTIONS``), so it
+    is evaluated with the observation and action it knows; none for other specs."""
+    if not spec.startswith(CHECKPOINT_PREFIX):
+        return {}
+    from ..rl.checkpoint import read_checkpoint
+
+    trained = read_checkpoint(spec[len(CHECKPOINT_PREFIX) :])["env"]["make_env"]
+    return {k: trained[k] for k in POLICY_ENV_OPTIONS if k in trained}
 
 
 # -- running methods -------------------------------------------------------------------------
@@ -127,29 +144,43 @@ def work_units(methods: int, image_rollouts: int = 0, scenario: str = "paper", *
     return (methods + image_rollouts) * int(steps)
 
 
-def _rollout(env, policy, name, on_cycles, **kwargs) -> list[EpisodeRecord]:
-    """``rollout_episodes`` reporting ``max_steps`` cycles in all to ``on_cycles``: one per
-    step, the rest when the batch is done early."""
+def _reporting(on_cycles, max_steps: int):
+    """``(on_step, finish)``: ``on_step`` reports each step to ``on_cycles``, ``finish`` the rest
+    of ``max_steps`` when a batch is done early."""
     steps = [0]
 
     def on_step(n):
         steps[0] += n
         on_cycles(n)
 
-    records = rollout_episodes(env, policy, name, on_step=on_step if on_cycles else None, **kwargs)
-    if on_cycles is not None and env.config.max_steps > steps[0]:
-        on_cycles(env.config.max_steps - steps[0])
+    def finish():
+        if on_cycles is not None and max_steps > steps[0]:
+            on_cycles(max_steps - steps[0])
+
+    return (on_step if on_cycles is not None else None), finish
+
+
+def _rollout_env(env, policy, name, on_cycles, **kwargs) -> list[EpisodeRecord]:
+    """``rollout_episodes`` reporting ``max_steps`` cycles in all to ``on_cycles``."""
+    on_step, finish = _reporting(on_cycles, env.config.max_steps)
+    records = rollout_episodes(env, policy, name, on_step=on_step, **kwargs)
+    finish()
     return records
 
 
-def _image_rollout(policy, name, scenario, seed, start, overrides, on_cycles) -> EpisodeRecord:
-    """One rendered episode from ``start`` with JPEG frames, whatever the evaluation's
-    feature mode."""
-    env = make_env(scenario, "rendered", seed, batch_size=1, record_images=True, **overrides)
+def _rollout_numpy(controller, name, scenario, features, seed, batch_size, overrides, on_cycles,
+                   **kwargs) -> list[EpisodeRecord]:
+    """A classical controller's episodes through the numpy loop, the same episodes as through
+    the env (``vbc_trl.control.rollout``)."""
+    loop_options = {k: v for k, v in overrides.items() if k not in ENV_ARGS}
+    loop = make_loop(scenario, features, seed, batch_size=batch_size, **loop_options)
     try:
-        return _rollout(env, policy, name, on_cycles, starts=np.asarray(start)[None], record_images=1)[0]
+        on_step, finish = _reporting(on_cycles, loop.config.max_steps)
+        records = rollout(loop, controller, method=name, on_step=on_step, **kwargs)
+        finish()
+        return records
     finally:
-        env.close()
+        loop.close()
 
 
 def _run_method(
@@ -164,18 +195,36 @@ def _run_method(
     image_rollout: bool,
     on_cycles: Callable[[int], None] | None,
 ) -> MethodResult:
+    """One method's paired episodes and its image rollout: a classical controller through the
+    numpy loop, a TorchRL policy (or checkpoint) through the env, with its own interface."""
     if isinstance(policy, str):
+        overrides = {**overrides, **policy_env_options(policy)}
         policy = policy_from_spec(policy)
+    image_options = {"render_window": "target"} if load_scenario(scenario).kind == "planar" else {
+        "render_window": "full"}
+    if not isinstance(policy, torch.nn.Module):  # a classical controller
+        records = _rollout_numpy(policy, name, scenario, features, seed, episodes, overrides,
+                                 on_cycles, starts=starts)
+        image_record = None
+        if image_rollout:
+            image_record = _rollout_numpy(policy, name, scenario, "rendered", seed, 1,
+                                          {**overrides, **image_options}, on_cycles,
+                                          starts=records[0].start_pose[None], record_images=1)[0]
+        return MethodResult(records, image_record)
     env = make_env(scenario, features, seed, batch_size=episodes, **overrides)
     try:
-        records = _rollout(env, policy, name, on_cycles, starts=starts)
+        records = _rollout_env(env, policy, name, on_cycles, starts=starts)
     finally:
         env.close()
     image_record = None
     if image_rollout:
-        image_record = _image_rollout(
-            policy, name, scenario, seed, records[0].start_pose, overrides, on_cycles
-        )
+        env = make_env(scenario, "rendered", seed, batch_size=1, record_images=True,
+                       **{**overrides, **image_options})
+        try:
+            image_record = _rollout_env(env, policy, name, on_cycles,
+                                        starts=records[0].start_pose[None], record_images=1)[0]
+        finally:
+            env.close()
     return MethodResult(records, image_record)
 
 

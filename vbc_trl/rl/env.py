@@ -5,21 +5,28 @@ Description
     with ``v = -phi pinv(x L(s) + (1 - x) L(s*)) (s - s*)`` (paper eq. 3); the agent chooses
     ``x`` each control cycle (0.1 s). It wraps the closed loop of ``vbc_trl.control.loop``.
 Action Space
-    ``action``: ``(B, 1)`` float32, unbounded; ``x = atan(action) / pi + 0.5`` (eq. 16).
+    ``action``: float32, unbounded, by ``action`` (``options.ACTIONS``): ``mix`` ``(B, 1)``,
+    ``x = atan(a) / pi + 0.5`` (eq. 16), the gain the loop's; ``gain`` ``(B, 1)``, the gain
+    ``gain_min + (gain_max - gain_min) (atan(a) / pi + 0.5)`` (1/s) with the mix ``mix``;
+    ``mix_gain`` ``(B, 2)``, both.
 Observation Space
-    ``observation``: ``(B, 4)`` float32, eq. 15: ``(e_x, de_x/dt, e_y, de_y/dt)``, the mean
-    feature error along image x and y normalised by the image width and height, and its rate
-    per second. For logging: ``s``, ``s_star`` ``(B, N, 2)`` px, ``depth`` ``(B, N)`` m,
-    ``found`` ``(B, N)``, ``pose`` ``(B, 3)`` (x m, y m, yaw rad), ``twist`` ``(B, 3)``
-    (vx m/s, vy m/s, wz rad/s, executed last cycle), ``mix`` ``(B, 1)`` (x used last cycle;
-    NaN after a reset, before any action),
-    ``error_px`` ``(B, 1)``, ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with
-    ``record_images``, ``pixels`` ``(B, H, W, 3)`` uint8.
+    ``observation``: float32, by ``observation`` (``options.OBSERVATIONS``): ``paper``
+    ``(B, 4)``, eq. 15: ``(e_x, de_x/dt, e_y, de_y/dt)``, the mean feature error along image x
+    and y normalised by the image width and height, and its rate per second; ``full``
+    ``(B, 7 + D)``, eq. 15 and ``||L^+ e||_inf``, ``log(||e|| / diag)``, the executed twist and
+    the executed share of the last command (``vbc_trl.control.signals``). For logging: ``s``,
+    ``s_star`` ``(B, N, 2)`` px, ``depth`` ``(B, N)`` m, ``found`` ``(B, N)``, ``pose``
+    ``(B, P)`` (planar: x m, y m, yaw rad; free camera: ``wMc`` translation and theta-u),
+    ``twist`` ``(B, D)`` (executed last cycle), ``mix`` and ``gain`` ``(B, 1)`` (used last
+    cycle; NaN after a reset, before any action), ``reward_terms`` ``(B, 3)`` (the reward's
+    error, rate and fluctuation terms; zero after a reset), ``error_px`` ``(B, 1)``,
+    ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with ``record_images``,
+    ``pixels`` ``(B, H, W, 3)`` uint8.
 Rewards
     Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
-    and pixels per second over the image diagonal; ``failure_reward`` (-10) replaces it on a
-    failed step (a marker lost, or max steps reached). Observation and reward are computed by
-    ``vbc_trl.control.signals``.
+    and pixels per second over the image diagonal, plus ``-w_fluctuation * ||v_t -
+    v_(t-1)||_1``; ``failure_reward`` (-10) replaces it on a failed step (a marker lost, or
+    max steps reached). Observation and reward are computed by ``vbc_trl.control.signals``.
 Seeding
     Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
     noise), so it replays a batch-1 env seeded ``seed + r``; ``set_seed`` returns ``seed + B``.
@@ -44,8 +51,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .. import options
 from ..control.loop import Cycle, ServoLoop, make_loop
-from ..control.mix import action_to_mix
+from ..control.mix import action_to_gain, action_to_mix
+from ..control.signals import observation_size
 
 
 class VisualServoEnv(EnvBase):
@@ -58,10 +67,20 @@ class VisualServoEnv(EnvBase):
         loop: ServoLoop,
         *,
         seed: int = 0,
+        action: str = "mix",
+        gain_min: float = 0.05,
+        gain_max: float = 8.0,
+        mix: float = 1.0,
         record_images: bool = False,
         device: str = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([loop.batch_size]))
+        self.action = options.choice("action", action, options.ACTIONS)
+        self.gain_min = options.number("gain_min", gain_min, low=0.0)
+        self.gain_max = options.number("gain_max", gain_max)
+        if self.gain_max <= self.gain_min:
+            raise options.OptionError(f"gain_max={gain_max!r} is not allowed: must be > gain_min={gain_min!r}")
+        self.mix = options.number("mix", mix, low=0.0, high=1.0)
         self.loop = loop
         self.sim = loop.sim
         self.config = config = loop.config
@@ -90,7 +109,8 @@ class VisualServoEnv(EnvBase):
             return Binary(shape=(*B, *shape), dtype=torch.bool, device=self.device)
 
         observation = {
-            "observation": unbounded(4),
+            "observation": unbounded(observation_size(self.loop.signals.observation,
+                                                      self.sim.motion.twist_dim)),
             "s": unbounded(N, 2),
             "s_star": unbounded(N, 2),
             "depth": unbounded(N),
@@ -98,6 +118,8 @@ class VisualServoEnv(EnvBase):
             "pose": unbounded(self.sim.motion.pose_dim),
             "twist": unbounded(self.sim.motion.twist_dim),
             "mix": unbounded(1),
+            "gain": unbounded(1),
+            "reward_terms": unbounded(3),
             "error_px": unbounded(1),
             "cycle": unbounded(1, dtype=torch.int64),
             "success": flag(1),
@@ -108,7 +130,7 @@ class VisualServoEnv(EnvBase):
                 self.config.height, self.config.width, 3, dtype=torch.uint8
             )
         self.observation_spec = Composite(observation, shape=B, device=self.device)
-        self.action_spec = unbounded(1)
+        self.action_spec = unbounded(2 if self.action == "mix_gain" else 1)
         self.reward_spec = unbounded(1)
         self.done_spec = Composite(
             done=flag(1), terminated=flag(1), truncated=flag(1), shape=B, device=self.device
@@ -135,10 +157,15 @@ class VisualServoEnv(EnvBase):
         B = self.batch_size[0]
         m, reward = cycle.measurement, cycle.reward
         terminated = cycle.terminated
+        terms = cycle.terms
+        gain = np.full(B, np.nan) if cycle.gain is None else cycle.gain
+        reward_terms = (np.zeros((B, 3)) if terms is None
+                        else np.stack([terms.error, terms.rate, terms.fluctuation], -1))
         values = {
             "observation": cycle.observation,
             "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
-            "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "error_px": m.error_px,
+            "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "gain": gain,
+            "reward_terms": reward_terms, "error_px": m.error_px,
             "cycle": m.cycle, "success": m.success, "lost": m.lost, "terminated": terminated,
             "truncated": m.truncated, "done": terminated | m.truncated, "reward": reward,
         }
@@ -167,8 +194,13 @@ class VisualServoEnv(EnvBase):
         return self._make_tensordict(self.loop.reset(mask, starts))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").reshape(-1).detach().cpu().double().numpy()
-        return self._make_tensordict(self.loop.step(action_to_mix(action)))
+        action = tensordict.get("action").detach().cpu().double().numpy()
+        action = action.reshape(self.batch_size[0], -1)
+        if self.action == "mix":
+            return self._make_tensordict(self.loop.step(action_to_mix(action[:, 0])))
+        gain = action_to_gain(action[:, -1], self.gain_min, self.gain_max)
+        mix = action_to_mix(action[:, 0]) if self.action == "mix_gain" else self.mix
+        return self._make_tensordict(self.loop.step(mix, gain))
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.loop.close()
@@ -198,7 +230,7 @@ def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -
     return packing
 
 
-_ENV_ARGS = ("record_images", "device")
+ENV_ARGS = ("action", "gain_min", "gain_max", "mix", "record_images", "device")
 
 
 def make_env(
@@ -209,12 +241,13 @@ def make_env(
     batch_size: int = 1,
     **overrides,
 ) -> VisualServoEnv:
-    """Build the env. ``overrides`` are env arguments (``record_images``, ``device``) or
-    ``make_loop`` options: the loop's ``gain``, ``reward_scale`` and ``failure_reward``, and
+    """Build the env. ``overrides`` are env arguments (``action``, ``gain_min``, ``gain_max``,
+    ``mix``, ``record_images``, ``device``) or ``make_loop`` options: the loop's ``gain``,
+    ``reward_scale``, ``failure_reward``, ``w_fluctuation`` and ``observation``, and
     ``SimConfig`` fields (``width``, ``dynamics`` as ``"on"``/``"off"``/dict, ``motion``, ...).
     ``render_window`` defaults to ``target`` when images are recorded (they show the whole
     target), to the simulator's otherwise."""
-    env_kwargs = {k: overrides.pop(k) for k in _ENV_ARGS if k in overrides}
+    env_kwargs = {k: overrides.pop(k) for k in ENV_ARGS if k in overrides}
     if env_kwargs.get("record_images"):
         overrides.setdefault("render_window", "target")
     loop = make_loop(scenario, features, seed, batch_size=batch_size, **overrides)

@@ -36,6 +36,12 @@ def env_kwargs(cfg: Mapping) -> dict:
         "max_steps": int(e["max_steps"]),
         "reward_scale": float(cfg["loss"]["reward_scale"]),
         "failure_reward": float(cfg["loss"]["failure_reward"]),
+        "w_fluctuation": float(cfg["loss"]["w_fluctuation"]),
+        "action": e["action"],
+        "observation": e["observation"],
+        "gain_min": float(e["gain_min"]),
+        "gain_max": float(e["gain_max"]),
+        "mix": float(e["mix"]),
     }
 
 

@@ -2,8 +2,10 @@
 board in the target's plane, rendered from any camera pose. No robot: the camera's motion is
 ``FreeCameraMotion``'s.
 
-The discs' visible faces lie in the plane ``z = 0`` of the target frame, at the points, and
-face ``-z``, where the cameras are; the board lies behind them. A camera pose is a ``wMc``
+The discs are centred on the points, in the plane ``z = 0`` of the target frame, facing
+``-z``, where the cameras are; the board lies behind them. (The tiny renderer's image of a
+thin disc matches the projection of its centre plane best: 0.07 to 0.16 px at 640x480, against
+0.24 to 0.35 px for its front face.) A camera pose is a ``wMc``
 pose vector (``vbc_trl.sim.se3``) in ViSP's camera frame (x right, y down, z the optical
 axis), so the image is the one the analytic projection predicts, with the pixel convention of
 ``vbc_trl.sim.camera``.
@@ -70,13 +72,12 @@ class CameraScene:
             centre = self.points.mean(0)
             pybullet.createMultiBody(baseMass=0, baseVisualShapeIndex=shape, physicsClientId=cid,
                                      basePosition=[float(centre[0]), float(centre[1]),
-                                                   float(centre[2]) + DISC_THICKNESS + BOARD_THICKNESS / 2])
+                                                   float(centre[2]) + (DISC_THICKNESS + BOARD_THICKNESS) / 2])
         for point, colour in zip(self.points, MARKER_COLOURS, strict=False):
             disc = pybullet.createVisualShape(pybullet.GEOM_CYLINDER, radius=self.radius, length=DISC_THICKNESS,
                                               rgbaColor=[*colour, 1.0], physicsClientId=cid)
             pybullet.createMultiBody(baseMass=0, baseVisualShapeIndex=disc, physicsClientId=cid,
-                                     basePosition=[float(point[0]), float(point[1]),
-                                                   float(point[2]) + DISC_THICKNESS / 2])
+                                     basePosition=[float(point[0]), float(point[1]), float(point[2])])
         self._far_depth = float(camera.depth_from_buffer(np.ones(1))[0])
 
     def view_matrix(self, wMc: np.ndarray) -> list[float]:

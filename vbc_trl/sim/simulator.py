@@ -77,7 +77,8 @@ class SimConfig:
     #: Run the per-marker OpenCV passes on the bounding box of marker-coloured pixels only
     #: (same features).
     extractor_crop: bool = True
-    #: Anything ``DynamicsConfig.from_option`` takes; resolved to a ``DynamicsConfig``.
+    #: Anything ``DynamicsConfig.from_option`` takes, resolved to a ``DynamicsConfig``; ``on``
+    #: (or ``True``) means the scenario's disturbances (its ``sim:`` block), ``off`` none.
     dynamics: DynamicsConfig | str | dict | bool | None = None
 
     def __post_init__(self) -> None:
@@ -87,7 +88,10 @@ class SimConfig:
         for name, value in defaults.items():
             if getattr(self, name, None) is None:
                 object.__setattr__(self, name, value)
-        object.__setattr__(self, "dynamics", DynamicsConfig.from_option(self.dynamics))
+        dynamics = self.dynamics
+        if dynamics is True or (isinstance(dynamics, str) and dynamics == "on"):
+            dynamics = defaults["dynamics"]  # "on": the scenario's disturbances
+        object.__setattr__(self, "dynamics", DynamicsConfig.from_option(dynamics))
         if self.motion is None:
             object.__setattr__(self, "motion", options.DEFAULT_MOTION[(kind, self.features)])
         options.choice("motion", self.motion, options.SCENARIO_KINDS[kind])
@@ -303,8 +307,8 @@ class ServoSimulator:
                 self.pose[r] = starts[r]
             else:
                 self.pose[r] = self.draw_start(r)
-            if depth_scale is not None:  # drawn after the start: the starts stay those of error 0
-                depth_scale[k] = 1.0 + self.streams.start_generator(r).uniform(-error, error)
+            if depth_scale is not None:
+                depth_scale[k] = 1.0 + self.streams.episode_generator(r).uniform(-error, error)
         self.motion.place(idx, self.pose[idx])
         self.twist[mask] = 0.0
         self.cycle[mask] = 0

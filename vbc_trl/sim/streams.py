@@ -1,7 +1,8 @@
 """Per-robot random streams, so that a robot's episodes do not depend on the batch it runs in.
 
-Robot ``r`` of a simulator seeded with ``seed`` owns the seed ``seed + r`` and two generators
-spawned from it: one for its start poses, one for its noise. The noise stream hands out one
+Robot ``r`` of a simulator seeded with ``seed`` owns the seed ``seed + r`` and three generators
+spawned from it: one for its start poses, one for its noise, one for what is drawn once per
+episode (the depth error), so that a given start draws the same episode as a drawn one. The noise stream hands out one
 fixed-width row of standard normals per control cycle (a reset or a step), whether or not the
 cycle uses every column. So a batch-1 simulator seeded ``seed + r`` replays robot ``r`` of a
 batch seeded ``seed`` draw for draw, an evaluation of 10 episodes is the prefix of one of 50,
@@ -45,15 +46,20 @@ class RobotStreams:
         self.seeds = np.asarray(seeds, dtype=np.int64).reshape(-1).copy()
         if (self.seeds < 0).any():
             raise ValueError(f"robot seeds {self.seeds.tolist()} are not allowed: must be >= 0")
-        pairs = [np.random.SeedSequence(int(s)).spawn(2) for s in self.seeds]
-        self._starts = [np.random.Generator(np.random.PCG64(start)) for start, _ in pairs]
-        self._noise = [np.random.Generator(np.random.PCG64(noise)) for _, noise in pairs]
+        children = [np.random.SeedSequence(int(s)).spawn(3) for s in self.seeds]
+        self._starts = [np.random.Generator(np.random.PCG64(c[0])) for c in children]
+        self._noise = [np.random.Generator(np.random.PCG64(c[1])) for c in children]
+        self._episodes = [np.random.Generator(np.random.PCG64(c[2])) for c in children]
         self._rows = np.empty((self.batch_size, BLOCK_ROWS, self.noise_width))
         self._next_row = np.full(self.batch_size, BLOCK_ROWS)
 
     def start_generator(self, robot: int) -> np.random.Generator:
         """The generator robot ``robot`` draws its start poses from."""
         return self._starts[robot]
+
+    def episode_generator(self, robot: int) -> np.random.Generator:
+        """The generator robot ``robot`` draws its per-episode parameters from."""
+        return self._episodes[robot]
 
     def noise(self, robots: np.ndarray) -> np.ndarray:
         """The next noise row of each robot in ``robots``: ``(len(robots), noise_width)``."""
