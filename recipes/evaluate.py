@@ -68,7 +68,8 @@ def parse_args(argv):
     p.add_argument("--dynamics", default="on", choices=DYNAMICS_SWITCHES)
     p.add_argument("--gain", type=float, default=None, help="servo gain phi (default: the checkpoint's, else 0.35)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sweep", action="store_true", help="add constant x = 0, 0.1, ..., 1 (const:x policies)")
+    p.add_argument("--sweep", action="store_true", help="add the frontier's families: constant x = 0, 0.1, "
+                   "..., 1, constant gains and adaptive gains (vbc_trl.evaluation.compare.sweep_families)")
     p.add_argument("--oracle", action="store_true", help="add the clairvoyant x-schedule bound (analytic)")
     p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
                    help="episodes (the first ones) the oracle searches (default 10)")

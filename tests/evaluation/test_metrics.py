@@ -94,6 +94,7 @@ def test_episode_metrics_collects_everything():
         "velocity_fluctuation": 3.0,
         "image_path_deviation": pytest.approx(0.45),
         "path_length_ratio": pytest.approx(1.4),
+        "border_margin_px": 0.5,  # marker 1 starts at (0, 0): half a pixel from the corner
     }
 
 

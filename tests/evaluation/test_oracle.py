@@ -71,12 +71,20 @@ def test_oracle_beats_or_ties_the_best_constant_and_is_cached(tmp_path, constant
 
 
 def test_gain_schedules_search_and_replay_exactly(tmp_path):
-    """The (x, lambda) search: at least as good as its best constant, and its schedule replays
-    to the same cycles through a TorchRL env whose action is the mix and the gain."""
+    """The (x, lambda) search with a given adaptive law: at least as good as its best constant
+    and as that law alone, and its schedule replays to the same cycles in an evaluation."""
+    from vbc_trl.control.controllers import controller_from_name
+    from vbc_trl.control.loop import make_loop
+    from vbc_trl.control.rollout import rollout
+
+    law = (0.0, 2.7, 1.2, 60.0)
     result = oracle_search(scenario="hard", seed=SEED, episodes=2, oracle_episodes=1, cache_dir=None,
-                           space="mix_gain", beam=1, segments=3, segment=10)
+                           space="mix_gain", beam=1, segments=3, segment=10, laws=[law])
     row = result["episodes"][0]
     assert row["success"] and row["cycles"] <= row["best_constant_cycles"]
-    assert all(len(v) == 2 for v in row["schedule"])
+    assert all(len(v) == 4 for v in row["schedule"])
+    alone = rollout(make_loop("hard", "analytic", SEED, batch_size=1),
+                    controller_from_name("d-jm@adaptive:2.7:1.2:60"))[0]
+    assert row["cycles"] <= alone.cycles
     records = oracle_records(result, scenario="hard", seed=SEED, episodes=2)
     assert records[0].cycles == row["cycles"]

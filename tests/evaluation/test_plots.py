@@ -49,7 +49,8 @@ def test_plot_pareto(tmp_path):
     def summary(cycles, **overrides):
         return summarise([make_record(cycles, **overrides)], seed=0)
 
-    sweep = {x: summary(3 + k, twist=np.full((3 + k, 3), x)) for k, x in enumerate((0.0, 0.5, 1.0))}
+    sweep = {"constant x": [(f"x={x:g}", summary(3 + k, twist=np.full((3 + k, 3), x)))
+                            for k, x in enumerate((0.0, 0.5, 1.0))]}
     methods = {"A-JM": summary(4), "VBC-DSPG": summary(3, method="VBC-DSPG")}
     paths = plot_pareto(methods, sweep, tmp_path / "pareto")
     assert_png_and_svg(paths)

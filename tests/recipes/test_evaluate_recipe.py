@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from torchrl.data import Unbounded
@@ -56,6 +57,12 @@ def checkpoint(tmp_path_factory):
         (["--checkpoint", "/nonexistent/epoch.ckpt"], "does not exist"),
         (["--policy", "", "--episodes", "1"], "no policy"),
         (["--starts", "/nonexistent/starts.csv"], "cannot read starts file"),
+        (["--policy", "c-jm@fast"], "cannot parse the gain 'fast'"),
+        (["--policy", "c-jm@-0.5"], "is not allowed: must be >= 0"),
+        (["--policy", "c-jm@adaptive:0.4:4:30"], "L0=0.4 < LINF=4"),
+        (["--policy", "c-jm@0.5+turbo"], "cannot parse '+turbo'"),
+        (["--policy", "a-jm@adaptive:4:0.4"], "needs three numbers"),
+        (["--tune-baselines", "/dev/null"], "cannot read the tuned baselines file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
@@ -125,7 +132,12 @@ def test_sweep_oracle_and_mcap(tmp_path, checkpoint, capsys):
     assert code == 0
     doc = json.loads((out / "results.json").read_text())
     names = [m["method"] for m in doc["methods"]]
-    assert names[:2] == ["VBC-DSPG", "A-JM"] and "const:0.3" in names and len(names) == 2 + 11 + 1
+    from vbc_trl.evaluation.compare import sweep_families
+
+    families = sweep_families()
+    assert names[:2] == ["VBC-DSPG", "A-JM"] and "const:0.3" in names and "c-jm@0.35" in names
+    assert len(names) == 2 + sum(len(m) for m in families.values()) + 1
+    assert set(doc["frontier"]["families"]) == set(families)
     assert doc["methods"][-1]["method"].startswith("oracle (bound)")
     assert doc["methods"][-1]["kind"] == "bound"
     assert "share" in doc["oracle"]["share_of_gain"]["VBC-DSPG"]
@@ -133,3 +145,36 @@ def test_sweep_oracle_and_mcap(tmp_path, checkpoint, capsys):
     for name in ("VBC-DSPG", "A-JM"):
         assert (out / f"rollout_{name}.mcap").stat().st_size > 10_000  # JPEG frames inside
     assert list((tmp_path / "cache").glob("oracle-paper-0-2-*.json"))
+
+
+def test_the_ladder_tuned_baselines_floor_and_gain_oracle(tmp_path, capsys, monkeypatch):
+    """--tune-baselines tunes on training starts and writes the file (read back on the next
+    run), adds the tuned constant and adaptive gains and compares every method with the
+    latter; --floor adds the floor row; --oracle searches mix and gain schedules."""
+    from vbc_trl.evaluation import tuning
+
+    for name, value in (("GAIN_GRID", 4), ("CEM_ROUNDS", 1), ("CEM_POPULATION", 4), ("CEM_ELITE", 2)):
+        monkeypatch.setattr(tuning, name, value)
+    tuned = tmp_path / "tuned.json"
+    argv = ["--scenario", "hard", "--policy", "c-jm@adaptive:4:0.4:30", "--episodes", "3",
+            "--tune-baselines", str(tuned), "--tune-episodes", "3", "--floor", "--oracle",
+            "--oracle-episodes", "1", "--oracle-beam", "1", "--out", str(tmp_path / "out"), *FAST]
+    code, stdout, err = run_main(argv, capsys)
+    assert code == 0 and tuned.is_file() and "tuning the baselines of hard" in err
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    names = [m["method"] for m in doc["methods"]]
+    best = json.loads(tuned.read_text())["best_adaptive"]["name"]
+    assert names[:3] == ["c-jm@adaptive:4:0.4:30", f"tuned {json.loads(tuned.read_text())['best_constant']['name']}",
+                         f"tuned {best}"]
+    assert doc["methods"][-1]["kind"] == "floor" and len(doc["floor"]) == 3
+    assert {c["baseline"] for c in doc["comparisons"]} == {f"tuned {best}"}
+    assert doc["oracle"]["search"]["space"] == "mix_gain" and doc["oracle"]["baseline"] == f"tuned {best}"
+    floor = doc["floor"]
+    for m in doc["methods"]:
+        if m["kind"] == "method" and m["successes"]:
+            assert m["cycles_mean"] >= np.mean(floor) - 1e-9
+    # a second run reads the file; one tuned for another scenario is refused
+    code, _, err = run_main([*argv[:2], "--policy", "", *argv[4:8], *FAST], capsys)
+    assert code == 0 and "tuning the baselines" not in err
+    code, _, err = run_main(["--scenario", "paper", "--tune-baselines", str(tuned), *FAST], capsys)
+    assert code == 2 and "tuned for scenario 'hard', not 'paper'" in err

@@ -159,7 +159,7 @@ def test_make_sim_takes_dynamics_words_and_rejects_unknown_options():
 @pytest.mark.parametrize(("options", "message"), [
     ({"render_window": "all"}, "render_window='all' is not allowed: choose one of full"),
     ({"features": "analytic", "motion": "boat"}, "motion='boat' is not allowed"),
-    ({"features": "rendered", "motion": "kinematic"}, "needs motion='pybullet'"),
+    ({"features": "rendered", "motion": "kinematic"}, "renders with motion='pybullet'"),
     ({"max_steps": 0}, "max_steps=0 is not allowed"),
     ({"control_period": 0.0}, "control_period=0.0 is not allowed"),
 ])

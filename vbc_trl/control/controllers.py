@@ -57,7 +57,8 @@ class Classical:
 class ValueSchedule:
     """Robot ``b`` applies ``values[b, k]`` during cycles ``k * segment .. (k + 1) * segment -
     1``, and the last value after the schedule's end: ``values`` ``(B, S, 1)`` mixes, or
-    ``(B, S, 2)`` mixes and gains, as applied (no further mapping)."""
+    ``(B, S, 4)`` mixes and adaptive gains ``(L0, LINF, SLOPE)`` (a constant gain ``g`` is
+    ``(g, g, 1)``), as applied (no further mapping)."""
 
     def __init__(self, values: np.ndarray, segment: int) -> None:
         self.values = np.asarray(values, dtype=np.float64)
@@ -66,7 +67,9 @@ class ValueSchedule:
     def __call__(self, cycle: Cycle) -> Command:
         index = np.minimum(cycle.measurement.cycle // self.segment, self.values.shape[1] - 1)
         row = self.values[np.arange(len(index)), index]
-        return Command(row[:, 0], row[:, 1] if row.shape[1] == 2 else None)
+        if row.shape[1] == 1:
+            return Command(row[:, 0])
+        return Command(row[:, 0], AdaptiveGain(row[:, 1], row[:, 2], row[:, 3]))
 
 
 class MixSchedule(ValueSchedule):

@@ -37,12 +37,6 @@ def action_to_gain(action, gain_min: float, gain_max: float):
     return gain_min + (gain_max - gain_min) * action_to_mix(action)
 
 
-def gain_to_action(gain, gain_min: float, gain_max: float):
-    """The action whose bounded-map image is ``gain`` (inside ``(gain_min, gain_max)``)."""
-    fraction = (np.asarray(gain, dtype=np.float64) - gain_min) / (gain_max - gain_min)
-    return np.tan(math.pi * (fraction - 0.5))
-
-
 def applied_mix(x) -> np.ndarray:
     """The mix a fixed policy of mix ``x`` applies through the TorchRL path: ``x`` written as a
     float32 action (``mix_to_action``), mapped back by eq. 16. Exactly 0.5 for 0.5, within

@@ -33,11 +33,12 @@ def reference_method(tuning: Mapping | None) -> str | None:
 
 def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, sweep: bool,
                  tuning: Mapping | None = None
-                 ) -> tuple[dict[str, str], list[str], list[str], dict[float, str]]:
+                 ) -> tuple[dict[str, str], list[str], list[str], dict[str, dict[str, str]]]:
     """``(specs, learned, baselines, sweep)``: the policy spec string of every method by name
     (``rollouts.policy_from_spec``), the learned and the baseline methods (with the tuned
     baselines of ``tuning``), and the constant-x sweep's methods by ``x``. Raises
-    ``ValueError`` on a bad name or checkpoint."""
+    ``ValueError`` on a bad name or checkpoint. The sweep is ``{family: {label: method}}``
+    (``sweep_families``)."""
     from .rollouts import CHECKPOINT_PREFIX, policy_from_spec
 
     specs, learned, baselines = {}, [], []
@@ -56,21 +57,42 @@ def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, swe
         policy_from_spec(name)
         specs[method] = name
         baselines.append(method)
-    grid = {}
-    for x in MIX_GRID if sweep else ():
-        grid[x] = f"const:{x:g}"
-        specs.setdefault(grid[x], grid[x])
-    return specs, learned, baselines, grid
+    families = sweep_families(tuning) if sweep else {}
+    for members in families.values():
+        for method in members.values():
+            specs.setdefault(method, method)
+    return specs, learned, baselines, families
+
+
+#: The sweep's constant gains and adaptive gains ``(L0, LINF, SLOPE)``.
+SWEEP_GAINS = (0.1, 0.2, 0.35, 0.7, 1.0, 1.5, 2.0, 3.0, 5.0, 8.0)
+SWEEP_ADAPTIVE = tuple((l0, linf, slope) for l0 in (2.0, 4.0, 8.0) for linf in (0.2, 1.0)
+                       for slope in (10.0, 40.0) if linf < l0)
+
+
+def sweep_families(tuning: Mapping | None = None) -> dict[str, dict[str, str]]:
+    """The families of the frontier, ``{family: {label: controller name}}``: constant mixes
+    (the loop's gain), constant gains and adaptive gains, the last two with the mix of the
+    tuned baselines (C-JM without a tuning file)."""
+    def mix_of(family):
+        return tuning[f"best_{family}"]["name"].split("@")[0] if tuning is not None else "c-jm"
+
+    return {
+        "constant x": {f"x={x:g}": f"const:{x:g}" for x in MIX_GRID},
+        f"constant gain ({mix_of('constant')})": {f"{g:g}": f"{mix_of('constant')}@{g:g}" for g in SWEEP_GAINS},
+        f"adaptive gain ({mix_of('adaptive')})": {
+            f"{a:g}/{b:g}/{c:g}": f"{mix_of('adaptive')}@adaptive:{a:g}:{b:g}:{c:g}" for a, b, c in SWEEP_ADAPTIVE},
+    }
 
 
 def paired_comparisons(results: Mapping, learned: Sequence[str], baselines: Sequence[str],
                        seed: int, reference: str | None = None, extra: Mapping | None = None) -> list[dict]:
     """The paired difference in cycles of each learned method against each baseline, and of
-    every other method (and ``extra`` records, e.g. the oracle's) against ``reference``."""
+    every other of them (and ``extra`` records, e.g. the oracle's) against ``reference``."""
     from .metrics import convergence_cycles
     from .statistics import paired_difference
 
-    records = {name: r.records for name, r in results.items()} | dict(extra or {})
+    records = {name: results[name].records for name in [*learned, *baselines]} | dict(extra or {})
     pairs = [(name, base) for name in learned for base in baselines]
     if reference is not None:
         pairs += [(name, reference) for name in records if name != reference and (name, reference) not in pairs]
@@ -117,9 +139,17 @@ def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int,
     count = min(int(oracle_episodes), int(episodes))
     gain_range = (float(overrides.get("gain_min", 0.05)), float(overrides.get("gain_max", 8.0)))
     loop_overrides = {k: v for k, v in overrides.items() if k not in ("gain_min", "gain_max")}
+    laws = []
+    if space == "mix_gain" and baseline in specs:  # the bound then includes the baseline's law
+        from ..control.controllers import controller_from_name
+        from ..control.gains import AdaptiveGain
+
+        law = controller_from_name(specs[baseline])
+        if isinstance(law.gain, AdaptiveGain):
+            laws.append((law.x, law.gain.gain_at_zero, law.gain.gain_at_infinity, law.gain.slope_at_zero))
     result = oracle_search(scenario=scenario, seed=seed, episodes=episodes, oracle_episodes=count,
                            starts=starts, overrides=loop_overrides, beam=beam, cache_dir=cache_dir,
-                           space=space, gain_range=gain_range, progress=progress)
+                           space=space, gain_range=gain_range, laws=laws, progress=progress)
     bound = oracle_records(result, scenario=scenario, seed=seed, episodes=episodes, starts=starts,
                            method=BOUND, **loop_overrides)
     need = {baseline: specs.get(baseline, "a-jm"), **{n: specs[n] for n in learned}}

@@ -70,6 +70,16 @@ def path_length_ratio(record: EpisodeRecord) -> float:
     return float(path / straight) if straight > 0 else float("nan")
 
 
+def min_border_margin(record: EpisodeRecord) -> float:
+    """The smallest distance (px) of a found marker from the image border over the episode:
+    how close the controller came to losing the target."""
+    width, height = record.image_size
+    u, v = record.s[..., 0][record.found], record.s[..., 1][record.found]
+    if not u.size:
+        return float("nan")
+    return float(np.min([u + 0.5, width - 0.5 - u, v + 0.5, height - 0.5 - v]))
+
+
 def episode_metrics(record: EpisodeRecord) -> dict:
     """All per-episode metrics of ``record``, with its outcome flags, as one flat dict."""
     return {
@@ -83,6 +93,7 @@ def episode_metrics(record: EpisodeRecord) -> dict:
         "velocity_fluctuation": velocity_fluctuation(record),
         "image_path_deviation": image_path_deviation(record),
         "path_length_ratio": path_length_ratio(record),
+        "border_margin_px": min_border_margin(record),
     }
 
 
@@ -113,6 +124,8 @@ def summarise(records: Sequence[EpisodeRecord], seed: int) -> dict:
     cycles = column("convergence_cycles")
     cycles = cycles[np.isfinite(cycles)]
     mean, ci_low, ci_high = bootstrap_mean_ci(cycles, seed)
+    fluctuation = column("velocity_fluctuation")
+    _, fluct_low, fluct_high = bootstrap_mean_ci(fluctuation[np.isfinite(fluctuation)], seed)
     return {
         "method": methods.pop(),
         "episodes": len(rows),
@@ -125,7 +138,10 @@ def summarise(records: Sequence[EpisodeRecord], seed: int) -> dict:
         "cycles_ci_low": ci_low,
         "cycles_ci_high": ci_high,
         "final_error_mean": _nanmean_or_nan(column("final_error_px")),
-        "fluctuation_mean": _nanmean_or_nan(column("velocity_fluctuation")),
+        "fluctuation_mean": _nanmean_or_nan(fluctuation),
+        "fluctuation_ci_low": fluct_low,
+        "fluctuation_ci_high": fluct_high,
         "deviation_mean": _nanmean_or_nan(column("image_path_deviation")),
         "path_ratio_mean": _nanmean_or_nan(column("path_length_ratio")),
+        "border_margin_min": float(np.nanmin(column("border_margin_px"))) if np.isfinite(column("border_margin_px")).any() else float("nan"),
     }

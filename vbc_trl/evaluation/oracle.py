@@ -4,7 +4,10 @@ found by search.
 
 Two search spaces: ``mix``, the schedules of ``x(t)`` on the grid ``0, 0.1, ..., 1`` (the gain
 the loop's); ``mix_gain``, of ``(x, lambda)(t)`` with ``x`` in 0, 0.5, 1 and ``lambda`` on a
-log grid of ``GAINS`` values inside the env's gain range. Schedules hold a value for
+log grid of ``GAINS`` values inside the env's gain range, plus given gain laws (the tuned
+adaptive gain, with its mix), so that the bound is never worse than the baseline it is
+compared with. A gain law here is ViSP's adaptive gain ``(L0, LINF, SLOPE)``; a constant
+``lambda`` is ``(lambda, lambda, 1)``. Schedules hold a value for
 ``segment`` cycles (10) over ``segments`` segments (12; the last value is held to the end).
 The search is a beam search over segments: it starts from the constant schedules (so the
 bound is never worse than the best constant), then, segment by segment, tries every value for
@@ -19,7 +22,8 @@ batch (``B = population``) is given that seed and sees exactly the noise of eval
 episode ``i``. The search runs the numpy loop (``vbc_trl.control.rollout``); ``oracle_records``
 replays the found schedules in an ordinary TorchRL evaluation env and checks that every
 episode reproduces the searched cycles, so neither a change in the simulator's draws nor a
-difference between the two paths can silently break the pairing.
+difference between the two paths can silently break the pairing (the ``mix_gain`` schedules,
+whose gain laws no env action holds, replay through the numpy evaluation instead).
 
 Results are cached as JSON per scenario, seed and evaluation size (plus a hash of every
 setting), so re-running the evaluation is cheap.
@@ -41,7 +45,7 @@ from torch import nn
 
 from ..control.controllers import ValueSchedule
 from ..control.loop import make_loop
-from ..control.mix import action_to_gain, applied_mix, gain_to_action, mix_to_action
+from ..control.mix import applied_mix, mix_to_action
 from ..control.record import EpisodeRecord
 from ..control.rollout import rollout
 from ..files import atomic_output
@@ -120,10 +124,10 @@ class ScheduleOutcome:
 
 @dataclass(frozen=True)
 class SearchSpace:
-    """The values a schedule's segment can take, ``(K, d)`` (``d = 1``: x; ``d = 2``: x and
-    lambda), in the order of their indices; the values the env applies for them (through
-    float32 actions); and the completions of the beam search, by index (``None``: the three
-    best constants)."""
+    """The values a schedule's segment can take, ``(K, d)`` (``d = 1``: x; ``d = 4``: x and a
+    gain law ``(L0, LINF, SLOPE)``), in the order of their indices; the values applied for
+    them (the mix through the TorchRL policy's float32 action); and the completions of the
+    beam search, by index (``None``: the three best constants)."""
 
     name: str
     values: np.ndarray
@@ -132,25 +136,22 @@ class SearchSpace:
 
     def as_json(self, index: int):
         row = self.values[index]
-        return float(row[0]) if len(row) == 1 else [float(row[0]), float(row[1])]
+        return float(row[0]) if len(row) == 1 else [float(v) for v in row]
 
 
-def applied_gain(gain, gain_min: float, gain_max: float) -> np.ndarray:
-    """The gain the env applies for ``gain``: through the float32 action of the bounded map."""
-    actions = np.asarray(gain_to_action(np.asarray(gain, dtype=np.float64), gain_min, gain_max),
-                         dtype=np.float32)
-    return action_to_gain(actions.astype(np.float64), gain_min, gain_max)
-
-
-def search_space(name: str, gain_min: float = 0.05, gain_max: float = 8.0) -> SearchSpace:
+def search_space(name: str, gain_min: float = 0.05, gain_max: float = 8.0, laws=()) -> SearchSpace:
+    """``mix``, or ``mix_gain`` with the gains inside ``(gain_min, gain_max)`` and the extra
+    ``laws`` ``[(x, L0, LINF, SLOPE), ...]``."""
     if name == "mix":
         values = np.asarray(GRID, dtype=np.float64)[:, None]
         completions = tuple(int(np.flatnonzero(values[:, 0] == c)[0]) for c in COMPLETIONS)
         return SearchSpace(name, values, applied_mix(values), completions)
     span = gain_max / gain_min
     gains = np.geomspace(gain_min * span ** 0.02, gain_max / span ** 0.02, GAINS)
-    values = np.array([(x, g) for x in GAIN_MIXES for g in gains], dtype=np.float64)
-    applied = np.stack([applied_mix(values[:, 0]), applied_gain(values[:, 1], gain_min, gain_max)], -1)
+    rows = [(x, g, g, 1.0) for x in GAIN_MIXES for g in gains] + [tuple(map(float, law)) for law in laws]
+    values = np.array(rows, dtype=np.float64)
+    applied = values.copy()
+    applied[:, 0] = applied_mix(values[:, 0])
     return SearchSpace(name, values, applied, None)
 
 
@@ -262,13 +263,15 @@ def oracle_search(
     segment: int = SEGMENT,
     space: str = "mix",
     gain_range: tuple[float, float] = (0.05, 8.0),
+    laws=(),
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Best schedules for the first ``oracle_episodes`` episodes of an evaluation of
     ``episodes`` episodes (``len(starts)`` if given) with ``seed``, in the search space
-    ``space`` (``mix`` or ``mix_gain``, its gains inside ``gain_range``). Read from, or written
-    to, the cache in ``cache_dir`` (``None``: no cache); ``result["cached"]`` tells which."""
+    ``space`` (``mix`` or ``mix_gain``, its gains inside ``gain_range``, with the gain laws
+    ``laws``). Read from, or written to, the cache in ``cache_dir`` (``None``: no cache);
+    ``result["cached"]`` tells which."""
     overrides = dict(overrides or {})
     if starts is not None:
         starts = np.asarray(starts, dtype=np.float64)
@@ -284,9 +287,9 @@ def oracle_search(
         "overrides": overrides, "beam": int(beam), "segments": int(segments),
         "segment": int(segment), "grid": list(GRID),
         **({} if space == "mix" else {"space": space, "gain_range": list(gain_range), "gains": GAINS,
-                                       "gain_mixes": list(GAIN_MIXES)}),
+                                       "gain_mixes": list(GAIN_MIXES), "laws": [list(map(float, v)) for v in laws]}),
     })
-    searched = search_space(space, *gain_range)
+    searched = search_space(space, *gain_range, laws=laws)
     path = cache_path(cache_dir, key) if cache_dir is not None else None
     if path is not None and path.is_file():
         try:
@@ -313,30 +316,22 @@ def oracle_search(
 
 
 class _ScheduleAction(nn.Module):
-    """Per robot, the float32 action ``(A,)`` of its schedule's segment ``cycle // segment``."""
+    """Per robot, the float32 action of its schedule's segment ``cycle // segment``."""
 
-    def __init__(self, actions: np.ndarray, segment: int) -> None:
+    def __init__(self, schedules: np.ndarray, segment: int) -> None:
         super().__init__()
-        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))  # (B, S, A)
+        actions = np.vectorize(mix_to_action, otypes=[np.float64])(np.asarray(schedules))
+        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))
         self.segment = int(segment)
 
     def forward(self, cycle: torch.Tensor) -> torch.Tensor:
         index = torch.clamp(cycle.long() // self.segment, max=self.actions.shape[1] - 1)
-        index = index.reshape(-1, 1, 1).expand(-1, 1, self.actions.shape[2])
-        return self.actions.gather(1, index).reshape(*cycle.shape[:-1], self.actions.shape[2])
+        return self.actions.gather(1, index.reshape(-1, 1)).reshape(*cycle.shape[:-1], 1)
 
 
-def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT,
-                    gain_range: tuple[float, float] | None = None) -> TensorDictModule:
-    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``,
-    ``(B, S)`` mixes, or ``(B, S, 2)`` mixes and gains for an env of action ``mix_gain`` with
-    the gain range ``gain_range``."""
-    schedules = np.asarray(schedules, dtype=np.float64)
-    mixes = schedules if schedules.ndim == 2 else schedules[..., 0]
-    actions = np.vectorize(mix_to_action, otypes=[np.float64])(mixes)[..., None]
-    if schedules.ndim == 3:
-        actions = np.concatenate([actions, gain_to_action(schedules[..., 1], *gain_range)[..., None]], -1)
-    return TensorDictModule(_ScheduleAction(actions, segment), in_keys=["cycle"], out_keys=["action"])
+def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT) -> TensorDictModule:
+    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``."""
+    return TensorDictModule(_ScheduleAction(schedules, segment), in_keys=["cycle"], out_keys=["action"])
 
 
 def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
@@ -354,12 +349,14 @@ def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
     schedules = np.broadcast_to(first, (episodes, *first.shape)).copy()  # unsearched: any schedule
     for row in found:
         schedules[row["episode"]] = row["schedule"]
-    gain_range = tuple(result.get("gain_range", (0.05, 8.0)))
-    if result.get("space", "mix") == "mix_gain":
-        overrides = {**overrides, "action": "mix_gain", "gain_min": gain_range[0], "gain_max": gain_range[1]}
+    if result.get("space", "mix") == "mix_gain":  # through the numpy evaluation
+        schedules[..., 0] = applied_mix(schedules[..., 0])
+        policy = ValueSchedule(schedules, result["segment"])
+    else:  # through a TorchRL env, a second path
+        policy = schedule_policy(schedules, result["segment"])
     records = evaluate(
-        {method: schedule_policy(schedules, result["segment"], gain_range)}, scenario=scenario,
-        features="analytic", episodes=episodes, seed=seed, starts=starts, **overrides,
+        {method: policy}, scenario=scenario, features="analytic", episodes=episodes, seed=seed,
+        starts=starts, **overrides,
     )[method][: len(found)]
     for record, row in zip(records, found, strict=True):
         if record.cycles != row["cycles"] or bool(record.success) != row["success"]:

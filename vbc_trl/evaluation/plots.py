@@ -126,33 +126,55 @@ def plot_mix(record: EpisodeRecord, out_path: str | os.PathLike) -> list[Path]:
     return _save(fig, out_path)
 
 
+def _bars(point: Mapping[str, float]) -> tuple[list, list]:
+    """Error bars of a summary: its cycles' and fluctuation's bootstrap intervals."""
+    def bar(mean, low, high):
+        return [[mean - low], [high - mean]] if np.isfinite(low) else [[0.0], [0.0]]
+
+    return (bar(point["cycles_mean"], point["cycles_ci_low"], point["cycles_ci_high"]),
+            bar(point["fluctuation_mean"], point.get("fluctuation_ci_low", np.nan),
+                point.get("fluctuation_ci_high", np.nan)))
+
+
 def plot_pareto(
     summary_points: Mapping[str, Mapping[str, float]],
-    sweep_points: Mapping[float, Mapping[str, float]],
+    families: Mapping[str, list],
     out_path: str | os.PathLike,
 ) -> list[Path]:
-    """Mean convergence cycles against mean velocity fluctuation.
+    """Mean convergence cycles against mean velocity fluctuation (the sum over an episode of
+    ``||v_t - v_(t-1)||_1``, m/s and rad/s added), each with its 95 % bootstrap interval.
 
-    ``summary_points`` maps a method name and ``sweep_points`` a constant mix ``x`` to a
-    ``metrics.summarise`` dict (its ``cycles_mean`` and ``fluctuation_mean`` are used). The
-    sweep is drawn as a line in order of ``x``, each point labelled with its ``x``; the named
-    methods as markers.
+    ``summary_points`` maps a method name to a ``metrics.summarise`` dict, drawn as a marker;
+    ``families`` maps a family name (``constant x``, ``constant gain``, ...) to
+    ``[(label, summary), ...]``, drawn as a line in the order given, each point labelled.
     """
-    fig = Figure(figsize=(6, 4.5), layout="constrained")
+    fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
-    sweep = sorted(sweep_points.items())
-    if sweep:
-        cycles = [point["cycles_mean"] for _, point in sweep]
-        fluctuation = [point["fluctuation_mean"] for _, point in sweep]
-        ax.plot(cycles, fluctuation, "-", color="0.4", marker=".", label="constant x")
-        for (mix, _), c, f in zip(sweep, cycles, fluctuation, strict=True):
-            ax.annotate(f"x={mix:g}", (c, f), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    for k, (family, points) in enumerate(families.items()):
+        cycles = [p["cycles_mean"] for _, p in points]
+        fluctuation = [p["fluctuation_mean"] for _, p in points]
+        colour = _marker_colour(k + 5)
+        ax.plot(cycles, fluctuation, "-", color=colour, alpha=0.6, lw=1)
+        for label, point in points:
+            xerr, yerr = _bars(point)
+            ax.errorbar(point["cycles_mean"], point["fluctuation_mean"], xerr=xerr, yerr=yerr, fmt=".",
+                        color=colour, ms=4, lw=0.6, capsize=1.5)
+            ax.annotate(label, (point["cycles_mean"], point["fluctuation_mean"]), textcoords="offset points",
+                        xytext=(3, 3), fontsize=6, color=colour)
+        ax.plot([], [], "-", color=colour, marker=".", label=family)
     for k, (method, point) in enumerate(summary_points.items()):
         marker = _METHOD_MARKERS[k % len(_METHOD_MARKERS)]
-        ax.plot(point["cycles_mean"], point["fluctuation_mean"], marker, ms=8, label=method)
-    ax.margins(0.1)  # room for the x labels at the ends of the sweep
-    ax.set(xlabel="mean convergence cycles", ylabel="mean velocity fluctuation")
-    ax.legend(fontsize="small")
+        xerr, yerr = _bars(point)
+        # open markers, drawn last and each a little larger: none hides another
+        ax.errorbar(point["cycles_mean"], point["fluctuation_mean"], xerr=xerr, yerr=yerr, fmt=marker,
+                    ms=7 + 1.5 * k, mfc="none", mew=1.5, color=_marker_colour(k), capsize=2, lw=0.8,
+                    label=method, zorder=10 + k)
+    ax.margins(0.1)
+    ax.set_xscale("log")  # the families span decades: a gain too high oscillates for long
+    ax.set_yscale("log")
+    ax.set(xlabel="mean convergence cycles (95 % interval; log scale)",
+           ylabel="mean velocity fluctuation, sum of |dv| (m/s + rad/s; log scale)")
+    ax.legend(fontsize="x-small")
     return _save(fig, out_path)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..files import atomic_output
 from .metrics import episode_metrics
+from .statistics import frontier
 
 BOUND = "oracle (bound)"
 
@@ -46,6 +47,7 @@ COLUMNS = (
     ("fluctuation", lambda s: fmt(s["fluctuation_mean"], "{:.3f}")),
     ("deviation px", lambda s: fmt(s["deviation_mean"], "{:.2f}")),
     ("path ratio", lambda s: fmt(s["path_ratio_mean"], "{:.3f}")),
+    ("border px", lambda s: fmt(s.get("border_margin_min"), "{:.1f}")),
 )
 #: (title, cell) of the paired comparison table.
 PAIRED_COLUMNS = (
@@ -92,7 +94,7 @@ class Report:
     comparisons: list[dict]
     learned: list[str]
     main_methods: list[str]
-    sweep: Mapping[float, str] = field(default_factory=dict)  # constant x -> method name
+    sweep: Mapping[str, Mapping[str, str]] = field(default_factory=dict)  # {family: {label: method}}
     skipped: list = field(default_factory=list)
     oracle: dict | None = None
     bound_summary: dict | None = None
@@ -148,7 +150,12 @@ class Report:
             document["floor"] = self.floor
         if self.tuning is not None:
             document["tuning"] = self.tuning
+        if self.sweep:
+            document["frontier"] = self.frontier()
         return document
+
+    def frontier(self) -> dict:
+        return frontier(self.summaries, self.sweep)
 
     def markdown(self, files: Sequence[str]) -> str:
         """``results.md``, listing ``files`` beside itself."""
@@ -173,6 +180,17 @@ class Report:
                    markdown_table(self.comparisons, PAIRED_COLUMNS), ""]
         if self.oracle is not None:
             md += self._oracle_markdown()
+        if self.sweep:
+            f = self.frontier()
+            md += ["## Frontier (mean cycles against mean fluctuation)", "",
+                   f"Hypervolume of each family's front, up to the reference point (cycles, fluctuation) "
+                   f"= ({f['reference'][0]:.1f}, {f['reference'][1]:.3f}); larger is better:", "",
+                   "| family | hypervolume | front |", "|---|---:|---|"]
+            md += [f"| {name} | {fam['hypervolume']:.2f} | {', '.join(fam['front'])} |"
+                   for name, fam in f["families"].items()]
+            excluded = {name: fam["excluded"] for name, fam in f["families"].items() if fam["excluded"]}
+            md += ["", "Members that lost the target in some episode are left out of the fronts: "
+                   + "; ".join(f"{name}: {', '.join(e)}" for name, e in excluded.items()) + "." if excluded else "", ""]
         if self.skipped:
             md += ["## Skipped starts", "", "| line | x_m | y_m | yaw_deg | status |",
                    "|---:|---:|---:|---:|---|"]
@@ -225,8 +243,9 @@ def write_report(report: Report, out: Path) -> list[str]:
         files += [p.name for p in plot_mix(results[name].records[0], out / base)]
     if report.sweep:
         main = {n: report.summaries[n] for n in report.main_methods}
-        sweep = {x: report.summaries[name] for x, name in report.sweep.items()}
-        files += [p.name for p in plot_pareto(main, sweep, out / "pareto")]
+        families = {family: [(label, report.summaries[m]) for label, m in members.items()]
+                    for family, members in report.sweep.items()}
+        files += [p.name for p in plot_pareto(main, families, out / "pareto")]
     for name in report.main_methods:
         record = results[name].image_record
         if record is not None:

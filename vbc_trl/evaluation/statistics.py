@@ -7,7 +7,7 @@ reproducible; ``paired_difference`` compares two methods run from the same start
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -68,3 +68,53 @@ def paired_difference(
         "prob_improvement": float(wins),
         "pairs": int(a.size),
     }
+
+
+
+def pareto_front(points: np.ndarray) -> np.ndarray:
+    """The indices of the points ``(n, 2)`` no other point beats in both coordinates (both
+    minimised), in order of the first."""
+    points = np.asarray(points, dtype=np.float64)
+    order = np.lexsort((points[:, 1], points[:, 0]))
+    front, best = [], np.inf
+    for i in order:
+        if points[i, 1] < best:
+            front.append(int(i))
+            best = points[i, 1]
+    return np.asarray(front, dtype=np.int64)
+
+
+def hypervolume(points: np.ndarray, reference) -> float:
+    """The area the points ``(n, 2)`` dominate up to ``reference`` (both coordinates
+    minimised): the larger, the better the front."""
+    points = np.asarray(points, dtype=np.float64)
+    points = points[np.all(np.isfinite(points), axis=1) & np.all(points < reference, axis=1)]
+    if not len(points):
+        return 0.0
+    front = points[pareto_front(points)]
+    xs = np.append(front[1:, 0], reference[0])
+    return float(np.sum((xs - front[:, 0]) * (reference[1] - front[:, 1])))
+
+
+def frontier(summaries: Mapping[str, dict], families: Mapping[str, Mapping[str, str]]) -> dict:
+    """Each family's front in (mean cycles, mean fluctuation) and its hypervolume, all against
+    one reference point: 1.1 times the largest of each over the points of every family. Only
+    members that converged in every episode count (a mean over the converged episodes of one
+    that lost some would flatter it); the others are listed as ``excluded``."""
+    def point(method):
+        s = summaries[method]
+        return [s["cycles_mean"], s["fluctuation_mean"]] if s["success_rate"] == 1.0 else [np.nan, np.nan]
+
+    points = {f: np.array([point(m) for m in members.values()]) for f, members in families.items()}
+    every = np.concatenate(list(points.values()))
+    every = every[np.all(np.isfinite(every), axis=1)]
+    reference = (1.1 * every.max(axis=0)).tolist() if len(every) else [np.nan, np.nan]
+    out = {"reference": reference, "families": {}}
+    for family, p in points.items():
+        labels = list(families[family])
+        finite = np.flatnonzero(np.all(np.isfinite(p), axis=1))
+        front = finite[pareto_front(p[finite])] if len(finite) else []
+        out["families"][family] = {"front": [labels[i] for i in front],
+                                   "hypervolume": hypervolume(p, np.asarray(reference)),
+                                   "excluded": [labels[i] for i in range(len(p)) if not np.isfinite(p[i]).all()]}
+    return out

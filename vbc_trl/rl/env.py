@@ -92,7 +92,7 @@ class VisualServoEnv(EnvBase):
                 "record_images=True with render_window='markers' is not allowed: the board would "
                 "be cut at the markers' window; use render_window='target' or 'full'"
             )
-        self._num_markers = self.sim.scenario.target.num_markers
+        self._num_markers = self.sim.scenario.num_markers
         self._s_star_rows = np.broadcast_to(self.sim.s_star, (loop.batch_size, *self.sim.s_star.shape))
         self._make_specs()
         self.set_seed(seed)
