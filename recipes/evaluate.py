@@ -1,29 +1,26 @@
-"""Evaluate a trained checkpoint against the fixed-Jacobian baselines on the same starts and noise.
+"""Evaluate checkpoints and classical controllers on the same starts and noise.
 
     python recipes/evaluate.py --checkpoint runs/<run>/checkpoints/epoch_001000.ckpt --out results/paper
     python recipes/evaluate.py --checkpoint CKPT --scenario random --sweep --oracle --out results/random
-    python recipes/evaluate.py --checkpoint CKPT --starts starts.csv --features analytic --out results/csv
     python recipes/evaluate.py --policy c-jm,d-jm,a-jm --episodes 50 --scenario paper --json out.json
+    python recipes/evaluate.py --scenario hard --features analytic --tune-baselines tuned.json --floor --oracle
 
-Every method (the learned policy, C-JM, D-JM, A-JM, with ``--sweep`` also ``const:x`` for
-x = 0, 0.1, ..., 1) runs all episodes as one batched env built with the same seed, so episode
-``i`` has the same start and the same noise under every method (paired). Methods run in
-``--workers`` processes (default 2 for rendered features, 1 for analytic).
+Every method (a checkpoint through the TorchRL env; a classical controller
+``MIX[@GAIN][+seq:MU]`` through the numpy loop) runs all episodes from the same seed, so
+episode ``i`` has the same start and noise under every method (paired); in ``--workers``
+processes (default 2 for rendered features, 1 for analytic).
 
-Prints one row per method: convergence cycles (mean, std, median, bootstrap 95% CI, over the
-converged episodes), success rate, target losses, final error, velocity fluctuation,
-image-path deviation and camera path length over the straight line; then the learned policy
-against each baseline (paired difference in cycles with its CI and the probability of
-improvement). With ``--out DIR`` it also writes ``results.json``, ``results.csv``,
-``episodes.csv``, ``results.md``, the plots (``fig4``, ``mix``, ``pareto`` with ``--sweep``;
-PNG and SVG) and one rendered rollout per method with camera images
-(``rollout_<method>.mcap``).
+Prints one row per method (convergence cycles with a bootstrap 95% CI over the converged
+episodes, success, losses, final error, fluctuation, border margin, image and camera paths)
+and the paired differences in cycles: each checkpoint against each baseline or, with
+``--tune-baselines``, every method against the tuned adaptive gain. ``--out DIR`` also writes
+``results.{json,csv,md}``, ``episodes.csv``, the plots (``fig4``, ``mix``, ``pareto`` with
+``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``).
 
-``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row instead of
-``--episodes`` draws; rows from which the target is not visible are skipped and reported.
-``--oracle`` adds a clairvoyant bound for any x-policy (``vbc_trl.evaluation.oracle``: a
-searched piecewise-constant x schedule per start, analytic features, the evaluation's noise)
-on the first ``--oracle-episodes`` episodes, and the learned policy's share of its gain over A-JM.
+``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
+see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
+``--oracle-episodes`` (a searched piecewise-constant schedule of x, or of x and the gain, per
+start; ``vbc_trl.evaluation.oracle``); ``--floor`` the time-optimal floor.
 """
 
 from __future__ import annotations
@@ -70,7 +67,7 @@ def parse_args(argv):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sweep", action="store_true", help="add the frontier's families: constant x = 0, 0.1, "
                    "..., 1, constant gains and adaptive gains (vbc_trl.evaluation.compare.sweep_families)")
-    p.add_argument("--oracle", action="store_true", help="add the clairvoyant x-schedule bound (analytic)")
+    p.add_argument("--oracle", action="store_true", help="add the clairvoyant schedule bound (analytic features)")
     p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
                    help="episodes (the first ones) the oracle searches (default 10)")
     p.add_argument("--oracle-beam", type=int_at_least(1), default=4, help="beam width of the oracle search")
@@ -109,13 +106,13 @@ def main(argv=None) -> int:
 
     from vbc_trl.evaluation.compare import (
         env_overrides,
+        evaluation_starts,
         floor_summary,
         load_or_tune,
         method_specs,
         paired_comparisons,
         reference_method,
         run_oracle,
-        visible_starts,
     )
     from vbc_trl.evaluation.metrics import summarise
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
@@ -133,7 +130,7 @@ def main(argv=None) -> int:
                                                         tuning=tuning)
         if not specs:
             fail("no policy to evaluate: give --policy and/or --checkpoint")
-        starts, skipped = visible_starts(args.starts, args.scenario) if args.starts else (None, [])
+        starts, skipped = evaluation_starts(args.starts, args.scenario, args.seed)
         for row in skipped:
             print(f"warning: {args.starts} line {row.line}: start (x={row.x_m:g} m, y={row.y_m:g} m, "
                   f"yaw={row.yaw_deg:g} deg) does not see the target: skipped (not visible)", file=sys.stderr)

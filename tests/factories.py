@@ -1,6 +1,11 @@
-"""Objects several test modules build: a valid ``EpisodeRecord`` with fields to override."""
+"""Objects several test modules build: a valid ``EpisodeRecord`` with fields to override,
+and the recipe's default config with dotted-key overrides."""
+
+import copy
+from pathlib import Path
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from vbc_trl.control.record import EpisodeRecord
 
@@ -33,3 +38,25 @@ def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
     }
     fields.update(overrides)
     return EpisodeRecord(**fields)
+
+
+RECIPE_CONFIG = Path(__file__).resolve().parents[1] / "recipes" / "config" / "dspg.yaml"
+
+
+def recipe_config() -> dict:
+    """``recipes/config/dspg.yaml`` as a plain dict, without its ``hydra`` block."""
+    cfg = OmegaConf.to_container(OmegaConf.load(RECIPE_CONFIG), resolve=False)
+    cfg.pop("hydra")
+    return cfg
+
+
+def with_overrides(base: dict, **overrides) -> dict:
+    """A copy of ``base`` with dotted-key overrides: ``with_overrides(b, **{"loss.gamma": 1})``."""
+    cfg = copy.deepcopy(base)
+    for dotted, value in overrides.items():
+        *parents, leaf = dotted.split(".")
+        node = cfg
+        for key in parents:
+            node = node[key]
+        node[leaf] = value
+    return cfg

@@ -1,37 +1,22 @@
 """The recipe's config check: every bad value is refused naming its key, before any heavy
 import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or OpenCV."""
 
-import copy
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-from omegaconf import OmegaConf
+from factories import recipe_config, with_overrides
 
 from vbc_trl.config import validate_config
 from vbc_trl.options import OptionError
 
-CONFIG = Path(__file__).resolve().parents[1] / "recipes" / "config" / "dspg.yaml"
-
 
 @pytest.fixture(scope="module")
 def base_cfg() -> dict:
-    cfg = OmegaConf.to_container(OmegaConf.load(CONFIG), resolve=False)
-    cfg.pop("hydra")
-    return cfg
+    return recipe_config()
 
 
-def _cfg(base: dict, **overrides) -> dict:
-    """A copy of the default config with dotted-key overrides: ``_cfg(b, **{"loss.gamma": 1})``."""
-    cfg = copy.deepcopy(base)
-    for dotted, value in overrides.items():
-        *parents, leaf = dotted.split(".")
-        node = cfg
-        for key in parents:
-            node = node[key]
-        node[leaf] = value
-    return cfg
+_cfg = with_overrides
 
 
 def test_default_config_is_valid(base_cfg):

@@ -33,7 +33,7 @@ _EXPORTS = {
     "ServoLoop": "control.loop",
     "ServoSimulator": "sim.simulator",
     "SimConfig": "sim.simulator",
-    "StartNotVisibleError": "sim.simulator",
+    "StartNotVisibleError": "sim.visibility",
     "VisualServoEnv": "rl.env",
     "action_to_mix": "control.mix",
     "control_law": "control.law",

@@ -45,6 +45,15 @@ def test_plot_mix(tmp_path):
     assert_only_files(tmp_path, paths)
 
 
+def test_the_same_figure_gives_the_same_bytes(tmp_path):
+    """No date and no random SVG ids: regenerated results compare byte for byte."""
+    first = plot_fig4({"C-JM": make_record(5, method="C-JM")}, tmp_path / "a" / "fig4")
+    second = plot_fig4({"C-JM": make_record(5, method="C-JM")}, tmp_path / "b" / "fig4")
+    for a, b in zip(first, second, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert b"<dc:date>" not in first[1].read_bytes()
+
+
 def test_plot_pareto(tmp_path):
     def summary(cycles, **overrides):
         return summarise([make_record(cycles, **overrides)], seed=0)

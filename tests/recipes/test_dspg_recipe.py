@@ -39,6 +39,7 @@ BAD_INPUT = {
     "lr_max_zero": (["optim.lr_max=0"], ["optim.lr_max"]),
     "lr_min_above_max": (["optim.lr_min=1", "optim.lr_max=0.5"], ["optim.lr_min"]),
     "num_workers_zero": (["collector.num_workers=0"], ["collector.num_workers"]),
+    "gain_range": (["env.action=gain", "env.gain_min=2", "env.gain_max=1"], ["env.gain_max"]),
     "unknown_key": (["nosuch.key=1"], ["nosuch.key"]),
     "missing_resume": (["resume=/no/such/file"], ["resume"]),
     "resume_not_a_checkpoint": (["resume={root}/not_a_checkpoint.ckpt"], ["resume"]),

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 from torchrl.data import Unbounded
 
 from vbc_trl.rl.actors import make_dspg_actor
@@ -103,6 +104,22 @@ def test_results_files_hold_methods_comparison_and_command(tmp_path, checkpoint,
     for name in ("fig4", "mix"):
         assert (out / f"{name}.png").is_file() and (out / f"{name}.svg").is_file()
     assert not list(out.glob("*.mcap"))  # --no-mcap
+
+
+@pytest.mark.parametrize("scenario", ["paper", "visp_tutorial"])
+def test_scenario_whose_start_does_not_see_the_target_exits_2(scenario, tmp_path, capsys):
+    """A scenario file whose own start sees no target is an error of the input, not a skip."""
+    spec = yaml.safe_load((ROOT / "envs" / f"{scenario}.yaml").read_text())
+    if "translation_m" in spec["start"]:
+        spec["start"]["translation_m"] = [3.0, 0.0, 1.0]
+    else:
+        spec["start"].update(x_m=6.0, y_m=6.0)
+    path = tmp_path / f"{scenario}_blind.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    code, out, err = run_main(["--scenario", str(path), "--policy", "c-jm", "--episodes", "1", *FAST], capsys)
+    assert code == 2, err
+    assert err.startswith("error: ") and "does not see all" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_start_not_visible_is_reported_not_fatal(tmp_path, capsys):

@@ -358,3 +358,20 @@ def test_full_observation_and_reward_terms():
 def test_bad_gain_range_is_refused():
     with pytest.raises(ValueError, match="gain_max=0.1 is not allowed: must be > gain_min=0.2"):
         make_env(features="analytic", action="gain", gain_min=0.2, gain_max=0.1)
+
+
+@pytest.mark.parametrize("features", ["analytic", "rendered"])
+def test_free_camera_env_specs_and_gain_action(features):
+    """The 6-DOF camera through the TorchRL env: specs, 6-component twists and poses, and the
+    gain action with the full observation (7 + 6 entries)."""
+    env = make_env("visp_random", features=features, seed=1, action="mix_gain", observation="full",
+                   batch_size=2)
+    try:
+        check_env_specs(env, seed=0)
+        assert env.observation_spec["observation"].shape == (2, 13)
+        td = env.rollout(4, policy=_policy(lambda obs: torch.zeros(*obs.shape[:-1], 2)), break_when_any_done=False)
+        assert td["next", "twist"].shape == (2, 4, 6) and td["next", "pose"].shape == (2, 4, 6)
+        gain = 0.05 + (8.0 - 0.05) * 0.5
+        np.testing.assert_allclose(td["next", "gain"].numpy(), gain, rtol=1e-6)
+    finally:
+        env.close()

@@ -1,35 +1,20 @@
 """Builders of the DSPG recipe: LR schedule (eq. 13), seeds, exploration std."""
 
-import copy
 import math
-from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
+from factories import recipe_config, with_overrides
 
 from vbc_trl.rl.training import derive_seed, exploration_std, make_optimizer, make_scheduler
-
-CONFIG = Path(__file__).resolve().parents[2] / "recipes" / "config" / "dspg.yaml"
 
 
 @pytest.fixture(scope="module")
 def base_cfg() -> dict:
-    cfg = OmegaConf.to_container(OmegaConf.load(CONFIG), resolve=False)
-    cfg.pop("hydra")
-    return cfg
+    return recipe_config()
 
 
-def _cfg(base: dict, **overrides) -> dict:
-    """A copy of the default config with dotted-key overrides: ``_cfg(b, **{"loss.gamma": 1})``."""
-    cfg = copy.deepcopy(base)
-    for dotted, value in overrides.items():
-        *parents, leaf = dotted.split(".")
-        node = cfg
-        for key in parents:
-            node = node[key]
-        node[leaf] = value
-    return cfg
+_cfg = with_overrides
 
 
 def eq13(t: int, *, eta_max: float, eta_min: float, t_max: int) -> float:

@@ -1,7 +1,6 @@
-"""The simulator without a controller: seeding, partial resets, given and invisible starts,
+"""The simulator without a controller: seeding, partial resets, given starts,
 the rendered path's windowing, and the defaults ``make_sim`` owns."""
 
-import math
 import sys
 
 import numpy as np
@@ -10,13 +9,7 @@ import pytest
 from vbc_trl.options import OptionError
 from vbc_trl.sim.dynamics import DynamicsConfig
 from vbc_trl.sim.robot import camera_height
-from vbc_trl.sim.simulator import (
-    ServoSimulator,
-    SimConfig,
-    StartNotVisibleError,
-    make_sim,
-    visible_with_margin,
-)
+from vbc_trl.sim.simulator import ServoSimulator, SimConfig, make_sim
 from vbc_trl.sim.target import camera_frame_points
 
 SMALL = dict(width=160, height=120)
@@ -83,13 +76,6 @@ def test_partial_reset_leaves_the_others_untouched(features):
     a.close(), b.close()
 
 
-def test_start_not_visible_raises_naming_the_pose():
-    sim = make_sim("paper", "analytic", **SMALL)
-    with pytest.raises(StartNotVisibleError, match=r"x=3\.0000 m, y=-1\.5000 m, yaw=45\.00 deg"):
-        sim.reset(starts=np.array([[3.0, -1.5, math.radians(45.0)]]))
-    assert issubclass(StartNotVisibleError, ValueError)
-
-
 def test_given_start_is_used_and_seen_without_noise_when_dynamics_are_off():
     sim = make_sim("paper", "analytic", dynamics="off", **SMALL)
     start = np.array([[0.2, 0.25, 0.4]])
@@ -98,25 +84,6 @@ def test_given_start_is_used_and_seen_without_noise_when_dynamics_are_off():
     truth = sim.camera.project(camera_frame_points(start[0], sim.scenario.target, camera_height()))
     np.testing.assert_array_equal(m.s[0], truth)
     np.testing.assert_array_equal(m.depth[0], np.full(4, sim.depth_star))
-
-
-def test_visibility_is_the_projection_with_the_marker_radius_and_margin():
-    """A start is visible exactly when every marker centre lies ``radius + margin`` px inside
-    the image, computed here from the scenario's geometry by hand."""
-    sim = make_sim("random", "analytic", **SMALL)
-    rng = np.random.default_rng(0)
-    poses = rng.uniform([-1.0, -1.0, -math.pi], [1.5, 1.5, math.pi], size=(400, 3))
-    target, k = sim.scenario.target, sim.camera
-    z = target.ceiling_height - camera_height()
-    radius = target.marker_radius * k.fx / z
-    s = k.project(camera_frame_points(poses, target, camera_height()))
-    inside = radius + sim.config.start_margin_px
-    expected = ((s[..., 0] >= -0.5 + inside) & (s[..., 0] <= k.width - 0.5 - inside)
-                & (s[..., 1] >= -0.5 + inside) & (s[..., 1] <= k.height - 0.5 - inside)).all(-1)
-    assert 0 < expected.sum() < len(poses)  # both kinds present
-    points = camera_frame_points(poses, target, camera_height())
-    np.testing.assert_array_equal(visible_with_margin(points, target.marker_radius, k, sim.config.start_margin_px), expected)
-    np.testing.assert_array_equal(sim.visible_with_margin(poses), expected)
 
 
 def test_windowed_rendering_and_cropped_extraction_see_what_the_full_image_sees():

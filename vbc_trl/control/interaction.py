@@ -20,6 +20,18 @@ import numpy as np
 from ..sim.camera import CameraIntrinsics
 
 
+def _points_and_depths(name: str, points, depth, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` ``(..., N, 2)`` and their depths broadcast to ``(..., N)``, as float64,
+    checked: a ``ValueError`` for another shape or a depth that is not finite and positive."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim < 2 or points.shape[-1] != 2:
+        raise ValueError(f"{name} has shape {points.shape}: expected (..., N, 2) {what}")
+    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), points.shape[:-1])
+    if np.any(~np.isfinite(z)) or np.any(z <= 0):
+        raise ValueError("depth must be finite and > 0 for every point")
+    return points, z
+
+
 def interaction_matrix(s: np.ndarray, depth, camera: CameraIntrinsics) -> np.ndarray:
     """Interaction matrix ``L`` of N image points: ``ds/dt = L @ (vx, vy, wz)``.
 
@@ -27,12 +39,7 @@ def interaction_matrix(s: np.ndarray, depth, camera: CameraIntrinsics) -> np.nda
     ``(..., N)`` or broadcastable). Returns ``(..., 2N, 3)`` with rows ordered
     ``u_1, v_1, u_2, v_2, ...`` to match ``(s - s_star).ravel()``.
     """
-    s = np.asarray(s, dtype=np.float64)
-    if s.ndim < 2 or s.shape[-1] != 2:
-        raise ValueError(f"s has shape {s.shape}: expected (..., N, 2) pixel points")
-    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), s.shape[:-1])
-    if np.any(~np.isfinite(z)) or np.any(z <= 0):
-        raise ValueError("depth must be finite and > 0 for every point")
+    s, z = _points_and_depths("s", s, depth, "pixel points")
     u = s[..., 0] - camera.cx
     v = s[..., 1] - camera.cy
     zeros = np.zeros_like(u)
@@ -54,12 +61,7 @@ def point_interaction_matrix(xy: np.ndarray, depth) -> np.ndarray:
     Returns ``(..., 2N, 6)``, rows ``x_1, y_1, x_2, ...``. The planar matrix above is
     ``diag(fx, fy)`` times its columns ``vx, vy, wz``.
     """
-    xy = np.asarray(xy, dtype=np.float64)
-    if xy.ndim < 2 or xy.shape[-1] != 2:
-        raise ValueError(f"xy has shape {xy.shape}: expected (..., N, 2) normalised points")
-    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), xy.shape[:-1])
-    if np.any(~np.isfinite(z)) or np.any(z <= 0):
-        raise ValueError("depth must be finite and > 0 for every point")
+    xy, z = _points_and_depths("xy", xy, depth, "normalised points")
     x, y = xy[..., 0], xy[..., 1]
     zero = np.zeros_like(x)
     row_x = np.stack((-1.0 / z, zero, x / z, x * y, -(1.0 + x * x), y), axis=-1)

@@ -208,9 +208,21 @@ def env_overrides(checkpoints: Sequence[str], gain: float | None, dynamics: str)
     return overrides
 
 
-def visible_starts(path: str, scenario: str) -> tuple[np.ndarray, list]:
-    """The poses of a start file's rows that see the target, and the rows that do not; a
-    ``ValueError`` when none does."""
+def evaluation_starts(path: str | None, scenario: str, seed: int) -> tuple[np.ndarray | None, list]:
+    """The start poses of an evaluation and the start file's rows left out. With a start file,
+    the poses of its rows that see the target (a ``ValueError`` when none does); without one,
+    ``None`` (the scenario's own starts) once the first robot's start is checked, so that a
+    scenario whose fixed start, or every draw, misses the target fails before any rollout
+    (``StartNotVisibleError``, a ``ValueError``)."""
+    if path is None:
+        from ..sim.simulator import make_sim
+
+        sim = make_sim(scenario, "analytic", seed=seed)
+        try:
+            sim.draw_start(0)
+        finally:
+            sim.close()
+        return None, []
     from .starts import read_starts_csv, split_visible
 
     visible, skipped = split_visible(read_starts_csv(path), scenario)

@@ -3,8 +3,9 @@ cycles-vs-fluctuation trade-off and the learning curve.
 
 Figures are built on ``matplotlib.figure.Figure`` without pyplot, so no GUI backend is
 selected, no global figure list grows and nothing needs closing; PNG renders with Agg. Every
-figure is written as PNG and SVG, each atomically (``vbc_trl.files.atomic_output``), and the
-functions return the paths written.
+figure is written as PNG and SVG, each atomically (``vbc_trl.files.atomic_output``) and
+without a date or random ids, so the same figure gives the same bytes; the functions return
+the paths written.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -22,6 +24,9 @@ from ..control.record import EpisodeRecord
 from ..files import atomic_output
 
 FORMATS = ("png", "svg")
+#: Metadata left out, and the seed of the SVG element ids, so that files are reproducible.
+_METADATA = {"png": None, "svg": {"Date": None}}
+_SVG_HASH_SALT = "vbc-trl"
 #: Columns ``plot_learning_curve`` reads from the training log.
 EPOCH, RETURN, SUCCESS_RATE = "epoch", "return", "success_rate"
 _MARKER_COLOURS = [f"C{i}" for i in range(10)]
@@ -42,8 +47,8 @@ def _save(fig: Figure, out_path: str | os.PathLike) -> list[Path]:
     paths = []
     for fmt in FORMATS:
         path = base.parent / f"{base.name}.{fmt}"
-        with atomic_output(path) as tmp:
-            fig.savefig(tmp, format=fmt, dpi=120)
+        with atomic_output(path) as tmp, matplotlib.rc_context({"svg.hashsalt": _SVG_HASH_SALT}):
+            fig.savefig(tmp, format=fmt, dpi=120, metadata=_METADATA[fmt])
         paths.append(path)
     return paths
 

@@ -81,6 +81,14 @@ def slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "method"
 
 
+def _start_columns(pose) -> dict:
+    """A start pose as named columns: planar ``(x, y, yaw)``, or a free camera's ``wMc``."""
+    if len(pose) == 3:
+        return {"start_x_m": pose[0], "start_y_m": pose[1], "start_yaw_deg": math.degrees(pose[2])}
+    names = ("start_tx_m", "start_ty_m", "start_tz_m", "start_tux_deg", "start_tuy_deg", "start_tuz_deg")
+    return {n: (v if i < 3 else math.degrees(v)) for i, (n, v) in enumerate(zip(names, pose, strict=True))}
+
+
 @dataclass
 class Report:
     """Everything an evaluation leaves: its command and settings, the results of every method
@@ -115,9 +123,7 @@ class Report:
         rows = []
         for name, result in self.results.items():
             for i, record in enumerate(result.records):
-                x, y, yaw = record.start_pose
-                rows.append({"episode": i, "start_x_m": x, "start_y_m": y,
-                             "start_yaw_deg": math.degrees(yaw), **episode_metrics(record),
+                rows.append({"episode": i, **_start_columns(record.start_pose), **episode_metrics(record),
                              "method": name})
         return rows
 

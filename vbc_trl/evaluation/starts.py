@@ -97,8 +97,9 @@ def split_visible(
     A geometric check: no simulator is built."""
     from ..sim.robot import camera_height
     from ..sim.scenarios import load_scenario
-    from ..sim.simulator import SimConfig, visible_with_margin
+    from ..sim.simulator import SimConfig
     from ..sim.target import camera_frame_points
+    from ..sim.visibility import visible_with_margin
 
     loaded = load_scenario(scenario)
     if loaded.kind != "planar":

@@ -16,13 +16,12 @@ option values.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from .. import options
-from .camera import CameraIntrinsics, CameraModel
+from .camera import CameraModel
 from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, Features
 from .free_camera import FreeCameraMotion
@@ -31,6 +30,7 @@ from .robot import camera_height
 from .scenarios import CameraScenario, Scenario, load_scenario
 from .streams import RobotStreams, robot_seeds
 from .target import MARKER_COLOURS
+from .visibility import StartNotVisibleError, describe_start, visible_with_margin
 
 #: The defaults of the ``SimConfig`` fields a scenario file's ``sim:`` block may set.
 SIM_DEFAULTS = {
@@ -135,33 +135,6 @@ class Measurement:
     def measured(self) -> np.ndarray:
         """``(B,)`` whether every feature and depth is a number: the servo law can run."""
         return np.all(np.isfinite(self.s), axis=(-1, -2)) & np.all(np.isfinite(self.depth), axis=-1)
-
-
-class StartNotVisibleError(ValueError):
-    """A start pose from which the target is not fully visible."""
-
-
-def visible_with_margin(points: np.ndarray, marker_radius: float, camera: CameraIntrinsics,
-                        margin_px: float) -> np.ndarray:
-    """Whether, for camera-frame target points ``(..., N, 3)``, every marker disc (radius
-    ``marker_radius`` m) lies in front of the camera and ``margin_px`` inside the image: a
-    start from which all markers are in view."""
-    points = np.asarray(points, dtype=np.float64)
-    z = points[..., 2]
-    ahead = z > 0
-    safe = np.where(ahead, z, 1.0)
-    s = camera.project(np.concatenate([points[..., :2], safe[..., None]], -1))
-    radius_px = marker_radius * camera.fx / safe
-    return (ahead & camera.contains(s, margin=radius_px + margin_px)).all(-1)
-
-
-def _describe(pose: np.ndarray) -> str:
-    if len(pose) == 3:
-        x, y, yaw = pose
-        return f"start pose (x={x:.4f} m, y={y:.4f} m, yaw={math.degrees(yaw):.2f} deg)"
-    t, tu = pose[:3], np.degrees(pose[3:])
-    return (f"start pose (t=({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m, "
-            f"theta-u=({tu[0]:.2f}, {tu[1]:.2f}, {tu[2]:.2f}) deg)")
 
 
 class ServoSimulator:
@@ -272,16 +245,20 @@ class ServoSimulator:
         return visible_with_margin(self.motion.points_at(poses), self.scenario.marker_radius,
                                    self.camera, self.config.start_margin_px)
 
-    def check_start(self, pose: np.ndarray) -> None:
+    def check_start(self, pose: np.ndarray, where: str = "") -> None:
         if not self.visible_with_margin(np.asarray(pose, dtype=np.float64)[None])[0]:
             raise StartNotVisibleError(
-                f"{_describe(pose)} does not see all {self._num_markers} markers "
+                f"{where}{describe_start(pose)} does not see all {self._num_markers} markers "
                 f"{self.config.start_margin_px:g} px inside the image: choose a start in view of the target"
             )
 
     def draw_start(self, robot: int) -> np.ndarray:
         """The next start of robot ``robot`` that sees every marker with margin."""
         rng = self.streams.start_generator(robot)
+        if self.scenario.fixed_start:
+            pose = self.scenario.sample_start(rng)
+            self.check_start(pose, where=f"scenario {self.scenario.name!r}: ")
+            return pose
         for _ in range(1000):
             pose = self.scenario.sample_start(rng)
             if self.visible_with_margin(pose[None])[0]:
