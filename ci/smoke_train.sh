@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Smoke test of the training pipeline: a few DSPG epochs with 2 collector workers, a
-# checkpoint under OUT_DIR, then recipes/evaluate.py on that checkpoint (analytic features,
-# plus one short rendered run). Uses `python` from PATH (the CI venv). Under 3 minutes.
+# Smoke test of the training pipeline: each recipe (DSPG, REINFORCE, PPO) for a few epochs
+# with 2 collector workers, its checkpoints under OUT_DIR/<learner>/, then recipes/evaluate.py
+# on each final checkpoint (analytic features, plus one short rendered run of DSPG's). Uses
+# `python` from PATH (the CI venv). Under 3 minutes.
 #
 #   ci/smoke_train.sh OUT_DIR
 #
@@ -20,9 +21,9 @@ step() { printf '\n=== [%3ds] %s\n' "$SECONDS" "$*"; }
 trap 'echo "smoke_train: FAILED after ${SECONDS}s (line $LINENO)" >&2' ERR
 
 EPOCHS=3
-step "train: $EPOCHS epochs, 2 workers -> $OUT_DIR/runs"
+step "train DSPG: $EPOCHS epochs, 2 workers -> $OUT_DIR/dspg"
 python recipes/dspg.py \
-  seed=0 optim.epochs=$EPOCHS checkpoint.every=2 checkpoint.dir="$OUT_DIR/runs" \
+  seed=0 optim.epochs=$EPOCHS checkpoint.every=2 checkpoint.dir="$OUT_DIR/dspg" \
   collector.num_workers=2 env.batch_size=4 collector.episodes_per_epoch=4 \
   env.features=analytic eval.every=$EPOCHS eval.episodes=2 eval.features=analytic \
   logger.backend=csv 2>&1 | tee "$OUT_DIR/train.log"
@@ -81,6 +82,37 @@ for f in results.json results.md fig4.png mix.png rollout_VBC-DSPG.mcap; do
     echo "smoke_train: evaluate.py --out wrote no $f under $OUT_DIR/eval" >&2
     exit 1
   fi
+done
+
+for learner in reinforce ppo; do
+  step "train $learner: $EPOCHS epochs, 2 workers -> $OUT_DIR/$learner"
+  python "recipes/$learner.py" \
+    seed=0 collector.total_frames=$((EPOCHS * 2 * 4 * 16)) collector.num_workers=2 env.batch_size=4 \
+    collector.steps_per_batch=16 checkpoint.every=2 checkpoint.dir="$OUT_DIR/$learner" \
+    eval.every=$EPOCHS eval.episodes=2 logger.backend=csv 2>&1 | tee "$OUT_DIR/train_$learner.log"
+  CKPT=$(sed -n 's/^final checkpoint: //p' "$OUT_DIR/train_$learner.log" | tail -n 1)
+  if [[ -z "$CKPT" || ! -f "$CKPT" || "$CKPT" != "$OUT_DIR/$learner/"* ]]; then
+    echo "smoke_train: no final $learner checkpoint under $OUT_DIR/$learner" >&2
+    exit 1
+  fi
+  step "evaluate the $learner checkpoint (analytic, 3 episodes of hard)"
+  python recipes/evaluate.py --checkpoint "$CKPT" --scenario hard --episodes 3 --features analytic \
+    --policy c-jm@1.3 --json "$OUT_DIR/eval_$learner.json" | tee "$OUT_DIR/eval_$learner.log"
+  python - "$CKPT" "$learner" "$OUT_DIR/eval_$learner.json" "$EPOCHS" <<'PY'
+import json
+import sys
+
+from vbc_trl.options import LEARNER_NAMES
+from vbc_trl.rl.checkpoint import read_checkpoint
+
+info = read_checkpoint(sys.argv[1])
+assert info["env"]["learner"] == sys.argv[2], info["env"]
+assert info["progress"]["epoch"] == int(sys.argv[4]), info["progress"]
+assert "eval/cycles_mean" in info["metrics"], info["metrics"]
+names = [m["method"] for m in json.loads(open(sys.argv[3]).read())["methods"]]
+assert names[0] == LEARNER_NAMES[sys.argv[2]], names
+print(f"{sys.argv[2]} checkpoint ok: epoch {info['progress']['epoch']}, evaluated as {names[0]}")
+PY
 done
 
 step "smoke_train: OK"

@@ -17,7 +17,8 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vbc_trl.cli import fail, load_recipe_config
+from vbc_trl.cli import load_recipe_config
+from vbc_trl.session import finish, start_collector, training
 
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 
@@ -28,25 +29,20 @@ def main(cfg: DictConfig) -> None:
     import torch
     import tqdm
 
-    from vbc_trl.evaluation.metrics import summarise
-    from vbc_trl.evaluation.plots import plot_learning_curve
-    from vbc_trl.evaluation.rollouts import evaluate
+    from vbc_trl.evaluation.rollouts import eval_metrics
     from vbc_trl.rl.actors import set_exploration_std
     from vbc_trl.rl.episodes import EpisodeAssembler
-    from vbc_trl.rl.errors import CollectorWorkerError, RayAddressError
+    from vbc_trl.rl.learners import make_dspg_loss, make_models
     from vbc_trl.rl.training import (
         CheckpointWriter,
-        derive_seed,
+        end_epoch,
         epoch_metrics,
         eval_options,
         exploration_std,
-        log_metrics,
-        make_actor,
+        gradient_step,
         make_logger,
-        make_loss,
         make_optimizer,
         make_scheduler,
-        make_training_collector,
         next_episodes,
         resume,
     )
@@ -55,45 +51,32 @@ def main(cfg: DictConfig) -> None:
     torch.manual_seed(cfg.seed)
 
     # Models, from a throw-away proof env's specs --------------------------------------------
-    actor, env_meta = make_actor(cfg)
+    models = make_models(cfg, "dspg")
+    actor = models.actor
 
     # Loss, optimiser, LR schedule; the progress of the run resumed from, if any -------------
-    loss_module = make_loss(cfg, actor)
+    loss_module = make_dspg_loss(cfg, actor)
     optimizer = make_optimizer(cfg, actor.parameters())
     scheduler = make_scheduler(cfg, optimizer)
     progress = resume(cfg, actor, optimizer, scheduler)
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
     # Collector: worker seeds derive from (seed, epoch), so a resumed run draws new streams ---
-    try:
-        collector = make_training_collector(cfg, actor, run_dir)
-    except RayAddressError as err:
-        fail(str(err))
-    except CollectorWorkerError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(1)
-    collector.set_seed(derive_seed(cfg.seed, progress.epoch))
-    collector.update_policy_weights_()  # the workers start from the trainer's weights
+    collector = start_collector(cfg, actor, run_dir, progress.epoch)
     assembler = EpisodeAssembler()
 
     # Logger and checkpoints -----------------------------------------------------------------
     logger = make_logger(cfg, run_dir)
     checkpoints = CheckpointWriter(
         run_dir / "checkpoints", actor=actor, optimizer=optimizer, scheduler=scheduler,
-        config=OmegaConf.to_container(cfg, resolve=True), env=env_meta,
+        config=OmegaConf.to_container(cfg, resolve=True), env=models.meta,
     )
 
     def update(episodes) -> dict:
         loss_td = loss_module(episodes)
-        optimizer.zero_grad()
-        loss_td["loss_objective"].backward()
-        params = list(actor.parameters())
-        if cfg.optim.max_grad_norm:
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.max_grad_norm))
-        else:
-            grad_norm = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
-        optimizer.step()
-        return {**{k: float(v.detach()) for k, v in loss_td.items()}, "grad_norm": float(grad_norm)}
+        grad_norm = gradient_step(loss_td["loss_objective"], actor.parameters(), optimizer,
+                                  cfg.optim.max_grad_norm)
+        return {**{k: float(v.detach()) for k, v in loss_td.items()}, "grad_norm": grad_norm}
 
     # Main loop ------------------------------------------------------------------------------
     epochs = int(cfg.optim.epochs)
@@ -102,7 +85,7 @@ def main(cfg: DictConfig) -> None:
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
                     dynamic_ncols=True)
     start = time.perf_counter()
-    try:
+    with training(collector, checkpoints):
         for epoch in bar:
             episodes = next_episodes(batches, assembler, int(cfg.collector.episodes_per_epoch), progress)
             lr = optimizer.param_groups[0]["lr"]
@@ -113,27 +96,12 @@ def main(cfg: DictConfig) -> None:
             metrics = epoch_metrics(cfg, epoch, progress, stats, episodes, lr,
                                     time.perf_counter() - start)
             if cfg.eval.every and (epoch + 1) % cfg.eval.every == 0:
-                summary = summarise(evaluate({"dspg": actor}, **eval_options(cfg, epoch))["dspg"],
-                                    seed=cfg.seed)
-                metrics["eval/cycles_mean"] = summary["cycles_mean"]
-                metrics["eval/success_rate"] = summary["success_rate"]
-            log_metrics(logger, metrics)
-            progress.finish_epoch(metrics)
-            bar.set_postfix(ret=f"{metrics['train/return']:.2f}",
-                            success=f"{metrics['train/success_rate']:.2f}", lr=f"{lr:.3g}")
-            if progress.epoch % cfg.checkpoint.every == 0 and progress.epoch < epochs:
-                checkpoints.save(progress, metrics)
+                metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg.seed))
+            end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger,
+                      checkpoints=checkpoints, bar=bar)
 
         # Final checkpoint -------------------------------------------------------------------
-        final = checkpoints.save(progress, metrics)
-        if progress.history:
-            plot_learning_curve(progress.history, run_dir / "learning_curve.png")
-        print(f"final checkpoint: {final}")
-    except CollectorWorkerError as err:
-        print(f"error: {err}; last checkpoint: {checkpoints.last() or 'none'}", file=sys.stderr)
-        sys.exit(1)
-    finally:
-        collector.shutdown()
+        finish(checkpoints, progress, metrics, run_dir)
 
 
 if __name__ == "__main__":

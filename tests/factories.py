@@ -1,5 +1,5 @@
 """Objects several test modules build: a valid ``EpisodeRecord`` with fields to override,
-and the recipe's default config with dotted-key overrides."""
+and a recipe's default config with dotted-key overrides."""
 
 import copy
 from pathlib import Path
@@ -40,14 +40,17 @@ def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
     return EpisodeRecord(**fields)
 
 
-RECIPE_CONFIG = Path(__file__).resolve().parents[1] / "recipes" / "config" / "dspg.yaml"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
 
 
-def recipe_config() -> dict:
-    """``recipes/config/dspg.yaml`` as a plain dict, without its ``hydra`` block."""
-    cfg = OmegaConf.to_container(OmegaConf.load(RECIPE_CONFIG), resolve=False)
-    cfg.pop("hydra")
-    return cfg
+def recipe_config(name: str = "dspg") -> dict:
+    """``recipes/config/<name>.yaml`` as the recipe composes it (with ``common.yaml``), as a
+    plain dict with its interpolations resolved."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name=name)
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def with_overrides(base: dict, **overrides) -> dict:

@@ -1,11 +1,12 @@
 """The recipe's config check: every bad value is refused naming its key, before any heavy
 import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or OpenCV."""
 
+import re
 import subprocess
 import sys
 
 import pytest
-from factories import recipe_config, with_overrides
+from factories import CONFIG_DIR, recipe_config, with_overrides
 
 from vbc_trl.config import validate_config
 from vbc_trl.options import OptionError
@@ -75,6 +76,39 @@ def test_missing_resume_path_message_names_the_path(base_cfg, tmp_path):
 def test_config_error_is_a_value_error():
     assert issubclass(OptionError, ValueError)
 
+
+@pytest.mark.parametrize("learner", ["reinforce", "ppo"])
+def test_value_learner_defaults_are_valid_and_their_keys_checked(learner):
+    cfg = recipe_config(learner)
+    validate_config(cfg, learner)
+    bad = [({"loss.gae_lambda": 1.5}, "loss.gae_lambda"), ({"optim.lr": 0}, "optim.lr"),
+           ({"optim.anneal_lr": "yes"}, "optim.anneal_lr"), ({"critic.hidden": []}, "critic.hidden"),
+           ({"critic.hidden": [64, 0]}, "critic.hidden[1]"), ({"collector.total_frames": 10}, "collector.total_frames"),
+           ({"loss.critic_coeff": -1}, "loss.critic_coeff")]
+    if learner == "ppo":
+        bad += [({"loss.clip_epsilon": 0}, "loss.clip_epsilon"), ({"loss.mini_batch_size": 0}, "loss.mini_batch_size"),
+                ({"loss.entropy_coeff": -0.1}, "loss.entropy_coeff")]
+    for overrides, key in bad:
+        with pytest.raises(OptionError, match="^" + re.escape(f"{key}=")):
+            validate_config(with_overrides(cfg, **overrides), learner)
+    with pytest.raises(OptionError, match=r"^learner="):
+        validate_config(cfg, "sac")
+
+
+def test_a_multirun_is_checked_job_by_job(monkeypatch):
+    """``-m`` expands the sweeps into Hydra's jobs, and a bad value in any job is refused."""
+    from vbc_trl.cli import _sweep_combinations, load_recipe_config
+
+    assert _sweep_combinations(["seed=0,1", "loss.gamma=0.9,0.99", "env.batch_size=4"]) == [
+        ["seed=0", "loss.gamma=0.9", "env.batch_size=4"], ["seed=0", "loss.gamma=0.99", "env.batch_size=4"],
+        ["seed=1", "loss.gamma=0.9", "env.batch_size=4"], ["seed=1", "loss.gamma=0.99", "env.batch_size=4"]]
+    assert _sweep_combinations(["seed=range(3)"]) == [["seed=0"], ["seed=1"], ["seed=2"]]
+    config_dir = str(CONFIG_DIR)
+    cfg = load_recipe_config(config_dir, "ppo", ["-m", "seed=3,4"])
+    assert cfg.seed == 3
+    with pytest.raises(SystemExit) as exit_:
+        load_recipe_config(config_dir, "ppo", ["-m", "seed=0,1", "loss.gamma=0.9,1.5"])
+    assert exit_.value.code == 2
 
 
 

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
 RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "rl": 3, "evaluation": 4,
-         "config": 5, "cli": 5}
+         "config": 5, "cli": 5, "session": 5}
 
 
 def _module_name(path: Path) -> str:

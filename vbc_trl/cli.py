@@ -81,8 +81,10 @@ def _describe_hydra_error(err: Exception) -> str:
 
 
 def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
-    """Compose the recipe's Hydra config with the command-line overrides and validate it;
-    an unknown key, a malformed override or a bad value exits with code 2."""
+    """Compose the recipe's Hydra config with the command-line overrides and validate it
+    (``vbc_trl.config.validate_config``, the learner being the config's name); an unknown
+    key, a malformed override or a bad value exits with code 2. With ``-m``/``--multirun``
+    every combination of the sweep's values is checked, and the first config returned."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
@@ -90,13 +92,44 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
     from .config import validate_config
 
     overrides = [a for a in argv if not a.startswith(("hydra.", "--", "-"))]
+    sweeps = _sweep_combinations(overrides) if {"-m", "--multirun"} & set(argv) else [overrides]
+    configs = []
     try:
         with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
-            cfg = compose(config_name=config_name, overrides=overrides)
+            for combination in sweeps:
+                configs.append(compose(config_name=config_name, overrides=combination))
     except (HydraException, OmegaConfBaseException) as err:
         fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see recipes/config/{config_name}.yaml)")
+    for cfg in configs:
+        try:
+            validate_config(cfg, config_name)
+        except (ValueError, TypeError) as err:  # OptionError is a ValueError
+            fail(str(err))
+    return configs[0]
+
+
+#: The most combinations a multirun's check composes.
+MAX_SWEEP_JOBS = 1_000
+
+
+def _sweep_combinations(overrides: Sequence[str]) -> list[list[str]]:
+    """Every job of a Hydra multirun: the overrides with each sweep (``seed=0,1,2``,
+    ``range(...)``, ``choice(...)``) replaced by one of its values, in Hydra's order."""
+    import itertools
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
     try:
-        validate_config(cfg)
-    except (ValueError, TypeError) as err:  # OptionError is a ValueError
-        fail(str(err))
-    return cfg
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+        options = [
+            [f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()] if o.is_sweep_override()
+            else [o.input_line]
+            for o in parsed
+        ]
+    except HydraException as err:
+        fail(f"bad override: {_describe_hydra_error(err)}")
+    jobs = math.prod(len(values) for values in options)
+    if jobs > MAX_SWEEP_JOBS:
+        fail(f"the sweep has {jobs} jobs: at most {MAX_SWEEP_JOBS} are allowed")
+    return [list(combination) for combination in itertools.product(*options)]

@@ -1,6 +1,10 @@
-"""The training recipe's config check. Light on purpose (the standard library and
-``vbc_trl.options`` only; no numpy, torch, TorchRL, PyBullet or OpenCV): the recipe runs it
-before its heavy imports, so a bad value exits at once."""
+"""The training recipes' config check. Light on purpose (the standard library and
+``vbc_trl.options`` only; no numpy, torch, TorchRL, PyBullet or OpenCV): a recipe runs it
+before its heavy imports, so a bad value exits at once.
+
+``validate_config(cfg, learner)`` checks the keys every recipe shares (``env``,
+``collector``, the reward's ``loss`` keys, ``policy``, ``checkpoint``, ``logger``, ``eval``,
+``resume``) and those of the learner (``options.LEARNERS``)."""
 
 from __future__ import annotations
 
@@ -11,9 +15,32 @@ from . import options
 from .options import OptionError
 
 
-def validate_config(cfg: Mapping) -> None:
-    """Check every value the recipe uses; raise ``OptionError`` naming the first bad key."""
-    env, loss, optim, col = cfg["env"], cfg["loss"], cfg["optim"], cfg["collector"]
+def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
+    """Check every value the recipe of ``learner`` uses; raise ``OptionError`` naming the
+    first bad key."""
+    options.choice("learner", learner, options.LEARNERS)
+    _check_env(cfg["env"])
+    _check_collector(cfg["collector"])
+    loss = cfg["loss"]
+    options.gamma(loss["gamma"], "loss.gamma")
+    options.number("loss.reward_scale", loss["reward_scale"])
+    options.number("loss.failure_reward", loss["failure_reward"])
+    options.number("loss.w_fluctuation", loss["w_fluctuation"], low=0.0)
+    options.layers("policy.hidden", cfg["policy"]["hidden"])
+    options.number("policy.std", cfg["policy"]["std"], low=0.0, low_open=True)
+    _LEARNER_CHECKS[learner](cfg)
+    options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
+    options.choice("logger.backend", cfg["logger"]["backend"] or "", ("", *options.LOGGERS))
+    ev = cfg["eval"]
+    options.integer("eval.every", ev["every"], minimum=0)
+    options.integer("eval.episodes", ev["episodes"], minimum=1)
+    options.choice("eval.features", ev["features"], options.FEATURE_MODES)
+    options.choice("eval.scenario", ev["scenario"], options.scenario_names())
+    if cfg["resume"]:
+        _check_resume(str(cfg["resume"]), learner, cfg)
+
+
+def _check_env(env: Mapping) -> None:
     options.choice("env.scenario", env["scenario"], options.scenario_names())
     options.choice("env.features", env["features"], options.FEATURE_MODES)
     options.integer("env.batch_size", env["batch_size"], minimum=1)
@@ -26,40 +53,71 @@ def validate_config(cfg: Mapping) -> None:
     if options.number("env.gain_max", env["gain_max"]) <= gain_min:
         raise OptionError(f"env.gain_max={env['gain_max']!r} is not allowed: must be > env.gain_min={gain_min:g}")
     options.number("env.mix", env["mix"], low=0.0, high=1.0)
-    options.number("loss.w_fluctuation", loss["w_fluctuation"], low=0.0)
-    options.gamma(loss["gamma"], "loss.gamma")
-    options.loss_baseline(loss["baseline"], "loss.baseline")
-    options.number("loss.reward_scale", loss["reward_scale"])
-    options.number("loss.failure_reward", loss["failure_reward"])
-    lr_max = options.number("optim.lr_max", optim["lr_max"], low=0.0, low_open=True)
-    if options.number("optim.lr_min", optim["lr_min"], low=0.0) > lr_max:
-        raise OptionError(f"optim.lr_min={optim['lr_min']!r} is not allowed: must lie in "
-                          f"[0, optim.lr_max={lr_max:g}]")
-    options.choice("optim.name", optim["name"], options.OPTIMIZERS)
-    epochs = options.integer("optim.epochs", optim["epochs"], minimum=1)
-    if optim["max_grad_norm"] not in (None, ""):
-        options.number("optim.max_grad_norm", optim["max_grad_norm"], low=0.0, low_open=True)
+
+
+def _check_collector(col: Mapping) -> None:
     options.integer("collector.num_workers", col["num_workers"], minimum=1)
     options.choice("collector.backend", col["backend"], options.COLLECTOR_BACKENDS)
     options.ray_address(col.get("ray_address"), "collector.ray_address")
     options.number("collector.cpus_per_worker", col.get("cpus_per_worker", 1), low=0.0, low_open=True)
     options.integer("collector.max_restarts", col.get("max_restarts", 0), minimum=0)
-    options.integer("collector.episodes_per_epoch", col["episodes_per_epoch"], minimum=1)
     options.integer("collector.steps_per_batch", col["steps_per_batch"], minimum=1)
-    for key in ("std", "std_final"):
-        options.number(f"policy.{key}", cfg["policy"][key], low=0.0, low_open=True)
-    options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
-    options.choice("logger.backend", cfg["logger"]["backend"] or "", ("", *options.LOGGERS))
-    options.integer("eval.every", cfg["eval"]["every"], minimum=0)
-    options.integer("eval.episodes", cfg["eval"]["episodes"], minimum=1)
-    options.choice("eval.features", cfg["eval"]["features"], options.FEATURE_MODES)
-    if cfg["resume"]:
-        _check_resume(str(cfg["resume"]), epochs)
 
 
-def _check_resume(resume: str, epochs: int) -> None:
-    """A resume path must be a readable checkpoint of a run with the same ``optim.epochs``
-    (the T_max of eq. 13) that has epochs left to train."""
+def _check_grad_norm(optim: Mapping) -> None:
+    if optim["max_grad_norm"] not in (None, ""):
+        options.number("optim.max_grad_norm", optim["max_grad_norm"], low=0.0, low_open=True)
+
+
+def _check_dspg(cfg: Mapping) -> None:
+    loss, optim = cfg["loss"], cfg["optim"]
+    options.boolean("loss.normalize_returns", loss["normalize_returns"])
+    options.loss_baseline(loss["baseline"], "loss.baseline")
+    lr_max = options.number("optim.lr_max", optim["lr_max"], low=0.0, low_open=True)
+    if options.number("optim.lr_min", optim["lr_min"], low=0.0) > lr_max:
+        raise OptionError(f"optim.lr_min={optim['lr_min']!r} is not allowed: must lie in "
+                          f"[0, optim.lr_max={lr_max:g}]")
+    options.choice("optim.name", optim["name"], options.OPTIMIZERS)
+    options.integer("optim.epochs", optim["epochs"], minimum=1)
+    _check_grad_norm(optim)
+    options.number("policy.std_final", cfg["policy"]["std_final"], low=0.0, low_open=True)
+    options.integer("collector.episodes_per_epoch", cfg["collector"]["episodes_per_epoch"], minimum=1)
+
+
+def _check_value_learner(cfg: Mapping) -> None:
+    """What REINFORCE and PPO share: the critic, GAE's lambda, Adam or SGD at ``optim.lr``,
+    and a run of ``collector.total_frames`` frames."""
+    loss, optim, col = cfg["loss"], cfg["optim"], cfg["collector"]
+    options.layers("critic.hidden", cfg["critic"]["hidden"])
+    options.number("loss.gae_lambda", loss["gae_lambda"], low=0.0, high=1.0)
+    options.number("loss.critic_coeff", loss["critic_coeff"], low=0.0)
+    options.number("optim.lr", optim["lr"], low=0.0, low_open=True)
+    options.choice("optim.name", optim["name"], options.OPTIMIZERS)
+    options.boolean("optim.anneal_lr", optim["anneal_lr"])
+    _check_grad_norm(optim)
+    options.integer("collector.total_frames", col["total_frames"], minimum=frames_per_batch(cfg))
+
+
+def _check_ppo(cfg: Mapping) -> None:
+    _check_value_learner(cfg)
+    loss = cfg["loss"]
+    options.number("loss.clip_epsilon", loss["clip_epsilon"], low=0.0, high=1.0, low_open=True,
+                   high_open=True)
+    options.number("loss.entropy_coeff", loss["entropy_coeff"], low=0.0)
+    options.integer("loss.ppo_epochs", loss["ppo_epochs"], minimum=1)
+    options.integer("loss.mini_batch_size", loss["mini_batch_size"], minimum=1)
+
+
+_LEARNER_CHECKS = {"dspg": _check_dspg, "reinforce": _check_value_learner, "ppo": _check_ppo}
+#: The key whose value fixes the length of a learner's run (and its LR schedule): a resumed
+#: run must keep it.
+RUN_LENGTH_KEYS = {"dspg": ("optim", "epochs"), "reinforce": ("collector", "total_frames"),
+                   "ppo": ("collector", "total_frames")}
+
+
+def _check_resume(resume: str, learner: str, cfg: Mapping) -> None:
+    """A resume path must be a readable checkpoint of the same learner, of a run of the same
+    length (the LR schedule's), with epochs left to train."""
     if not Path(resume).exists():
         raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file")
     from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
@@ -68,11 +126,29 @@ def _check_resume(resume: str, epochs: int) -> None:
         info = read_checkpoint(resume)
     except ValueError as err:
         raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
-    done, planned = int(info["progress"]["epoch"]), int(info["config"]["optim"]["epochs"])
-    if planned != epochs:
+    trained = info["env"].get("learner", "dspg")
+    if trained != learner:
+        raise OptionError(f"resume={resume!r} is not allowed: it is a {trained} checkpoint, and this is "
+                          f"the {learner} recipe (recipes/{trained}.py resumes it)")
+    group, key = RUN_LENGTH_KEYS[learner]
+    planned, wanted = info["config"][group][key], cfg[group][key]
+    if int(planned) != int(wanted):
         raise OptionError(
-            f"optim.epochs={epochs} is not allowed with resume={resume!r}: the checkpoint's run "
-            f"anneals over optim.epochs={planned}"
+            f"{group}.{key}={wanted} is not allowed with resume={resume!r}: the checkpoint's run "
+            f"is scheduled over {group}.{key}={planned}"
         )
-    if done >= epochs:
+    epochs = int(wanted) if learner == "dspg" else run_iterations(cfg)
+    if int(info["progress"]["epoch"]) >= epochs:
         raise OptionError(f"resume={resume!r} is not allowed: its run already finished all {epochs} epochs")
+
+
+def frames_per_batch(cfg: Mapping) -> int:
+    """Robot-steps per collector batch: workers x robots per env x steps per worker."""
+    col = cfg["collector"]
+    return int(col["num_workers"]) * int(cfg["env"]["batch_size"]) * int(col["steps_per_batch"])
+
+
+def run_iterations(cfg: Mapping) -> int:
+    """The epochs (collector batches) of a REINFORCE or PPO run: ``collector.total_frames``
+    over the frames of one batch."""
+    return max(1, int(cfg["collector"]["total_frames"]) // frames_per_batch(cfg))

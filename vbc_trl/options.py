@@ -41,6 +41,10 @@ COLLECTOR_BACKENDS = ("local", "ray")
 OPTIMIZERS = ("sgd", "adam")
 #: TorchRL logger backends the recipes offer (empty: no logger).
 LOGGERS = ("csv", "tensorboard")
+#: The learners of the training recipes (``recipes/<learner>.py``, ``vbc_trl.rl.learners``)
+#: and the name of each one's policy in an evaluation.
+LEARNERS = ("dspg", "reinforce", "ppo")
+LEARNER_NAMES = {"dspg": "VBC-DSPG", "reinforce": "REINFORCE", "ppo": "PPO"}
 #: The return baselines of ``DSPGLoss`` (``None``: none, as in the paper).
 LOSS_BASELINES = (None, "mean")
 #: The Jacobian mixes of the constant-x sweep and of the oracle's schedules: 0, 0.1, ..., 1.
@@ -105,6 +109,20 @@ def _interval(low, high, low_open, high_open) -> str:
     if high is not None:
         return f"a number {'<' if high_open else '<='} {high:g}"
     return "a finite number"
+
+
+def boolean(key: str, value) -> bool:
+    """``value`` if it is a boolean (YAML's ``true``/``false``)."""
+    if value is not True and value is not False:
+        raise OptionError(f"{key}={value!r} is not allowed: must be true or false")
+    return value
+
+
+def layers(key: str, value) -> list[int]:
+    """Hidden layer sizes: a non-empty list of integers ``>= 1``."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) == 0:
+        raise OptionError(f"{key}={value!r} is not allowed: must be a non-empty list of layer sizes, e.g. [64, 64]")
+    return [integer(f"{key}[{i}]", v, minimum=1) for i, v in enumerate(value)]
 
 
 def gamma(value, key: str = "loss.gamma") -> float:

@@ -7,24 +7,17 @@ resumed run starts as soon as the run it resumes from has finished.
 
 from __future__ import annotations
 
-import csv
 import math
-import os
-import subprocess
-import sys
 import threading
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
+from recipe_runs import ROOT, TIMEOUT_S, Runs, checkpoints, read_scalar, sentinel_dir, snapshot
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl.rl.checkpoint import read_checkpoint
 
-ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "dspg.py"
-TIMEOUT_S = 600
 
 EPOCHS = 4
 LR_MAX, LR_MIN = 0.5, 0.001
@@ -51,87 +44,11 @@ def eq13(t: int, t_max: int = EPOCHS) -> float:
     return LR_MIN + 0.5 * (1.0 + math.cos(math.pi * t / t_max)) * (LR_MAX - LR_MIN)
 
 
-@dataclass
-class Result:
-    returncode: int
-    stdout: str
-    stderr: str
-    checkpoint_dir: Path
-
-    @property
-    def run_dir(self) -> Path:
-        runs = [p for p in self.checkpoint_dir.iterdir() if p.is_dir() and p.name != "existing_run"]
-        assert len(runs) == 1, runs
-        return runs[0]
-
-    def check(self) -> Result:
-        assert self.returncode == 0, f"exit {self.returncode}\n{self.stderr[-4000:]}"
-        return self
-
-
-class Runs:
-    """Recipe subprocesses started at once and waited for by name."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self._procs: dict[str, tuple[subprocess.Popen, Path, Path, Path]] = {}
-        self._results: dict[str, Result] = {}
-        self._lock = threading.Lock()
-        self._env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
-                         PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
-                         HYDRA_FULL_ERROR="0")
-        self._env.pop("PYTHONWARNINGS", None)
-
-    def start(self, name: str, overrides: list[str], checkpoint_dir: Path | None = None) -> None:
-        checkpoint_dir = checkpoint_dir or self.root / name
-        out, err = self.root / f"{name}.stdout", self.root / f"{name}.stderr"
-        cmd = [sys.executable, str(RECIPE), *overrides, f"checkpoint.dir={checkpoint_dir}"]
-        with out.open("w") as fo, err.open("w") as fe:
-            proc = subprocess.Popen(cmd, cwd=ROOT, env=self._env, stdout=fo, stderr=fe,
-                                    stdin=subprocess.DEVNULL)
-        with self._lock:
-            self._procs[name] = (proc, out, err, checkpoint_dir)
-
-    def wait(self, name: str) -> Result:
-        with self._lock:
-            if name in self._results:
-                return self._results[name]
-            proc, out, err, checkpoint_dir = self._procs[name]
-        try:
-            proc.wait(timeout=TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            pytest.fail(f"recipe run {name!r} did not finish within {TIMEOUT_S} s")
-        result = Result(proc.returncode, out.read_text(), err.read_text(), checkpoint_dir)
-        with self._lock:
-            self._results[name] = result
-        return result
-
-    def kill_all(self) -> None:
-        for proc, *_ in list(self._procs.values()):
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-
-
-def _sentinel_dir(path: Path) -> Path:
-    """A checkpoint.dir that already holds a run, to check bad input neither adds nor overwrites."""
-    existing = path / "existing_run" / "checkpoints"
-    existing.mkdir(parents=True)
-    (existing / "epoch_000001.ckpt").write_bytes(b"previous run")
-    return path
-
-
-def _snapshot(path: Path) -> dict:
-    return {str(p.relative_to(path)): (p.read_bytes() if p.is_file() else None) for p in sorted(path.rglob("*"))}
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("dspg_recipe")
     (root / "not_a_checkpoint.ckpt").write_text("not a checkpoint\n")
-    r = Runs(root)
+    r = Runs(root, RECIPE)
     # critical path first: "base" is resumed from once it is done
     r.start("base", [*TINY, "seed=0", "checkpoint.every=2"])
     waiter_error: list[BaseException] = []
@@ -149,8 +66,8 @@ def runs(tmp_path_factory):
     waiter.start()
     r.bad_snapshots = {}
     for name, (overrides, _) in BAD_INPUT.items():
-        ckpt_dir = _sentinel_dir(root / f"bad_{name}")
-        r.bad_snapshots[name] = _snapshot(ckpt_dir)
+        ckpt_dir = sentinel_dir(root / f"bad_{name}")
+        r.bad_snapshots[name] = snapshot(ckpt_dir)
         r.start(f"bad_{name}", [*TINY, *(o.format(root=root) for o in overrides)], ckpt_dir)
     r.start("same_seed", [*TINY, "seed=0", "checkpoint.every=2"])
     r.start("other_seed", [*TINY, "seed=1", "checkpoint.every=2"])
@@ -158,24 +75,6 @@ def runs(tmp_path_factory):
     yield r
     waiter.join(timeout=TIMEOUT_S)
     r.kill_all()
-
-
-def _read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
-    """Rows of a torchrl CSVLogger scalar: ``logs/scalars/<name>.csv`` holds ``step,value``."""
-    path = run_dir / "logs" / "scalars" / f"{name}.csv"
-    assert path.is_file(), sorted(str(p.relative_to(run_dir)) for p in (run_dir / "logs").rglob("*"))
-    rows = []
-    with path.open(newline="") as file:
-        for row in csv.reader(file):
-            try:
-                rows.append((int(float(row[0])), float(row[1])))
-            except (ValueError, IndexError):
-                continue  # a header line, if the logger writes one
-    return rows
-
-
-def _checkpoints(run_dir: Path) -> dict[int, Path]:
-    return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
 
 
 # ------------------------------------------------------------------------------------------
@@ -201,7 +100,7 @@ def test_run_directory_layout(runs):
     assert "optim.epochs=4" in overrides
 
     # checkpoints every 2 epochs and at the end; each carries the same resolved config
-    ckpts = _checkpoints(run_dir)
+    ckpts = checkpoints(run_dir)
     assert sorted(ckpts) == [2, 4]
     for epoch, path in ckpts.items():
         info = read_checkpoint(path)
@@ -213,13 +112,13 @@ def test_run_directory_layout(runs):
     assert not [p for p in (run_dir / "checkpoints").iterdir() if p.name.startswith(".")]
 
     # the CSV logs: one row per epoch, at increasing frame counts
-    returns = _read_scalar(run_dir, "train/return")
+    returns = read_scalar(run_dir, "train/return")
     assert len(returns) == EPOCHS
     steps = [step for step, _ in returns]
     assert steps == sorted(steps) and len(set(steps)) == EPOCHS
     assert steps[-1] == read_checkpoint(ckpts[4])["progress"]["frames"]
     for name in ("train/lr", "train/loss", "train/success_rate", "train/grad_norm"):
-        assert len(_read_scalar(run_dir, name)) == EPOCHS, name
+        assert len(read_scalar(run_dir, name)) == EPOCHS, name
 
     # the learning curve
     png = run_dir / "learning_curve.png"
@@ -228,9 +127,9 @@ def test_run_directory_layout(runs):
 
 def test_logged_lr_follows_eq13(runs):
     run_dir = runs.wait("base").check().run_dir
-    lrs = [lr for _, lr in _read_scalar(run_dir, "train/lr")]  # the LR each epoch's update used
+    lrs = [lr for _, lr in read_scalar(run_dir, "train/lr")]  # the LR each epoch's update used
     assert lrs == pytest.approx([eq13(t) for t in range(EPOCHS)], rel=1e-9)
-    final = _checkpoints(run_dir)[EPOCHS]
+    final = checkpoints(run_dir)[EPOCHS]
     scheduler = Checkpoint.read_component(final, "scheduler")
     assert scheduler["last_epoch"] == EPOCHS
     assert scheduler["_last_lr"][0] == pytest.approx(eq13(EPOCHS), rel=1e-9)
@@ -241,15 +140,15 @@ def test_logged_lr_follows_eq13(runs):
 
 
 def test_same_seed_same_curve_other_seed_other_curve(runs):
-    base = _read_scalar(runs.wait("base").check().run_dir, "train/return")
-    same = _read_scalar(runs.wait("same_seed").check().run_dir, "train/return")
-    other = _read_scalar(runs.wait("other_seed").check().run_dir, "train/return")
+    base = read_scalar(runs.wait("base").check().run_dir, "train/return")
+    same = read_scalar(runs.wait("same_seed").check().run_dir, "train/return")
+    other = read_scalar(runs.wait("other_seed").check().run_dir, "train/return")
     assert len(base) == len(same) == len(other) == EPOCHS
     assert same == base  # exact: steps (frames) and returns per epoch
     assert [v for _, v in other] != [v for _, v in base]
     # the checkpoints' metrics agree with the logs
     for name, curve in (("base", base), ("same_seed", same)):
-        ckpts = _checkpoints(runs.wait(name).run_dir)
+        ckpts = checkpoints(runs.wait(name).run_dir)
         for epoch, path in ckpts.items():
             assert read_checkpoint(path)["metrics"]["train/return"] == curve[epoch - 1][1]
 
@@ -265,11 +164,11 @@ def test_resume_continues_epoch_lr_and_optimizer_state(runs):
         raise runs.waiter_error[0]
     resumed = runs.wait("resumed").check()
     assert resumed.run_dir != base.run_dir
-    base_ckpts = _checkpoints(base.run_dir)
+    base_ckpts = checkpoints(base.run_dir)
     start = read_checkpoint(base_ckpts[2])
 
     # the resumed run starts at epoch 3: its first checkpoint (checkpoint.every=1) is epoch 3
-    ckpts = _checkpoints(resumed.run_dir)
+    ckpts = checkpoints(resumed.run_dir)
     assert sorted(ckpts) == [3, 4]
     first, final = read_checkpoint(ckpts[3]), read_checkpoint(ckpts[4])
     assert first["metrics"]["epoch"] == 3 and first["progress"]["epoch"] == 3
@@ -277,7 +176,7 @@ def test_resume_continues_epoch_lr_and_optimizer_state(runs):
     assert first["config"]["resume"] == str(base_ckpts[2])
 
     # its log holds epochs 3 and 4 only, with the frame count carried on from the checkpoint
-    returns = _read_scalar(resumed.run_dir, "train/return")
+    returns = read_scalar(resumed.run_dir, "train/return")
     assert len(returns) == EPOCHS - 2
     assert returns[0][0] == first["progress"]["frames"] > start["progress"]["frames"]
     assert returns[-1][0] == final["progress"]["frames"]
@@ -290,7 +189,7 @@ def test_resume_continues_epoch_lr_and_optimizer_state(runs):
     assert (resumed.run_dir / "learning_curve.png").stat().st_size > 0
 
     # the LR schedule continued: epoch 3 used eq. 13 at t=2, not lr_max
-    lrs = [lr for _, lr in _read_scalar(resumed.run_dir, "train/lr")]
+    lrs = [lr for _, lr in read_scalar(resumed.run_dir, "train/lr")]
     assert lrs == pytest.approx([eq13(2), eq13(3)], rel=1e-9)
 
     # scheduler and optimizer states carried on to T_max
@@ -305,7 +204,7 @@ def test_resume_continues_epoch_lr_and_optimizer_state(runs):
         assert group["initial_lr"] == LR_MAX
 
     # the run resumed from is left untouched
-    assert sorted(_checkpoints(base.run_dir)) == [2, 4]
+    assert sorted(checkpoints(base.run_dir)) == [2, 4]
     assert read_checkpoint(base_ckpts[2]) == start
 
 
@@ -329,4 +228,4 @@ def test_bad_input_exits_2_with_one_line(runs, case):
     for key in keys:
         assert key in line, line
     assert result.stdout == ""
-    assert _snapshot(result.checkpoint_dir) == runs.bad_snapshots[case]
+    assert snapshot(result.checkpoint_dir) == runs.bad_snapshots[case]

@@ -10,7 +10,8 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, SerialEnv
 
 from vbc_trl.rl.actors import fixed_mix_policy, make_dspg_actor
-from vbc_trl.rl.episodes import EpisodeAssembler
+from vbc_trl.rl.env import make_env
+from vbc_trl.rl.episodes import EpisodeAssembler, EpisodeTally
 from vbc_trl.rl.loss import DSPGLoss
 
 FRAMES = 4  # per worker and batch: shorter than most episodes
@@ -386,3 +387,33 @@ def test_custom_trajectory_key_puts_the_mask_next_to_it():
     episodes = assembler.pop(2)
     assert "mask" in episodes.keys() and "collector" not in episodes.keys()
     _assert_identical(episodes, _split_reference(batch.reshape(-1), complete[:2], traj_key="traj"))
+
+
+def test_tally_agrees_with_the_assembled_episodes():
+    """``EpisodeTally`` (running sums by trajectory id) and ``EpisodeAssembler`` (whole
+    episodes) give the same returns, lengths and successes, batch by batch, on real env
+    batches that cut episodes; a batch in which nothing ends gives NaN means."""
+    env = make_env("random", "analytic", seed=3, batch_size=4, gain=1.5, max_steps=40)
+    collector = Collector(env, fixed_mix_policy(0.5), frames_per_batch=4 * 7, total_frames=4 * 7 * 30,
+                          **_QUIET)
+    tally, assembler = EpisodeTally(), EpisodeAssembler()
+    compared, empty = 0, 0
+    for batch in collector:
+        got = tally.add(batch)
+        assembler.add(batch)
+        if assembler.num_complete == 0:
+            assert got["episodes"] == 0 and math.isnan(got["return_mean"])
+            empty += 1
+            continue
+        episodes = assembler.pop(assembler.num_complete)
+        mask = episodes["collector", "mask"]
+        last = mask.sum(-1) - 1
+        rows = torch.arange(len(last))
+        assert got["episodes"] == len(last)
+        assert got["return_mean"] == pytest.approx(float(torch.where(mask, episodes["next", "reward"][..., 0],
+                                                                     0.0).sum(-1).double().mean()), rel=1e-6)
+        assert got["length_mean"] == pytest.approx(float((last + 1).double().mean()))
+        assert got["success_rate"] == pytest.approx(float(episodes["next", "success"][rows, last, 0].double().mean()))
+        compared += 1
+    collector.shutdown()
+    assert compared >= 5 and empty >= 1

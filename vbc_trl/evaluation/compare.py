@@ -9,13 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..options import MIX_GRID
+from ..options import LEARNER_NAMES, MIX_GRID
 from .report import BOUND
 
 #: Method names of the paper's fixed Jacobians.
 FIXED_NAMES = {"c-jm": "C-JM", "d-jm": "D-JM", "a-jm": "A-JM"}
-#: The single learned method's name.
-LEARNED_NAME = "VBC-DSPG"
 #: The method names of a tuning file's baselines: ``TUNED + <controller name>``.
 TUNED = "tuned "
 
@@ -31,6 +29,14 @@ def reference_method(tuning: Mapping | None) -> str | None:
     return None if tuning is None else TUNED + tuning["best_adaptive"]["name"]
 
 
+def learned_name(path: str) -> str:
+    """The method name of a checkpoint's policy: its learner's (``options.LEARNER_NAMES``;
+    ``VBC-DSPG`` for DSPG, the paper's name)."""
+    from ..rl.checkpoint import read_checkpoint
+
+    return LEARNER_NAMES[read_checkpoint(path)["env"].get("learner", "dspg")]
+
+
 def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, sweep: bool,
                  tuning: Mapping | None = None
                  ) -> tuple[dict[str, str], list[str], list[str], dict[str, dict[str, str]]]:
@@ -43,9 +49,10 @@ def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, swe
 
     specs, learned, baselines = {}, [], []
     for path in checkpoints:
-        name = f"dspg:{path}" if len(checkpoints) > 1 else LEARNED_NAME
         spec = CHECKPOINT_PREFIX + str(path)
         policy_from_spec(spec)  # fails here, not in a worker
+        name = learned_name(path)
+        name = f"{name}:{path}" if len(checkpoints) > 1 else name
         specs[name] = spec
         learned.append(name)
     for name in policy_names:

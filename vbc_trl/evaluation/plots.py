@@ -208,3 +208,25 @@ def plot_learning_curve(
     ax_success.plot(epochs, column(SUCCESS_RATE))
     ax_success.set(xlabel="epoch", ylabel="success rate", ylim=(-0.02, 1.02))
     return _save(fig, out_path)
+
+
+def plot_learning_curves(curves: Mapping[str, Mapping], references: Mapping[str, float],
+                         out_path: str | os.PathLike) -> list[Path]:
+    """Cycles during training against frames and against wall time: per learner the mean over
+    its seeds and the band from the best to the worst seed (``learners.learning_curves``),
+    with ``references`` (name: cycles) as horizontal lines."""
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, axis, label in ((axes[0], "frames", "env steps (robot-steps)"), (axes[1], "seconds", "wall time (s)")):
+        for i, (name, curve) in enumerate(curves.items()):
+            if axis not in curve:
+                continue
+            c = curve[axis]
+            ax.plot(c["x"], c["mean"], color=_marker_colour(i), label=f"{name} ({curve['seeds']} seeds)")
+            ax.fill_between(c["x"], c["low"], c["high"], color=_marker_colour(i), alpha=0.2, linewidth=0)
+        for j, (name, value) in enumerate(references.items()):
+            ax.axhline(value, color="0.3", linestyle=("--", ":", "-.")[j % 3], linewidth=1, label=name)
+        ax.set(xlabel=label)
+    axes[0].set(ylabel="cycles (evaluation during training)")
+    axes[0].legend(fontsize=8)
+    return _save(fig, out_path)

@@ -331,3 +331,12 @@ def evaluate(policies: Mapping[str, PolicyLike | str], **options) -> dict[str, l
     ``options`` are those of ``evaluate_methods``."""
     results = evaluate_methods(policies, **options)
     return {name: result.records for name, result in results.items()}
+
+
+def eval_metrics(actor: PolicyLike, options: Mapping, seed: int) -> dict:
+    """``eval/cycles_mean`` and ``eval/success_rate`` of ``actor`` under the ``evaluate``
+    ``options``: the recipes' evaluation during training."""
+    from .metrics import summarise
+
+    summary = summarise(evaluate({"policy": actor}, **options)["policy"], seed=seed)
+    return {"eval/cycles_mean": summary["cycles_mean"], "eval/success_rate": summary["success_rate"]}

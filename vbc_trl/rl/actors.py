@@ -1,12 +1,16 @@
-"""Policies that choose the Jacobian mix ``x`` of eq. 3.
-
-Two families act on the same ``"observation"`` -> ``"action"`` interface, so an env and a
-collector can run either:
+"""Policies and value networks on the env's ``"observation"`` -> ``"action"`` interface, so an
+env and a collector can run any of them:
 
 * the fixed baselines of the paper (current, desired and average Jacobian: ``x = 1, 0, 0.5``)
   and any constant mix, which write the action whose eq. 16 image is that mix;
 * the DSPG actor (section 3.3): a 4 -> 20 -> 40 -> 1 sigmoid network giving the mean of a
-  Normal with a fixed exploration std (eq. 14, ``a_t = pi(s_t) + N``).
+  Normal with a fixed exploration std (eq. 14, ``a_t = pi(s_t) + N``);
+* the Gaussian actor of REINFORCE and PPO: a tanh network for the mean and a learned
+  state-independent std, as TorchRL's PPO recipes build it, and the value network ``V(s)``
+  they learn beside it.
+
+``ACTORS`` names the actor kinds; ``make_actor_of_kind`` builds one from the description a
+checkpoint stores (``actor_description``).
 """
 
 from __future__ import annotations
@@ -16,9 +20,10 @@ from collections.abc import Sequence
 
 import torch
 from tensordict.nn import InteractionType, TensorDictModule
+from tensordict.nn.distributions import AddStateIndependentNormalScale
 from torch import nn
 from torchrl.data import Composite, TensorSpec
-from torchrl.modules import MLP, ProbabilisticActor
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
 from ..control.mix import mix_from_name, mix_to_action
 
@@ -104,18 +109,82 @@ def make_dspg_actor(
         num_cells=list(hidden),
         activation_class=nn.Sigmoid,
     )
-    head = TensorDictModule(
-        _FixedStdGaussianHead(net, std), in_keys=["observation"], out_keys=["loc", "scale"]
-    )
+    return _normal_actor(_FixedStdGaussianHead(net, std), action_spec, torch.distributions.Normal)
+
+
+def _normal_actor(head: nn.Module, action_spec: TensorSpec, distribution_class) -> ProbabilisticActor:
+    """A Normal policy around ``head`` (observation -> ``(loc, scale)``): samples by default,
+    the mean under ``ExplorationType.DETERMINISTIC``, and writes its log-prob."""
     return ProbabilisticActor(
-        head,
+        TensorDictModule(head, in_keys=["observation"], out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"],
         out_keys=["action"],
         spec=action_spec,
-        distribution_class=torch.distributions.Normal,
+        distribution_class=distribution_class,
         return_log_prob=True,
         default_interaction_type=InteractionType.RANDOM,
     )
+
+
+def make_gaussian_actor(
+    observation_spec: TensorSpec,
+    action_spec: TensorSpec,
+    *,
+    hidden: Sequence[int] = (64, 64),
+    std: float = 1.0,
+) -> ProbabilisticActor:
+    """The policy of REINFORCE and PPO: a tanh MLP ``obs -> hidden... -> action`` for the mean
+    of a Normal whose std, one per action entry and independent of the state, is learned
+    (TorchRL's ``AddStateIndependentNormalScale``; ``exp`` of a parameter that starts at
+    ``log(std)``). The entries are one multivariate draw (``IndependentNormal``): one
+    log-prob per step, as the PPO ratio needs. The last layer starts small, so the first actions are about 0, the middle
+    of eq. 16's map."""
+    action_dim = _last_dim(action_spec, "action")
+    net = MLP(
+        in_features=_last_dim(observation_spec, "observation"),
+        out_features=action_dim,
+        num_cells=list(hidden),
+        activation_class=nn.Tanh,
+    )
+    last = net[-1]
+    with torch.no_grad():
+        last.weight.mul_(0.01)
+        last.bias.zero_()
+    scale = AddStateIndependentNormalScale(action_dim, init_value=math.log(_check_std(std)))
+    return _normal_actor(nn.Sequential(net, scale), action_spec, IndependentNormal)
+
+
+def make_value_network(observation_spec: TensorSpec, *, hidden: Sequence[int] = (64, 64)) -> ValueOperator:
+    """``V(s)``: a tanh MLP ``obs -> hidden... -> 1`` writing ``"state_value"``, the critic of
+    REINFORCE's baseline and of PPO's GAE."""
+    net = MLP(
+        in_features=_last_dim(observation_spec, "observation"),
+        out_features=1,
+        num_cells=list(hidden),
+        activation_class=nn.Tanh,
+    )
+    return ValueOperator(net, in_keys=["observation"])
+
+
+#: The actor kinds a checkpoint can hold.
+ACTORS = ("dspg", "gaussian")
+
+
+def actor_description(kind: str, hidden: Sequence[int], std: float) -> dict:
+    """What a checkpoint stores to rebuild an actor (``make_actor_of_kind``)."""
+    if kind not in ACTORS:
+        raise ValueError(f"actor kind {kind!r} is not known: choose from {', '.join(ACTORS)}")
+    return {"actor": kind, "hidden": [int(h) for h in hidden], "std": float(std)}
+
+
+def make_actor_of_kind(observation_spec: TensorSpec, action_spec: TensorSpec, description: dict):
+    """The actor ``description`` names (``actor_description``; no ``actor`` entry: DSPG's)."""
+    kind = description.get("actor", "dspg")
+    build = {"dspg": make_dspg_actor, "gaussian": make_gaussian_actor}.get(kind)
+    if build is None:
+        raise ValueError(f"actor kind {kind!r} is not known: choose from {', '.join(ACTORS)}")
+    return build(observation_spec, action_spec, hidden=tuple(description["hidden"]),
+                 std=float(description["std"]))
 
 
 def set_exploration_std(actor: nn.Module, std: float) -> None:

@@ -12,9 +12,12 @@ collector, so an id names one episode across workers and across batches. Two col
 options break that: ``split_trajs=True`` (``MultiSyncCollector`` then shifts the ids of each
 batch) and ``reset_at_each_iter=True`` (cut episodes get a new id and their old tail never
 completes). Frames marked invalid by a preempted worker (id ``-1``) are dropped.
+:class:`EpisodeTally` keeps only the running returns, for learners that train on the batches.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -237,3 +240,35 @@ def _nest(entries: dict[NestedKey, torch.Tensor]) -> dict:
             level = level.setdefault(parent, {})
         level[name] = value
     return nested
+
+
+class EpisodeTally:
+    """The undiscounted return, length and success of the episodes that end in each collector
+    batch, for learners that train on the batches themselves (REINFORCE, PPO). The running
+    return of an episode still going is carried to the next batch, by its trajectory id
+    (``("collector", "traj_ids")``, as :class:`EpisodeAssembler` matches them); invalid
+    frames (id ``-1``) are left out."""
+
+    def __init__(self) -> None:
+        self._running: dict[int, float] = {}
+
+    def add(self, batch: TensorDictBase) -> dict:
+        """``{episodes, return_mean, success_rate, length_mean}`` of the episodes that ended
+        in ``batch`` (the means NaN when none did)."""
+        ids = batch.get(("collector", "traj_ids")).reshape(-1).numpy()
+        reward = batch.get(("next", "reward")).reshape(-1).double().numpy()
+        done = batch.get(("next", "done")).reshape(-1).numpy()
+        valid = ids >= 0
+        unique, inverse = np.unique(ids[valid], return_inverse=True)
+        sums = np.bincount(inverse, weights=reward[valid], minlength=len(unique))
+        for traj, total in zip(unique.tolist(), sums.tolist(), strict=True):
+            self._running[traj] = self._running.get(traj, 0.0) + total
+        ended = valid & done
+        returns = np.array([self._running.pop(traj) for traj in ids[ended].tolist()])
+        count = int(ended.sum())
+        if count == 0:
+            return {"episodes": 0, "return_mean": math.nan, "success_rate": math.nan, "length_mean": math.nan}
+        success = batch.get(("next", "success")).reshape(-1).numpy()[ended]
+        length = batch.get(("next", "cycle")).reshape(-1).double().numpy()[ended]
+        return {"episodes": count, "return_mean": float(returns.mean()),
+                "success_rate": float(success.mean()), "length_mean": float(length.mean())}

@@ -1,7 +1,8 @@
-"""Builders of the training recipe: env factories, the actor built from a proof env, the
-loss, optimiser, LR and exploration schedules, the collector, the logger, seeds, resuming,
-checkpoints and the per-epoch metrics. The recipe (``recipes/dspg.py``) only wires them; its
-config is checked by ``vbc_trl.config`` first."""
+"""Builders the training recipes share: env factories, the optimiser, DSPG's LR and
+exploration schedules, the collector, the logger, seeds, resuming, checkpoints and the
+per-epoch metrics. The recipes (``recipes/dspg.py``, ``reinforce.py``, ``ppo.py``) only wire
+them, with each learner's models and loss from ``vbc_trl.rl.learners``; their config is
+checked by ``vbc_trl.config`` first."""
 
 from __future__ import annotations
 
@@ -17,11 +18,9 @@ from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
 from .. import options
-from .actors import make_dspg_actor
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
-from .loss import DSPGLoss
 
 
 def env_kwargs(cfg: Mapping) -> dict:
@@ -57,37 +56,10 @@ def derive_seed(seed: int, *key: int) -> int:
     return int(sequence.generate_state(1)[0])
 
 
-def make_actor(cfg: Mapping) -> tuple[torch.nn.Module, dict]:
-    """The DSPG actor sized from a throw-away proof env's specs, and the ``env`` part of the
-    checkpoints (what ``actor_from_checkpoint`` needs to rebuild it and its env)."""
-    kwargs = env_kwargs(cfg)
-    proof = env_factory(kwargs, seed=0)()
-    try:
-        actor = make_dspg_actor(
-            proof.observation_spec, proof.action_spec, hidden=tuple(cfg["policy"]["hidden"]),
-            std=exploration_std(cfg, 0),
-        )
-        meta = {
-            "make_env": kwargs,
-            "observation_dim": proof.observation_spec["observation"].shape[-1],
-            "action_dim": proof.action_spec.shape[-1],
-            "hidden": list(cfg["policy"]["hidden"]),
-            "std": float(cfg["policy"]["std"]),
-        }
-    finally:
-        proof.close()
-    return actor, meta
-
-
-def make_loss(cfg: Mapping, actor) -> DSPGLoss:
-    loss = cfg["loss"]
-    return DSPGLoss(actor, gamma=float(loss["gamma"]), normalize_returns=bool(loss["normalize_returns"]),
-                    baseline=loss["baseline"])
-
-
-def make_optimizer(cfg: Mapping, params) -> torch.optim.Optimizer:
-    """SGD is the plain gradient step of eq. 12; Adam is offered as an option."""
-    lr = float(cfg["optim"]["lr_max"])
+def make_optimizer(cfg: Mapping, params, lr: float | None = None) -> torch.optim.Optimizer:
+    """``optim.name``: SGD, the plain gradient step of eq. 12, or Adam; at ``lr`` (by default
+    ``optim.lr_max``, DSPG's eta_max)."""
+    lr = float(cfg["optim"]["lr_max"] if lr is None else lr)
     if cfg["optim"]["name"] == "adam":
         return torch.optim.Adam(params, lr=lr)
     return torch.optim.SGD(params, lr=lr)
@@ -153,12 +125,13 @@ class Progress:
                              "success_rate": metrics["train/success_rate"]})
 
 
-def resume(cfg: Mapping, actor, optimizer, scheduler) -> Progress:
+def resume(cfg: Mapping, actor, optimizer, scheduler, critic=None) -> Progress:
     """The progress of the run ``cfg.resume`` names, its states loaded into the live objects;
     a fresh ``Progress`` without one."""
     if not cfg["resume"]:
         return Progress()
-    saved = restore_checkpoint(cfg["resume"], actor=actor, optimizer=optimizer, scheduler=scheduler)
+    saved = restore_checkpoint(cfg["resume"], actor=actor, optimizer=optimizer, scheduler=scheduler,
+                               critic=critic)
     progress = saved["progress"]
     return Progress(int(progress["epoch"]), int(progress["frames"]), list(progress.get("history", [])))
 
@@ -166,9 +139,10 @@ def resume(cfg: Mapping, actor, optimizer, scheduler) -> Progress:
 class CheckpointWriter:
     """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts."""
 
-    def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict) -> None:
+    def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict,
+                 critic=None) -> None:
         self.directory = Path(directory)
-        self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler}
+        self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler, "critic": critic}
         self.config, self.env = config, env
 
     def save(self, progress: Progress, metrics: dict) -> Path:
@@ -180,6 +154,20 @@ class CheckpointWriter:
     def last(self) -> Path | None:
         kept = sorted(self.directory.glob("epoch_*.ckpt"))
         return kept[-1] if kept else None
+
+
+def gradient_step(loss: torch.Tensor, params, optimizer, max_grad_norm) -> float:
+    """One optimiser step on ``loss``: zero the gradients, backpropagate, clip their norm to
+    ``max_grad_norm`` (empty or 0: no clipping), step; returns the norm before clipping."""
+    params = list(params)
+    optimizer.zero_grad()
+    loss.backward()
+    if max_grad_norm:
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, float(max_grad_norm))
+    else:
+        grad_norm = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
+    optimizer.step()
+    return float(grad_norm)
 
 
 def next_episodes(batches, assembler, count: int, progress: Progress) -> TensorDictBase:
@@ -194,8 +182,8 @@ def next_episodes(batches, assembler, count: int, progress: Progress) -> TensorD
 
 def epoch_metrics(cfg: Mapping, epoch: int, progress: Progress, stats: Mapping, episodes,
                   lr: float, elapsed_s: float) -> dict:
-    """The metrics of epoch ``epoch`` (0-based): namespaced ``train/`` and ``time/`` scalars
-    plus the epoch number and the frame count."""
+    """The metrics of DSPG's epoch ``epoch`` (0-based): namespaced ``train/`` and ``time/``
+    scalars plus the epoch number and the frame count."""
     mask = episodes.get(("collector", "mask"))
     last = mask.sum(-1) - 1
     success = episodes.get(("next", "success"))[torch.arange(len(last)), last].float().mean()
@@ -213,13 +201,49 @@ def epoch_metrics(cfg: Mapping, epoch: int, progress: Progress, stats: Mapping, 
     }
 
 
+def batch_metrics(epoch: int, progress: Progress, stats: Mapping, ended: Mapping, lr: float,
+                  elapsed_s: float) -> dict:
+    """The metrics of a REINFORCE or PPO epoch (one collector batch): the loss ``stats``, and
+    the return, success rate and length of the episodes that ``ended`` in the batch
+    (``EpisodeTally.add``; NaN when none did)."""
+    return {
+        "epoch": epoch + 1,
+        "frames": progress.frames,
+        "train/return": ended["return_mean"],
+        "train/success_rate": ended["success_rate"],
+        "train/episode_length": ended["length_mean"],
+        "train/episodes": ended["episodes"],
+        **{f"train/{k}": v for k, v in stats.items()},
+        "train/lr": lr,
+        "time/elapsed_s": elapsed_s,
+    }
+
+
+def end_epoch(cfg: Mapping, metrics: dict, *, progress: Progress, epochs: int, logger,
+              checkpoints: CheckpointWriter, bar) -> None:
+    """What ends every epoch of every recipe: log the metrics, record the epoch in the
+    progress, show it on the bar, and checkpoint every ``checkpoint.every`` epochs (the last
+    one is the recipe's final checkpoint)."""
+    log_metrics(logger, metrics)
+    progress.finish_epoch(metrics)
+    bar.set_postfix(ret=f"{metrics['train/return']:.2f}", success=f"{metrics['train/success_rate']:.2f}",
+                    lr=f"{metrics['train/lr']:.3g}")
+    if progress.epoch % int(cfg["checkpoint"]["every"]) == 0 and progress.epoch < epochs:
+        checkpoints.save(progress, metrics)
+
+
+#: The training env's options an evaluation during training keeps.
+EVAL_ENV_OPTIONS = ("dynamics", "gain", "action", "observation", "gain_min", "gain_max", "mix")
+
+
 def eval_options(cfg: Mapping, epoch: int) -> dict:
-    """The ``evaluation.evaluate`` options of the evaluation after epoch ``epoch``: the paper
-    scenario with the training env's gain and dynamics, on starts no other epoch uses."""
+    """The ``evaluation.evaluate`` options of the evaluation after epoch ``epoch``: the
+    scenario ``eval.scenario`` with the training env's gain, dynamics, action and observation,
+    on starts no other epoch uses."""
     kwargs = env_kwargs(cfg)
-    return {"scenario": "paper", "features": cfg["eval"]["features"],
+    return {"scenario": cfg["eval"]["scenario"], "features": cfg["eval"]["features"],
             "episodes": int(cfg["eval"]["episodes"]), "seed": derive_seed(cfg["seed"], epoch, 1),
-            "dynamics": kwargs["dynamics"], "gain": kwargs["gain"]}
+            **{k: kwargs[k] for k in EVAL_ENV_OPTIONS}}
 
 
 def log_metrics(logger: Logger | None, metrics: Mapping) -> None:

@@ -1,0 +1,72 @@
+"""Compare learners over seeds, from the runs their recipes left on disk.
+
+    python recipes/compare_learners.py runs/ppo_hard_sweep_<time> runs/reinforce_hard_sweep_<time> \
+        --tune-baselines docs/results/ladder/hard/tuned.json --out docs/learners/hard
+
+Every run below the given folders (single runs or ``-m`` sweeps) is found by its checkpoints
+and its final checkpoint evaluated on ``--episodes`` held-out starts (analytic features) and
+scored on the training starts. Each learner's seeds are aggregated by the interquartile mean
+with bootstrap intervals over seeds, and its best seed by training score is compared (paired)
+with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. Prints
+the tables; ``--out DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg``
+(cycles during training against frames and wall time, mean and band over seeds).
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+from vbc_trl.cli import ArgumentParser, fail, int_at_least
+
+
+def parse_args(argv):
+    p = ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", metavar="RUNS", help="run or sweep folders of the recipes")
+    p.add_argument("--tune-baselines", required=True, metavar="FILE.json",
+                   help="the tuned baselines (read, or tuned on the training starts and written there first)")
+    p.add_argument("--episodes", type=int_at_least(1), default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--oracle-episodes", type=int_at_least(1), default=10)
+    p.add_argument("--oracle-cache", default=None, metavar="DIR",
+                   help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
+    p.add_argument("--out", default=None, metavar="DIR")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse_args(argv)
+    import tqdm
+
+    from vbc_trl.evaluation.compare import load_or_tune
+    from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
+    from vbc_trl.evaluation.sweeps import compare_learners, find_runs
+    from vbc_trl.evaluation.sweeps_report import markdown, write_comparison
+
+    command = "python recipes/compare_learners.py " + shlex.join(argv)
+    try:
+        runs = find_runs(args.runs)
+        scenarios = sorted({r.scenario for r in runs})
+        if len(scenarios) != 1:
+            fail(f"the runs were trained on several scenarios ({', '.join(scenarios)}): compare one at a time")
+        tuning = load_or_tune(args.tune_baselines, scenario=scenarios[0], overrides={"dynamics": "on"},
+                              episodes=args.episodes, seed=args.seed, log=lambda line: print(line, file=sys.stderr))
+        cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
+        cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
+        with tqdm.tqdm(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
+            result = compare_learners(runs, scenario=scenarios[0], tuning=tuning, episodes=args.episodes,
+                                      seed=args.seed, oracle_episodes=args.oracle_episodes, cache_dir=cache,
+                                      progress=bar.update)
+    except ValueError as err:  # no runs, duplicate seeds, an unreadable checkpoint or tuning file
+        fail(str(err))
+    print(markdown(result, command))
+    if args.out:
+        written = write_comparison(result, command, Path(args.out))
+        print(f"wrote {', '.join(str(p) for p in written)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+# What every training recipe shares (recipes/dspg.py, reinforce.py, ppo.py), grouped by
+# component; each recipe's file adds its policy, loss and optimiser and sets its own defaults
+# over these. An empty value switches a component off. Every key is checked at start-up
+# (vbc_trl.config.validate_config).
+seed: 0
+resume: ""              # a checkpoint path to continue from; empty for a fresh run
+
+env:
+  scenario: random      # training starts (envs/<scenario>.yaml)
+  features: analytic    # analytic (fast, default for training) or rendered
+  batch_size: 8         # robots stepped together by one env instance (per worker)
+  dynamics: on          # the scenario's limits, latency, noise, slip (docs/dynamics.md); off: none
+  gain: 0.35            # phi, 1/s (when the policy does not choose the gain)
+  max_steps: 300        # cycles before truncation (reward loss.failure_reward)
+  action: mix           # what the policy chooses: mix (the paper), gain, or mix_gain
+  observation: paper    # paper (eq. 15) or full (eq. 15 and what a gain scheduler needs)
+  gain_min: 0.05        # the gain an action maps to lies in (gain_min, gain_max), 1/s
+  gain_max: 8.0
+  mix: 1.0              # the Jacobian mix when the policy chooses the gain only
+
+collector:
+  backend: local        # local (Collector / MultiSyncCollector) or ray (docs/distributed.md)
+  num_workers: 2        # local: 1: Collector in this process; >= 2: MultiSyncCollector. ray: actors
+  ray_address: ""       # ray: host:port of a running cluster's head; empty: a local one on loopback
+  cpus_per_worker: 1    # ray: CPUs reserved for each worker actor (never a GPU)
+  max_restarts: 0       # ray: replace a dead worker up to this many times; 0: stop the run (exit 1)
+  steps_per_batch: 96   # env steps per worker per collector batch
+
+loss:                   # the reward (eq. 17) and its discount
+  gamma: 0.95
+  reward_scale: 10.0    # R of eq. 17
+  failure_reward: -10.0 # the reward of a failed step (a marker lost, or max_steps reached)
+  w_fluctuation: 0.0    # weight of -||v_t - v_(t-1)||_1 in the reward (0: eq. 17 as printed)
+
+checkpoint:
+  dir: runs             # each run gets a directory under it (hydra.run.dir)
+  every: 100            # epochs between checkpoints (and one at the end)
+
+logger:
+  backend: csv          # csv, tensorboard, or empty for none
+
+eval:
+  every: 0              # epochs between evaluations on eval.scenario; 0 for none
+  episodes: 10
+  features: analytic
+  scenario: paper
+
+hydra:
+  job:
+    chdir: false
+  output_subdir: .hydra

@@ -1,0 +1,50 @@
+# PPO training (TorchRL's ClipPPOLoss with GAE) of the gain and the Jacobian mix on `hard`:
+# the settings of common.yaml, and these.
+defaults:
+  - common
+  - _self_
+
+env:
+  scenario: hard
+  batch_size: 16
+  action: mix_gain      # the policy chooses x and lambda every cycle
+  observation: full     # eq. 15 and what a gain scheduler needs
+
+policy:
+  hidden: [64, 64]      # tanh network for the mean; the std is learned
+  std: 1.0              # the std at the start, in action units
+
+critic:
+  hidden: [64, 64]      # V(s), tanh
+
+collector:
+  steps_per_batch: 64   # 2 workers x 16 robots x 64 steps = 2,048 frames per epoch
+  total_frames: 1_000_000  # the run's length; epochs = total_frames // frames per epoch
+
+loss:
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_epsilon: 0.2
+  entropy_coeff: 0.0
+  critic_coeff: 0.5
+  ppo_epochs: 4         # passes over each batch
+  mini_batch_size: 512  # frames per gradient step
+
+optim:
+  name: adam
+  lr: 3.0e-4
+  anneal_lr: true       # linearly to 0 over the run
+  max_grad_norm: 0.5    # empty for no clipping
+
+checkpoint:
+  every: 50
+
+eval:
+  scenario: ${env.scenario}
+
+hydra:
+  run:
+    dir: ${checkpoint.dir}/ppo_${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: ${checkpoint.dir}/ppo_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}
+    subdir: seed${seed}_${hydra.job.num}

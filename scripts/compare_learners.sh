@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Train DSPG, REINFORCE and PPO on the gain-scheduling tasks over seeds, and compare them with
+# the tuned adaptive gain and the per-episode oracle (docs/learners.md).
+#
+#   scripts/compare_learners.sh
+#
+# For each scenario: each learner's recipe as a Hydra multirun over the seeds, on the same
+# task (env.action=mix_gain, env.observation=full), the same reward (eq. 17 with a failure
+# reward of FAILURE) and about the same budget of frames (REINFORCE and PPO run
+# collector.total_frames=FRAMES; DSPG, whose epochs hold whole episodes, runs FRAMES over
+# DSPG_FRAMES_PER_EPOCH epochs); each evaluates itself every tenth of its run for the curves.
+# Then recipes/compare_learners.py on all the scenario's runs, with the tuned baselines of
+# docs/results/ladder/<scenario>/tuned.json, into OUT/<scenario>/.
+#
+# Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), LEARNERS
+# (dspg reinforce ppo), SEEDS (0,1,2,3,4), FRAMES (2000000), FAILURE (-100),
+# DSPG_FRAMES_PER_EPOCH (700), RUNS (runs/learners/<time>), OUT (docs/learners).
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+python=${PYTHON:-python}
+scenarios=${SCENARIOS:-hard visp_random}
+learners=${LEARNERS:-dspg reinforce ppo}
+seeds=${SEEDS:-0,1,2,3,4}
+frames=${FRAMES:-2000000}
+failure=${FAILURE:--100}
+dspg_frames=${DSPG_FRAMES_PER_EPOCH:-700}
+runs=${RUNS:-runs/learners/$(date +%Y%m%d-%H%M%S)}
+out=${OUT:-docs/learners}
+
+task=(env.action=mix_gain env.observation=full "loss.failure_reward=$failure" eval.episodes=10
+      logger.backend=csv)
+for scenario in $scenarios; do
+    for learner in $learners; do
+        if [[ $learner == dspg ]]; then
+            epochs=$((frames / dspg_frames))
+            length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs)
+        else
+            per_epoch=$((2 * 16 * 64))  # the recipes' workers x robots x steps per batch
+            length=(collector.total_frames=$frames eval.every=$((frames / per_epoch / 10))
+                    checkpoint.every=1000000)
+        fi
+        echo "== $scenario: $learner, seeds $seeds =="
+        "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+            "${task[@]}" "${length[@]}" "checkpoint.dir=$runs/$scenario/$learner"
+    done
+    echo "== $scenario: the comparison =="
+    "$python" recipes/compare_learners.py "$runs/$scenario" \
+        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario"
+done
+echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/ (results.md, results.json, curves.png) from the runs in $runs"

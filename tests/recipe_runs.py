@@ -1,0 +1,114 @@
+"""Recipe runs through their real command lines, for the recipe tests: subprocesses started
+together and waited for by name, and readers of what a run leaves behind."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMEOUT_S = 600
+
+
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+    checkpoint_dir: Path
+
+    @property
+    def run_dir(self) -> Path:
+        runs = [p for p in self.checkpoint_dir.iterdir() if p.is_dir() and p.name != "existing_run"]
+        assert len(runs) == 1, runs
+        return runs[0]
+
+    def check(self) -> Result:
+        assert self.returncode == 0, f"exit {self.returncode}\n{self.stderr[-4000:]}"
+        return self
+
+
+class Runs:
+    """Subprocesses of the recipe ``recipe`` started at once and waited for by name."""
+
+    def __init__(self, root: Path, recipe: Path) -> None:
+        self.root = root
+        self.recipe = recipe
+        self._procs: dict[str, tuple[subprocess.Popen, Path, Path, Path]] = {}
+        self._results: dict[str, Result] = {}
+        self._lock = threading.Lock()
+        self._env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                         PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+                         HYDRA_FULL_ERROR="0")
+        self._env.pop("PYTHONWARNINGS", None)
+
+    def start(self, name: str, overrides: list[str], checkpoint_dir: Path | None = None) -> None:
+        checkpoint_dir = checkpoint_dir or self.root / name
+        out, err = self.root / f"{name}.stdout", self.root / f"{name}.stderr"
+        cmd = [sys.executable, str(self.recipe), *overrides, f"checkpoint.dir={checkpoint_dir}"]
+        with out.open("w") as fo, err.open("w") as fe:
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=self._env, stdout=fo, stderr=fe,
+                                    stdin=subprocess.DEVNULL)
+        with self._lock:
+            self._procs[name] = (proc, out, err, checkpoint_dir)
+
+    def wait(self, name: str) -> Result:
+        with self._lock:
+            if name in self._results:
+                return self._results[name]
+            proc, out, err, checkpoint_dir = self._procs[name]
+        try:
+            proc.wait(timeout=TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"recipe run {name!r} did not finish within {TIMEOUT_S} s")
+        result = Result(proc.returncode, out.read_text(), err.read_text(), checkpoint_dir)
+        with self._lock:
+            self._results[name] = result
+        return result
+
+    def kill_all(self) -> None:
+        for proc, *_ in list(self._procs.values()):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def sentinel_dir(path: Path) -> Path:
+    """A checkpoint.dir that already holds a run, to check bad input neither adds nor overwrites."""
+    existing = path / "existing_run" / "checkpoints"
+    existing.mkdir(parents=True)
+    (existing / "epoch_000001.ckpt").write_bytes(b"previous run")
+    return path
+
+
+def snapshot(path: Path) -> dict:
+    return {str(p.relative_to(path)): (p.read_bytes() if p.is_file() else None) for p in sorted(path.rglob("*"))}
+
+
+def read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    """Rows of a torchrl CSVLogger scalar: ``logs/scalars/<name>.csv`` holds ``step,value``."""
+    path = run_dir / "logs" / "scalars" / f"{name}.csv"
+    assert path.is_file(), sorted(str(p.relative_to(run_dir)) for p in (run_dir / "logs").rglob("*"))
+    rows = []
+    with path.open(newline="") as file:
+        for row in csv.reader(file):
+            try:
+                rows.append((int(float(row[0])), float(row[1])))
+            except (ValueError, IndexError):
+                continue  # a header line, if the logger writes one
+    return rows
+
+
+def checkpoints(run_dir: Path) -> dict[int, Path]:
+    return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
+
+

@@ -1,0 +1,88 @@
+"""The report of a comparison of learners (``vbc_trl.evaluation.sweeps.compare_learners``):
+Markdown tables, and the result set written to a folder (``results.json``, ``results.md``,
+``curves.png``/``.svg``), every file atomically."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+from ..files import atomic_output
+from .report import fmt
+
+
+def _interval(entry: Mapping, spec: str = "{:.1f}") -> str:
+    return f"{fmt(entry['iqm'], spec)} [{fmt(entry['ci_low'], spec)}, {fmt(entry['ci_high'], spec)}]"
+
+
+def _difference(d: Mapping) -> str:
+    return f"{fmt(d['mean'], '{:+.1f}')} [{fmt(d['ci_low'], '{:+.1f}')}, {fmt(d['ci_high'], '{:+.1f}')}]"
+
+
+def markdown(result: Mapping, command: str) -> str:
+    """The comparison's tables: the learners over seeds, the baselines, the oracle and the
+    floor, and every run."""
+    ref = result["reference"]
+    lines = [
+        f"# Learners on `{result['scenario']}`", "",
+        "Command:", "", f"    {command}", "",
+        f"Held-out: {result['episodes']} starts (robot seeds {result['seed']}..{result['seed'] + result['episodes'] - 1}),"
+        f" analytic features; training score on the training starts (seeds from {result['train_seed']:,}).", "",
+        "## Learners over seeds (IQM and 95% bootstrap interval over seeds)", "",
+        "| learner | seeds | frames per run | cycles | success | losses | fluctuation | best seed "
+        f"| its cycles | vs {ref} | vs oracle |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, entry in result["learners"].items():
+        agg = entry["aggregate"]
+        frames = sum(entry["frames"]) / len(entry["frames"])
+        lines.append(
+            f"| {name} | {len(entry['seeds'])} | {frames:,.0f} | {_interval(agg['cycles_mean'])} "
+            f"| {_interval(agg['success_rate'], '{:.2f}')} | {_interval(agg['target_losses'], '{:.0f}')} "
+            f"| {_interval(agg['fluctuation_mean'], '{:.3f}')} | {entry['best_seed']} "
+            f"| {fmt(entry['best_summary']['cycles_mean'])} | {_difference(entry['vs_tuned_adaptive'])} "
+            f"| {_difference(entry['vs_oracle'])} |")
+    oracle = result["oracle"]
+    lines += [
+        "", "\"vs\" columns: the best seed by training score, paired, in cycles (negative: the learner is "
+        f"faster); against the oracle on its first {oracle['episodes']} episodes.", "",
+        "## Baselines, oracle and floor (held-out starts)", "",
+        "| method | episodes | cycles | 95% CI | success | losses | fluctuation |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    rows = [*result["baselines"].values(), {**oracle["summary"], "method": f"{oracle['method']}: first "
+                                             f"{oracle['episodes']} episodes"}, result["floor"]]
+    for s in rows:
+        lines.append(f"| {s['method']} | {s['episodes']} | {fmt(s['cycles_mean'])} | [{fmt(s['cycles_ci_low'])}, "
+                     f"{fmt(s['cycles_ci_high'])}] | {fmt(s['success_rate'], '{:.2f}')} | {s['target_losses']} "
+                     f"| {fmt(s.get('fluctuation_mean'), '{:.3f}')} |")
+    lines += ["", f"{ref} against the oracle on its episodes: {_difference(oracle['reference_vs_oracle'])} cycles.",
+              "", "## Every run", "",
+              "| run | frames | training score | training success | held-out cycles | success | losses "
+              "| fluctuation | checkpoint |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for run in result["runs"]:
+        s = run["summary"]
+        lines.append(f"| {run['name']} | {run['frames']:,} | {fmt(run['training_score'])} "
+                     f"| {fmt(run['training_success_rate'], '{:.2f}')} | {fmt(s['cycles_mean'])} "
+                     f"| {fmt(s['success_rate'], '{:.2f}')} | {s['target_losses']} "
+                     f"| {fmt(s['fluctuation_mean'], '{:.3f}')} | `{run['checkpoint']}` |")
+    return "\n".join(lines) + "\n"
+
+
+def write_comparison(result: Mapping, command: str, out: Path) -> list[Path]:
+    """``results.json``, ``results.md`` and the learning curves in the folder ``out``."""
+    from .plots import plot_learning_curves
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in (("results.json", json.dumps({"command": command, **result}, indent=2, default=float)),
+                       ("results.md", markdown(result, command))):
+        with atomic_output(out / name) as tmp:
+            tmp.write_text(text)
+        written.append(out / name)
+    references = {result["reference"]: result["baselines"][result["reference"]]["cycles_mean"],
+                  "oracle (first episodes)": result["oracle"]["summary"]["cycles_mean"]}
+    return written + plot_learning_curves(result["curves"], references, out / "curves")

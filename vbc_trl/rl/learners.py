@@ -1,0 +1,107 @@
+"""The three learners of the recipes, built from a recipe config: their models, losses and
+learning-rate schedules.
+
+* ``dspg`` (``recipes/dspg.py``), the paper's method: the sigmoid actor with a fixed,
+  annealed exploration std, ``DSPGLoss`` (eq. 11) on whole episodes, SGD with eq. 13's cosine
+  learning rate.
+* ``reinforce`` (``recipes/reinforce.py``): TorchRL's ``ReinforceLoss`` with a learned value
+  baseline. Its advantage is GAE with ``lambda = loss.gae_lambda`` (1 by default: the
+  discounted return minus ``V(s)``, bootstrapped from ``V`` only where a collector batch cuts
+  an episode), one gradient step per collector batch.
+* ``ppo`` (``recipes/ppo.py``): TorchRL's ``ClipPPOLoss`` with GAE, ``loss.ppo_epochs``
+  passes of minibatches of ``loss.mini_batch_size`` frames over each batch.
+
+REINFORCE and PPO share the Gaussian actor with a learned std and the value network
+(``vbc_trl.rl.actors``), Adam by default, and a learning rate decayed linearly to 0 over the
+run when ``optim.anneal_lr``; their run length is ``collector.total_frames``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import torch
+from torchrl.objectives import ClipPPOLoss, ReinforceLoss
+from torchrl.objectives.utils import ValueEstimators
+from torchrl.objectives.value import GAE
+
+from .actors import actor_description, make_actor_of_kind, make_value_network
+from .loss import DSPGLoss
+from .training import env_factory, env_kwargs, exploration_std
+
+#: The actor kind of each learner (``vbc_trl.rl.actors.ACTORS``).
+ACTOR_KINDS = {"dspg": "dspg", "reinforce": "gaussian", "ppo": "gaussian"}
+
+
+@dataclass
+class Models:
+    """A learner's networks and the ``env`` part of its checkpoints (what
+    ``actor_from_checkpoint`` needs to rebuild the actor and its env)."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module | None
+    meta: dict
+
+
+def make_models(cfg: Mapping, learner: str) -> Models:
+    """The actor (and for REINFORCE and PPO the value network) of ``learner``, sized from a
+    throw-away proof env's specs."""
+    kwargs = env_kwargs(cfg)
+    proof = env_factory(kwargs, seed=0)()
+    try:
+        std = exploration_std(cfg, 0) if learner == "dspg" else float(cfg["policy"]["std"])
+        description = actor_description(ACTOR_KINDS[learner], cfg["policy"]["hidden"], std)
+        actor = make_actor_of_kind(proof.observation_spec, proof.action_spec, description)
+        critic = None
+        if learner != "dspg":
+            critic = make_value_network(proof.observation_spec, hidden=tuple(cfg["critic"]["hidden"]))
+        meta = {
+            "learner": learner,
+            "make_env": kwargs,
+            "observation_dim": proof.observation_spec["observation"].shape[-1],
+            "action_dim": proof.action_spec.shape[-1],
+            **description,
+            "std": float(cfg["policy"]["std"]),
+        }
+    finally:
+        proof.close()
+    return Models(actor, critic, meta)
+
+
+def make_dspg_loss(cfg: Mapping, actor) -> DSPGLoss:
+    loss = cfg["loss"]
+    return DSPGLoss(actor, gamma=float(loss["gamma"]), normalize_returns=bool(loss["normalize_returns"]),
+                    baseline=loss["baseline"])
+
+
+def make_reinforce_loss(cfg: Mapping, actor, critic) -> ReinforceLoss:
+    """``ReinforceLoss`` whose advantage is GAE(``gamma``, ``gae_lambda``) of the critic."""
+    loss = cfg["loss"]
+    module = ReinforceLoss(actor, critic, loss_critic_type="l2", functional=False)
+    module.make_value_estimator(ValueEstimators.GAE, gamma=float(loss["gamma"]),
+                                lmbda=float(loss["gae_lambda"]))
+    return module
+
+
+def make_ppo_loss(cfg: Mapping, actor, critic) -> tuple[ClipPPOLoss, GAE]:
+    """``ClipPPOLoss`` (advantages normalised per minibatch) and the GAE module that writes
+    the advantages and value targets of a batch before the passes over it."""
+    loss = cfg["loss"]
+    advantage = GAE(gamma=float(loss["gamma"]), lmbda=float(loss["gae_lambda"]), value_network=critic,
+                    average_gae=False)
+    module = ClipPPOLoss(
+        actor, critic, clip_epsilon=float(loss["clip_epsilon"]),
+        entropy_coeff=float(loss["entropy_coeff"]), critic_coeff=float(loss["critic_coeff"]),
+        loss_critic_type="l2", normalize_advantage=True,
+    )
+    return module, advantage
+
+
+def make_linear_scheduler(cfg: Mapping, optimizer, total: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """The learning rate decayed linearly from ``optim.lr`` to 0 over ``total`` steps when
+    ``optim.anneal_lr``, else constant."""
+    anneal = bool(cfg["optim"]["anneal_lr"])
+    return torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: max(0.0, 1.0 - step / total) if anneal else 1.0
+    )
