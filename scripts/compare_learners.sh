@@ -9,12 +9,15 @@
 # reward of FAILURE) and about the same budget of frames (REINFORCE and PPO run
 # collector.total_frames=FRAMES; DSPG, whose epochs hold whole episodes, runs FRAMES over
 # DSPG_FRAMES_PER_EPOCH epochs); each evaluates itself every tenth of its run for the curves.
-# Then recipes/compare_learners.py on all the scenario's runs, with the tuned baselines of
+# The learners of PRICED are trained a second time with loss.step_cost=STEP_COST (a cost per
+# cycle, so that the return counts cycles): another arm of the comparison. Then
+# recipes/compare_learners.py on all the scenario's runs, with the tuned baselines of
 # docs/results/ladder/<scenario>/tuned.json, into OUT/<scenario>/.
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), LEARNERS
-# (dspg reinforce ppo), SEEDS (0,1,2,3,4), FRAMES (2000000), FAILURE (-100),
-# DSPG_FRAMES_PER_EPOCH (700), RUNS (runs/learners/<time>), OUT (docs/learners).
+# (dspg reinforce ppo), PRICED (ppo), STEP_COST (1.0), SEEDS (0,1,2,3,4), FRAMES (500000),
+# FAILURE (-100), DSPG_FRAMES_PER_EPOCH (4800: 16 episodes, most of them cut at 300 cycles),
+# RUNS (runs/learners/<time>), OUT (docs/learners).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -22,28 +25,39 @@ cd "$root"
 python=${PYTHON:-python}
 scenarios=${SCENARIOS:-hard visp_random}
 learners=${LEARNERS:-dspg reinforce ppo}
+priced=${PRICED:-ppo}
+step_cost=${STEP_COST:-1.0}
 seeds=${SEEDS:-0,1,2,3,4}
-frames=${FRAMES:-2000000}
+frames=${FRAMES:-500000}
 failure=${FAILURE:--100}
-dspg_frames=${DSPG_FRAMES_PER_EPOCH:-700}
+dspg_frames=${DSPG_FRAMES_PER_EPOCH:-4800}
 runs=${RUNS:-runs/learners/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}
 
 task=(env.action=mix_gain env.observation=full "loss.failure_reward=$failure" eval.episodes=10
       logger.backend=csv)
+train() {  # train SCENARIO LEARNER FOLDER [OVERRIDE...]: the learner's seed sweep
+    local scenario=$1 learner=$2 folder=$3 length epochs per_epoch
+    shift 3
+    if [[ $learner == dspg ]]; then
+        epochs=$((frames / dspg_frames))
+        length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs)
+    else
+        per_epoch=$((2 * 16 * 64))  # the recipes' workers x robots x steps per batch
+        length=(collector.total_frames=$frames eval.every=$((frames / per_epoch / 10))
+                checkpoint.every=1000000)
+    fi
+    echo "== $scenario: $folder, seeds $seeds =="
+    "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+        "${task[@]}" "${length[@]}" "checkpoint.dir=$runs/$scenario/$folder" "$@"
+}
+
 for scenario in $scenarios; do
     for learner in $learners; do
-        if [[ $learner == dspg ]]; then
-            epochs=$((frames / dspg_frames))
-            length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs)
-        else
-            per_epoch=$((2 * 16 * 64))  # the recipes' workers x robots x steps per batch
-            length=(collector.total_frames=$frames eval.every=$((frames / per_epoch / 10))
-                    checkpoint.every=1000000)
-        fi
-        echo "== $scenario: $learner, seeds $seeds =="
-        "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
-            "${task[@]}" "${length[@]}" "checkpoint.dir=$runs/$scenario/$learner"
+        train "$scenario" "$learner" "$learner"
+    done
+    for learner in $priced; do
+        train "$scenario" "$learner" "${learner}_step_cost" "loss.step_cost=$step_cost"
     done
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \

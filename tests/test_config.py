@@ -120,6 +120,7 @@ def test_a_multirun_is_checked_job_by_job(monkeypatch):
     ({"optim.lr_max": float("inf")}, "optim.lr_max"),
     ({"loss.reward_scale": float("nan")}, "loss.reward_scale"),
     ({"loss.baseline": "median"}, "loss.baseline"),
+    ({"loss.step_cost": -0.5}, "loss.step_cost"),
     ({"eval.features": "foo"}, "eval.features"),
     ({"collector.ray_address": "nohost"}, "collector.ray_address"),
     ({"env.scenario": "moon"}, "env.scenario"),

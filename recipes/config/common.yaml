@@ -31,6 +31,7 @@ loss:                   # the reward (eq. 17) and its discount
   reward_scale: 10.0    # R of eq. 17
   failure_reward: -10.0 # the reward of a failed step (a marker lost, or max_steps reached)
   w_fluctuation: 0.0    # weight of -||v_t - v_(t-1)||_1 in the reward (0: eq. 17 as printed)
+  step_cost: 0.0        # subtracted from every step's reward, so the return counts cycles (0: as printed)
 
 checkpoint:
   dir: runs             # each run gets a directory under it (hydra.run.dir)

@@ -30,8 +30,9 @@ def test_iqm_interval_holds_the_iqm_is_reproducible_and_ignores_nans():
     assert all(np.isnan(iqm_interval([np.nan], seed=0)))
 
 
-def _run(root, name, learner, seed, epochs, curve):
+def _run(root, name, learner, seed, epochs, curve, step_cost=None):
     """A run directory as a recipe leaves it: checkpoints and the CSV log of ``curve``."""
+    make_env = {"scenario": "hard"} if step_cost is None else {"scenario": "hard", "step_cost": step_cost}
     actor = make_dspg_actor(Unbounded(shape=(4,)), Unbounded(shape=(1,)))
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.1)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda e: 1.0)
@@ -39,7 +40,7 @@ def _run(root, name, learner, seed, epochs, curve):
     for epoch in epochs:
         save_checkpoint(run / "checkpoints" / f"epoch_{epoch:06d}.ckpt", actor=actor, optimizer=optimizer,
                         scheduler=scheduler, progress={"epoch": epoch, "frames": 100 * epoch},
-                        config={"seed": seed}, env={"learner": learner, "make_env": {"scenario": "hard"}},
+                        config={"seed": seed}, env={"learner": learner, "make_env": make_env},
                         metrics={})
     for metric, column in (("eval/cycles_mean", 2), ("time/elapsed_s", 1)):
         path = run / "logs" / "scalars" / f"{metric}.csv"
@@ -60,8 +61,11 @@ def test_find_runs_takes_each_runs_last_checkpoint_and_refuses_repeated_seeds(tm
         ("ppo", 1, "epoch_000004.ckpt", 400)]
     assert runs[1].name == "PPO seed 0" and runs[0].scenario == "hard"
     _run(tmp_path / "again", "run", "ppo", 1, [2], [(100, 1.0, 50.0)])
-    with pytest.raises(ValueError, match="two ppo runs with seed 1"):
+    with pytest.raises(ValueError, match="two PPO runs with seed 1"):
         find_runs([sweep, tmp_path / "again"])
+    _run(tmp_path / "priced", "run", "ppo", 1, [2], [(100, 1.0, 50.0)], step_cost=0.5)
+    priced = find_runs([sweep, tmp_path / "priced"])  # another reward: another arm, seeds apart
+    assert [r.name for r in priced] == ["PPO seed 0", "PPO seed 1", "PPO (step cost 0.5) seed 1"]
     (tmp_path / "empty").mkdir()
     with pytest.raises(ValueError, match="no training run"):
         find_runs([tmp_path / "empty"])

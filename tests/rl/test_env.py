@@ -332,9 +332,10 @@ def test_gain_actions_reach_the_servo_law(action):
 def test_full_observation_and_reward_terms():
     """The full observation holds eq. 15, ||L^+ e||_inf, log(||e|| / diag), the executed twist
     and its executed share; the reward's terms sum to the reward, the fluctuation term being
-    minus the weight times the L1 change of the executed twist."""
+    minus the weight times the L1 change of the executed twist and the time term minus the step
+    cost, which lowers every step's reward by exactly that against the same run without it."""
     env = make_env("random", features="analytic", seed=2, observation="full", w_fluctuation=0.5,
-                   **SMALL)
+                   step_cost=0.25, **SMALL)
     try:
         assert env.observation_spec["observation"].shape == (1, 10)
         check_env_specs(env, seed=0)
@@ -351,8 +352,18 @@ def test_full_observation_and_reward_terms():
         change = (twist[1:] - twist[:-1]).abs().sum(-1)
         np.testing.assert_allclose(terms[1:, 2], -0.5 * change, rtol=1e-5, atol=1e-7)
         assert terms[0, 2] == 0  # the first twist of an episode has nothing to change from
+        assert not td["next", "done"].any()
+        np.testing.assert_allclose(terms[:, 3], -0.25)
     finally:
         env.close()
+    free = make_env("random", features="analytic", seed=2, observation="full", w_fluctuation=0.5,
+                    **SMALL)
+    try:
+        check_env_specs(free, seed=0)  # the same draws as above
+        reward_free = free.rollout(6, policy=_constant_policy(0.0))["next", "reward"][0, :, 0].double()
+        np.testing.assert_allclose(td["next", "reward"][0, :, 0].double() - reward_free, -0.25, rtol=1e-5)
+    finally:
+        free.close()
 
 
 def test_bad_gain_range_is_refused():

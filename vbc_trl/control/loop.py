@@ -19,7 +19,8 @@ from .law import DIRECTIONS, check_gain
 from .signals import RewardTerms, Scheduling, ServoSignals
 
 #: The ``make_loop`` options that belong to the loop (the rest are simulator options).
-LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "observation"})
+LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "step_cost",
+                         "observation"})
 DEFAULT_GAIN = 0.35  # the paper's phi, 1/s
 
 
@@ -51,7 +52,8 @@ class ServoLoop:
 
     def __init__(self, sim: ServoSimulator, *, gain: float = DEFAULT_GAIN,
                  reward_scale: float = 10.0, failure_reward: float = -10.0,
-                 w_fluctuation: float = 0.0, observation: str = "paper") -> None:
+                 w_fluctuation: float = 0.0, step_cost: float = 0.0,
+                 observation: str = "paper") -> None:
         self.sim = sim
         self.gain = float(check_gain(gain))
         self.direction = DIRECTIONS[sim.config.motion]
@@ -59,10 +61,11 @@ class ServoLoop:
         config = sim.config
         options.choice("observation", observation, options.OBSERVATIONS)
         options.number("w_fluctuation", w_fluctuation, low=0.0)
+        options.number("step_cost", step_cost, low=0.0)
         self.signals = ServoSignals(
             sim.s_star, (config.width, config.height), config.control_period,
             reward_scale=reward_scale, failure_reward=failure_reward,
-            w_fluctuation=w_fluctuation, observation=observation,
+            w_fluctuation=w_fluctuation, step_cost=step_cost, observation=observation,
         )
         #: whether the signals need the step's twists (the full observation, the fluctuation term)
         self._scheduling = observation == "full" or w_fluctuation > 0

@@ -11,8 +11,10 @@ Observations (``options.OBSERVATIONS``):
 
 The reward is eq. 17 with ``R = reward_scale``, ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``
 (pixels and pixels per second over the image diagonal), plus ``-w_fluctuation * ||v_t -
-v_(t-1)||_1`` of the executed twists; ``failure_reward`` replaces it on a failed step (a
-marker lost, or the step limit reached). Its terms are reported apart (``RewardTerms``).
+v_(t-1)||_1`` of the executed twists, minus ``step_cost`` per cycle (so that the return counts
+the cycles, which eq. 17 barely does once the error is small); ``failure_reward`` replaces it
+on a failed step (a marker lost, or the step limit reached). Its terms are reported apart
+(``RewardTerms``).
 """
 
 from __future__ import annotations
@@ -59,11 +61,12 @@ class Scheduling:
 @dataclass
 class RewardTerms:
     """The terms of the reward ``(B,)``, each zero on a failed step, where ``failure`` holds
-    ``failure_reward``: error, rate and fluctuation sum to the shaped reward."""
+    ``failure_reward``: error, rate, fluctuation and time sum to the shaped reward."""
 
     error: np.ndarray
     rate: np.ndarray
     fluctuation: np.ndarray
+    time: np.ndarray
     failure: np.ndarray
 
 
@@ -76,11 +79,13 @@ class ServoSignals:
         dt: control period (s).
         reward_scale: ``R`` of eq. 17.
         failure_reward: the reward of a failed step.
+        w_fluctuation: weight of the fluctuation term.
+        step_cost: the cost of a cycle that did not fail.
     """
 
     def __init__(self, s_star: np.ndarray, image_size, dt: float, *, reward_scale: float = 10.0,
                  failure_reward: float = -10.0, w_fluctuation: float = 0.0,
-                 observation: str = "paper") -> None:
+                 step_cost: float = 0.0, observation: str = "paper") -> None:
         self.s_star = np.asarray(s_star, dtype=np.float64)
         self.scale = np.array(image_size, dtype=np.float64)
         self.diagonal = float(np.hypot(*image_size))
@@ -88,6 +93,7 @@ class ServoSignals:
         self.reward_scale = float(reward_scale)
         self.failure_reward = float(failure_reward)
         self.w_fluctuation = float(w_fluctuation)
+        self.step_cost = float(step_cost)
         self.observation = observation
         self._previous_mean_error: np.ndarray | None = None
         self._previous_s: np.ndarray | None = None
@@ -142,7 +148,8 @@ class ServoSignals:
     def reward(self, s: np.ndarray, rate_px: np.ndarray, failed: np.ndarray,
                fluctuation: np.ndarray | None = None) -> np.ndarray:
         """Eq. 17 per robot from the features and their rate (px/s), plus the ``fluctuation``
-        term (``(B,)``, default none); ``failure_reward`` where ``failed``. Sets ``terms``."""
+        term (``(B,)``, default none), minus ``step_cost``; ``failure_reward`` where ``failed``.
+        Sets ``terms``."""
         e = norm_or_zero(s - self.s_star)
         de = norm_or_zero(rate_px)
         scale = -self.reward_scale / 2.0
@@ -151,9 +158,12 @@ class ServoSignals:
         fluctuation = np.zeros(len(s)) if fluctuation is None else fluctuation
         if self.w_fluctuation:
             shaped = shaped + fluctuation
+        if self.step_cost:
+            shaped = shaped - self.step_cost
         ok = ~np.asarray(failed, dtype=bool)
         self.terms = RewardTerms(error=np.where(ok, scale * e.sum(-1) / denominator, 0.0),
                                  rate=np.where(ok, scale * de.sum(-1) / denominator, 0.0),
                                  fluctuation=np.where(ok, fluctuation, 0.0),
+                                 time=np.where(ok, -self.step_cost, 0.0),
                                  failure=np.where(ok, 0.0, self.failure_reward))
         return np.where(failed, self.failure_reward, shaped)

@@ -213,7 +213,7 @@ def plot_learning_curve(
 def plot_learning_curves(curves: Mapping[str, Mapping], references: Mapping[str, float],
                          out_path: str | os.PathLike) -> list[Path]:
     """Cycles during training against frames and against wall time: per learner the mean over
-    its seeds and the band from the best to the worst seed (``learners.learning_curves``),
+    its seeds and the band from the best to the worst seed (``sweeps.learning_curves``),
     with ``references`` (name: cycles) as horizontal lines."""
     fig = Figure(figsize=(10, 4), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)

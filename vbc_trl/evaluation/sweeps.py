@@ -7,10 +7,11 @@ run's final checkpoint, learner, seed and frames. ``compare_learners`` then
   scores it on the training starts (``TRAIN_SEED + i``, the starts the baselines were tuned
   on; the score of ``vbc_trl.evaluation.tuning``: mean cycles, a failure counting twice the
   step limit);
-* aggregates each learner over its seeds: the interquartile mean (IQM, the mean of the middle
+* aggregates each arm (a learner, and its reward when that is not eq. 17 as printed) over its
+  seeds: the interquartile mean (IQM, the mean of the middle
   half, as ``rliable`` computes it) of the per-seed mean cycles, success rate and
   fluctuation, with percentile-bootstrap intervals over seeds;
-* compares each learner's best seed by training score (never chosen on held-out starts) with
+* compares each arm's best seed by training score (never chosen on held-out starts) with
   the tuned adaptive gain on the held-out starts, and with the per-episode oracle on the
   oracle's episodes, paired;
 * reads the learning curves from the runs' logs (``eval/cycles_mean`` against frames and
@@ -46,16 +47,24 @@ class Run:
     seed: int
     frames: int
     scenario: str
+    step_cost: float = 0.0
+
+    @property
+    def arm(self) -> str:
+        """What is aggregated over seeds: the learner, and the reward it was trained on when
+        that is not eq. 17 as printed (``loss.step_cost``)."""
+        name = LEARNER_NAMES[self.learner]
+        return f"{name} (step cost {self.step_cost:g})" if self.step_cost else name
 
     @property
     def name(self) -> str:
-        return f"{LEARNER_NAMES[self.learner]} seed {self.seed}"
+        return f"{self.arm} seed {self.seed}"
 
 
 def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     """The runs under ``paths``: every folder holding ``checkpoints/epoch_*.ckpt``, with its
     highest epoch's checkpoint. Raises ``ValueError`` when a path holds none, or when two
-    runs of one learner share a seed (a comparison over seeds needs distinct ones)."""
+    runs of one arm share a seed (a comparison over seeds needs distinct ones)."""
     from ..rl.checkpoint import read_checkpoint
 
     run_dirs: dict[Path, None] = {}
@@ -68,14 +77,15 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     for run_dir in run_dirs:
         final = sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))[-1]
         info = read_checkpoint(final)
+        env = info["env"]["make_env"]
         runs.append(Run(run_dir, final, info["env"].get("learner", "dspg"), int(info["config"]["seed"]),
-                        int(info["progress"]["frames"]), info["env"]["make_env"]["scenario"]))
+                        int(info["progress"]["frames"]), env["scenario"], float(env.get("step_cost", 0.0))))
     seen: dict[tuple[str, int], Path] = {}
     for run in runs:
-        other = seen.setdefault((run.learner, run.seed), run.run_dir)
+        other = seen.setdefault((run.arm, run.seed), run.run_dir)
         if other != run.run_dir:
-            raise ValueError(f"two {run.learner} runs with seed {run.seed}: {other} and {run.run_dir}")
-    return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.seed))
+            raise ValueError(f"two {run.arm} runs with seed {run.seed}: {other} and {run.run_dir}")
+    return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.step_cost, r.seed))
 
 
 def iqm(values: Sequence[float]) -> float:
@@ -135,11 +145,11 @@ def _number(text: str) -> bool:
 
 
 def learning_curves(runs: Sequence[Run], points: int = 50) -> dict:
-    """Per learner, the mean and the band (min to max) over its seeds of ``CURVE_METRIC``,
-    on a common grid of frames and of wall-time seconds (each run's curve interpolated)."""
+    """Per arm, the mean and the band (min to max) over its seeds of ``CURVE_METRIC``, on a
+    common grid of frames and of wall-time seconds (each run's curve interpolated)."""
     curves = {}
-    for learner in dict.fromkeys(r.learner for r in runs):
-        data = [c for c in (read_curve(r.run_dir) for r in runs if r.learner == learner) if len(c) >= 2]
+    for arm in dict.fromkeys(r.arm for r in runs):
+        data = [c for c in (read_curve(r.run_dir) for r in runs if r.arm == arm) if len(c) >= 2]
         if not data:
             continue
         entry = {"seeds": len(data)}
@@ -152,7 +162,7 @@ def learning_curves(runs: Sequence[Run], points: int = 50) -> dict:
             stack = np.array([np.interp(grid, c[:, column], c[:, 2]) for c in usable])
             entry[axis] = {"x": grid.tolist(), "mean": stack.mean(0).tolist(), "low": stack.min(0).tolist(),
                            "high": stack.max(0).tolist()}
-        curves[LEARNER_NAMES[learner]] = entry
+        curves[arm] = entry
     return curves
 
 
@@ -204,15 +214,16 @@ def compare_learners(runs: Sequence[Run], *, scenario: str, tuning: Mapping, epi
 
     per_run = []
     for run in runs:
-        per_run.append({"name": run.name, "learner": run.learner, "seed": run.seed, "frames": run.frames,
+        per_run.append({"name": run.name, "arm": run.arm, "learner": run.learner, "seed": run.seed,
+                        "step_cost": run.step_cost, "frames": run.frames,
                         "checkpoint": str(run.checkpoint), "training_score": training_score(trained[run.name], max_steps),
                         "training_success_rate": float(np.mean([r.success for r in trained[run.name]])),
                         "summary": summarise(held_out[run.name], seed=seed)})
     learners = {}
-    for learner in dict.fromkeys(r.learner for r in runs):
-        mine = [p for p in per_run if p["learner"] == learner]
+    for arm in dict.fromkeys(r.arm for r in runs):
+        mine = [p for p in per_run if p["arm"] == arm]
         best = min(mine, key=lambda p: (p["training_score"], p["seed"]))
-        learners[LEARNER_NAMES[learner]] = {
+        learners[arm] = {
             "seeds": [p["seed"] for p in mine],
             "frames": [p["frames"] for p in mine],
             "aggregate": aggregate([p["summary"] for p in mine], seed),

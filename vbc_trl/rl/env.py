@@ -18,14 +18,14 @@ Observation Space
     ``s_star`` ``(B, N, 2)`` px, ``depth`` ``(B, N)`` m, ``found`` ``(B, N)``, ``pose``
     ``(B, P)`` (planar: x m, y m, yaw rad; free camera: ``wMc`` translation and theta-u),
     ``twist`` ``(B, D)`` (executed last cycle), ``mix`` and ``gain`` ``(B, 1)`` (used last
-    cycle; NaN after a reset, before any action), ``reward_terms`` ``(B, 3)`` (the reward's
-    error, rate and fluctuation terms; zero after a reset), ``error_px`` ``(B, 1)``,
+    cycle; NaN after a reset, before any action), ``reward_terms`` ``(B, 4)`` (the reward's
+    error, rate, fluctuation and time terms; zero after a reset), ``error_px`` ``(B, 1)``,
     ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with ``record_images``,
     ``pixels`` ``(B, H, W, 3)`` uint8.
 Rewards
     Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
     and pixels per second over the image diagonal, plus ``-w_fluctuation * ||v_t -
-    v_(t-1)||_1``; ``failure_reward`` (-10) replaces it on a failed step (a marker lost, or
+    v_(t-1)||_1``, minus ``step_cost`` per cycle; ``failure_reward`` (-10) replaces it on a failed step (a marker lost, or
     max steps reached). Observation and reward are computed by ``vbc_trl.control.signals``.
 Seeding
     Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
@@ -119,7 +119,7 @@ class VisualServoEnv(EnvBase):
             "twist": unbounded(self.sim.motion.twist_dim),
             "mix": unbounded(1),
             "gain": unbounded(1),
-            "reward_terms": unbounded(3),
+            "reward_terms": unbounded(4),
             "error_px": unbounded(1),
             "cycle": unbounded(1, dtype=torch.int64),
             "success": flag(1),
@@ -159,8 +159,8 @@ class VisualServoEnv(EnvBase):
         terminated = cycle.terminated
         terms = cycle.terms
         gain = np.full(B, np.nan) if cycle.gain is None else cycle.gain
-        reward_terms = (np.zeros((B, 3)) if terms is None
-                        else np.stack([terms.error, terms.rate, terms.fluctuation], -1))
+        reward_terms = (np.zeros((B, 4)) if terms is None
+                        else np.stack([terms.error, terms.rate, terms.fluctuation, terms.time], -1))
         values = {
             "observation": cycle.observation,
             "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
@@ -243,7 +243,7 @@ def make_env(
 ) -> VisualServoEnv:
     """Build the env. ``overrides`` are env arguments (``action``, ``gain_min``, ``gain_max``,
     ``mix``, ``record_images``, ``device``) or ``make_loop`` options: the loop's ``gain``,
-    ``reward_scale``, ``failure_reward``, ``w_fluctuation`` and ``observation``, and
+    ``reward_scale``, ``failure_reward``, ``w_fluctuation``, ``step_cost`` and ``observation``, and
     ``SimConfig`` fields (``width``, ``dynamics`` as ``"on"``/``"off"``/dict, ``motion``, ...).
     ``render_window`` defaults to ``target`` when images are recorded (they show the whole
     target), to the simulator's otherwise."""

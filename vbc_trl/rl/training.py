@@ -36,6 +36,7 @@ def env_kwargs(cfg: Mapping) -> dict:
         "reward_scale": float(cfg["loss"]["reward_scale"]),
         "failure_reward": float(cfg["loss"]["failure_reward"]),
         "w_fluctuation": float(cfg["loss"]["w_fluctuation"]),
+        "step_cost": float(cfg["loss"]["step_cost"]),
         "action": e["action"],
         "observation": e["observation"],
         "gain_min": float(e["gain_min"]),
