@@ -75,6 +75,20 @@ def positive_float(text: str) -> float:
     return value
 
 
+def weights_arg(text: str) -> list[float]:
+    """An argparse type: a comma- or space-separated list of finite numbers ``>= 0``, at least
+    one, none repeated."""
+    try:
+        values = [float(w) for w in text.replace(",", " ").split()]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(w) and w >= 0 for w in values) or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed: must be distinct numbers >= 0, comma-separated"
+        )
+    return values
+
+
 def _describe_hydra_error(err: Exception) -> str:
     message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return message

@@ -25,7 +25,9 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.gamma(loss["gamma"], "loss.gamma")
     options.number("loss.reward_scale", loss["reward_scale"])
     options.number("loss.failure_reward", loss["failure_reward"])
-    options.number("loss.w_fluctuation", loss["w_fluctuation"], low=0.0)
+    w_fluctuation = options.number("loss.w_fluctuation", loss["w_fluctuation"], low=0.0)
+    if loss["w_fluctuation_max"] not in (None, ""):
+        options.number("loss.w_fluctuation_max", loss["w_fluctuation_max"], low=w_fluctuation)
     options.number("loss.step_cost", loss["step_cost"], low=0.0)
     options.layers("policy.hidden", cfg["policy"]["hidden"])
     options.number("policy.std", cfg["policy"]["std"], low=0.0, low_open=True)

@@ -27,8 +27,9 @@ DEFAULT_MOTION = {("planar", "rendered"): "pybullet", ("planar", "analytic"): "k
                   ("free_camera", "rendered"): "free_camera", ("free_camera", "analytic"): "free_camera"}
 #: What the policy of the env chooses each cycle: the Jacobian mix, the gain, or both.
 ACTIONS = ("mix", "gain", "mix_gain")
-#: What it observes: eq. 15, or eq. 15 and what a gain scheduler needs.
-OBSERVATIONS = ("paper", "full")
+#: What it observes: eq. 15; eq. 15 and what a gain scheduler needs; and that and the episode's
+#: fluctuation weight (a preference-conditioned policy).
+OBSERVATIONS = ("paper", "full", "preference")
 #: What the success test measures: the mean pixel error, or ViSP's ||e||^2 (normalised).
 SUCCESS_ERRORS = ("mean_px", "norm2")
 #: How much of the image the renderer draws (``vbc_trl.sim.render_window``).

@@ -31,6 +31,8 @@ loss:                   # the reward (eq. 17) and its discount
   reward_scale: 10.0    # R of eq. 17
   failure_reward: -10.0 # the reward of a failed step (a marker lost, or max_steps reached)
   w_fluctuation: 0.0    # weight of -||v_t - v_(t-1)||_1 in the reward (0: eq. 17 as printed)
+  w_fluctuation_max:    # set: each episode draws its weight from [w_fluctuation, this]
+                        # (seen by env.observation=preference); empty: every episode w_fluctuation
   step_cost: 0.0        # subtracted from every step's reward, so the return counts cycles (0: as printed)
 
 checkpoint:

@@ -182,3 +182,35 @@ def test_make_loop_splits_loop_and_simulator_options():
         make_loop("paper", "analytic", nope=1)
     with pytest.raises(ValueError, match="gain=-1.0 is not allowed"):
         make_loop("paper", "analytic", gain=-1.0)
+
+
+def test_preference_weights_are_drawn_per_episode_seen_and_priced():
+    """With ``w_fluctuation_max`` each episode draws its weight in the range from its robot's
+    stream (so robot r of a batch draws what a batch-1 loop seeded ``seed + r`` draws), the
+    preference observation ends with it, and the fluctuation term is minus that robot's
+    weight times the L1 change of its executed twist."""
+    def loop(batch_size, seed):
+        return make_loop("hard", "analytic", seed, batch_size=batch_size, observation="preference",
+                         w_fluctuation=0.5, w_fluctuation_max=4.0)
+
+    batch = loop(3, 10)
+    first = batch.reset()
+    weights = first.observation[:, -1]
+    assert first.observation.shape == (3, 8 + 3) and ((weights >= 0.5) & (weights <= 4.0)).all()
+    assert len(set(weights.tolist())) == 3
+    for r in range(3):
+        alone = loop(1, 10 + r).reset()
+        assert alone.observation[0, -1] == weights[r]
+    twists = [np.zeros((3, 3))]
+    for _ in range(3):
+        cycle = batch.step(np.full(3, 0.5), gain=1.0)
+        twists.append(cycle.measurement.twist)
+        np.testing.assert_array_equal(cycle.observation[:, -1], weights)
+    change = np.abs(twists[-1] - twists[-2]).sum(-1)
+    np.testing.assert_allclose(cycle.terms.fluctuation, -weights * change, rtol=1e-12)
+    again = batch.reset(np.array([True, False, False]))  # a new episode of robot 0 only
+    assert again.observation[0, -1] != weights[0] and (again.observation[1:, -1] == weights[1:]).all()
+    fixed = make_loop("hard", "analytic", 0, batch_size=2, observation="preference", w_fluctuation=2.0).reset()
+    np.testing.assert_array_equal(fixed.observation[:, -1], [2.0, 2.0])
+    with pytest.raises(ValueError, match="w_fluctuation_max=0.1 is not allowed"):
+        make_loop("hard", "analytic", w_fluctuation=0.5, w_fluctuation_max=0.1)

@@ -366,6 +366,20 @@ def test_full_observation_and_reward_terms():
         free.close()
 
 
+def test_preference_observation_ends_with_the_episodes_weight():
+    env = make_env("random", features="analytic", seed=4, observation="preference", w_fluctuation=1.0,
+                   w_fluctuation_max=3.0, batch_size=2, **SMALL)
+    try:
+        assert env.observation_spec["observation"].shape == (2, 11)
+        check_env_specs(env, seed=0)
+        td = env.rollout(3, policy=_constant_policy(0.0))
+        weights = td["observation"][:, 0, -1]
+        assert ((weights >= 1.0) & (weights <= 3.0)).all() and weights[0] != weights[1]
+        torch.testing.assert_close(td["next", "observation"][..., -1], weights[:, None].expand(2, 3))
+    finally:
+        env.close()
+
+
 def test_bad_gain_range_is_refused():
     with pytest.raises(ValueError, match="gain_max=0.1 is not allowed: must be > gain_min=0.2"):
         make_env(features="analytic", action="gain", gain_min=0.2, gain_max=0.1)

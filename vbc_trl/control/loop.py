@@ -19,8 +19,8 @@ from .law import DIRECTIONS, check_gain
 from .signals import RewardTerms, Scheduling, ServoSignals
 
 #: The ``make_loop`` options that belong to the loop (the rest are simulator options).
-LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "step_cost",
-                         "observation"})
+LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "w_fluctuation_max",
+                         "step_cost", "observation"})
 DEFAULT_GAIN = 0.35  # the paper's phi, 1/s
 
 
@@ -48,12 +48,15 @@ class Cycle:
 class ServoLoop:
     """A simulator closed by the servo law of eq. 3 with gain ``gain`` (1/s) unless a step
     gives its own: a number, one per robot, or a gain law of ``||e1||_inf``
-    (``vbc_trl.control.gains``), optionally with continuous sequencing (``mu``)."""
+    (``vbc_trl.control.gains``), optionally with continuous sequencing (``mu``). With
+    ``w_fluctuation_max``, each episode draws its fluctuation weight uniformly from
+    ``[w_fluctuation, w_fluctuation_max]`` (from the robot's per-episode stream), which the
+    ``preference`` observation shows; without it every episode weighs ``w_fluctuation``."""
 
     def __init__(self, sim: ServoSimulator, *, gain: float = DEFAULT_GAIN,
                  reward_scale: float = 10.0, failure_reward: float = -10.0,
-                 w_fluctuation: float = 0.0, step_cost: float = 0.0,
-                 observation: str = "paper") -> None:
+                 w_fluctuation: float = 0.0, w_fluctuation_max: float | None = None,
+                 step_cost: float = 0.0, observation: str = "paper") -> None:
         self.sim = sim
         self.gain = float(check_gain(gain))
         self.direction = DIRECTIONS[sim.config.motion]
@@ -61,6 +64,9 @@ class ServoLoop:
         config = sim.config
         options.choice("observation", observation, options.OBSERVATIONS)
         options.number("w_fluctuation", w_fluctuation, low=0.0)
+        if w_fluctuation_max is not None:
+            options.number("w_fluctuation_max", w_fluctuation_max, low=w_fluctuation)
+        self.weight_range = None if w_fluctuation_max is None else (float(w_fluctuation), float(w_fluctuation_max))
         options.number("step_cost", step_cost, low=0.0)
         self.signals = ServoSignals(
             sim.s_star, (config.width, config.height), config.control_period,
@@ -68,7 +74,7 @@ class ServoLoop:
             w_fluctuation=w_fluctuation, step_cost=step_cost, observation=observation,
         )
         #: whether the signals need the step's twists (the full observation, the fluctuation term)
-        self._scheduling = observation == "full" or w_fluctuation > 0
+        self._scheduling = observation != "paper" or w_fluctuation > 0 or w_fluctuation_max is not None
         self.cycle: Cycle | None = None
 
     @property
@@ -89,9 +95,19 @@ class ServoLoop:
         mask = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         m = self.sim.reset(mask, starts)
         zeros = np.zeros((B, self.sim.motion.twist_dim))
-        obs = self.signals.reset(m.s, m.found, mask, self._describe(m, zeros, zeros))
+        obs = self.signals.reset(m.s, m.found, mask, self._describe(m, zeros, zeros), self._weights(mask))
         self.cycle = Cycle(m, obs, np.full(B, np.nan), None)
         return self.cycle
+
+    def _weights(self, mask: np.ndarray) -> np.ndarray | None:
+        """The fluctuation weights ``(B,)`` of the new episodes of ``mask`` (others: zero), each
+        drawn after the robot's start; ``None`` without ``w_fluctuation_max``."""
+        if self.weight_range is None:
+            return None
+        weights = np.zeros(self.batch_size)
+        for r in np.flatnonzero(mask):
+            weights[r] = self.sim.streams.episode_generator(r).uniform(*self.weight_range)
+        return weights
 
     def _describe(self, m: Measurement, twist: np.ndarray, command: np.ndarray) -> Scheduling | None:
         """The step's twists for the signals, and ``||L^+ e||_inf`` of the current matrix

@@ -7,11 +7,13 @@ Observations (``options.OBSERVATIONS``):
   y over the found markers, normalised by the image width and height, and its rate per second;
 * ``full``: eq. 15 and what a gain scheduler needs, ``||L^+ e||_inf`` (of the current matrix,
   velocity units), ``log(||e|| / diag)``, the previous executed twist, and how much of the
-  last command was executed (``||v_executed|| / ||v_commanded||``, 1 unsaturated).
+  last command was executed (``||v_executed|| / ||v_commanded||``, 1 unsaturated);
+* ``preference``: ``full`` and the episode's fluctuation weight, so that one policy can serve
+  every trade-off between speed and smoothness (each robot's weight is set at its reset).
 
 The reward is eq. 17 with ``R = reward_scale``, ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``
 (pixels and pixels per second over the image diagonal), plus ``-w_fluctuation * ||v_t -
-v_(t-1)||_1`` of the executed twists, minus ``step_cost`` per cycle (so that the return counts
+v_(t-1)||_1`` of the executed twists (``w_fluctuation`` per robot), minus ``step_cost`` per cycle (so that the return counts
 the cycles, which eq. 17 barely does once the error is small); ``failure_reward`` replaces it
 on a failed step (a marker lost, or the step limit reached). Its terms are reported apart
 (``RewardTerms``).
@@ -25,8 +27,9 @@ import numpy as np
 
 
 def observation_size(observation: str, twist_dim: int) -> int:
-    """Entries of an observation: eq. 15's four, and for ``full`` three more plus the twist."""
-    return 4 if observation == "paper" else 7 + int(twist_dim)
+    """Entries of an observation: eq. 15's four; for ``full`` three more plus the twist; for
+    ``preference`` one more still, the weight."""
+    return {"paper": 4, "full": 7 + int(twist_dim), "preference": 8 + int(twist_dim)}[observation]
 
 
 def norm_or_zero(v: np.ndarray) -> np.ndarray:
@@ -79,7 +82,8 @@ class ServoSignals:
         dt: control period (s).
         reward_scale: ``R`` of eq. 17.
         failure_reward: the reward of a failed step.
-        w_fluctuation: weight of the fluctuation term.
+        w_fluctuation: weight of the fluctuation term, of every robot until ``reset`` sets
+            its own.
         step_cost: the cost of a cycle that did not fail.
     """
 
@@ -93,6 +97,7 @@ class ServoSignals:
         self.reward_scale = float(reward_scale)
         self.failure_reward = float(failure_reward)
         self.w_fluctuation = float(w_fluctuation)
+        self.weights: np.ndarray | None = None  # (B,) each robot's weight, once reset
         self.step_cost = float(step_cost)
         self.observation = observation
         self._previous_mean_error: np.ndarray | None = None
@@ -101,11 +106,15 @@ class ServoSignals:
         self.terms: RewardTerms | None = None
 
     def reset(self, s: np.ndarray, found: np.ndarray, mask: np.ndarray,
-              scheduling: Scheduling | None = None) -> np.ndarray:
-        """The observation after a reset of the robots in ``mask``: their rate is zero."""
+              scheduling: Scheduling | None = None, weights: np.ndarray | None = None) -> np.ndarray:
+        """The observation after a reset of the robots in ``mask``: their rate is zero; their
+        fluctuation weight ``weights[mask]`` (default: ``w_fluctuation``)."""
         if self._previous_s is None:
             self._previous_s = s.copy()
             self._previous_mean_error = np.zeros((len(s), 2))
+            self.weights = np.full(len(s), self.w_fluctuation)
+        if weights is not None:
+            self.weights[mask] = np.asarray(weights, dtype=np.float64)[mask]
         self._previous_s[mask] = s[mask]
         mean_error = mean_feature_error(s, found, self.s_star, self.scale)
         self._previous_mean_error[mask] = mean_error[mask]
@@ -129,21 +138,24 @@ class ServoSignals:
         if scheduling is not None:
             previous = self._previous_twist
             change = np.abs(scheduling.twist - previous).sum(-1)
-            fluctuation = -self.w_fluctuation * np.nan_to_num(change, nan=0.0)
+            fluctuation = -self.weights * np.nan_to_num(change, nan=0.0)
             self._previous_twist = scheduling.twist.copy()
         reward = self.reward(s, rate_px, failed, fluctuation)
         return self._observation(s, mean_error, rate, scheduling), reward
 
     def _observation(self, s, mean_error, rate, scheduling: Scheduling | None) -> np.ndarray:
         obs = observation(mean_error, rate)
-        if self.observation != "full":
+        if self.observation == "paper":
             return obs
         error = norm_or_zero((s - self.s_star).reshape(len(s), -1)) / self.diagonal
         executed = np.linalg.norm(scheduling.twist, axis=-1)
         commanded = np.linalg.norm(scheduling.command, axis=-1)
         executed_share = np.where(commanded > 0, executed / np.where(commanded > 0, commanded, 1.0), 1.0)
-        return np.concatenate([obs, scheduling.e1_inf[:, None], np.log(error + 1e-9)[:, None],
-                               scheduling.twist, executed_share[:, None]], axis=-1)
+        columns = [obs, scheduling.e1_inf[:, None], np.log(error + 1e-9)[:, None], scheduling.twist,
+                   executed_share[:, None]]
+        if self.observation == "preference":
+            columns.append(self.weights[:, None])
+        return np.concatenate(columns, axis=-1)
 
     def reward(self, s: np.ndarray, rate_px: np.ndarray, failed: np.ndarray,
                fluctuation: np.ndarray | None = None) -> np.ndarray:
@@ -156,8 +168,7 @@ class ServoSignals:
         denominator = len(self.s_star) * self.diagonal
         shaped = scale * (e + de).sum(-1) / denominator
         fluctuation = np.zeros(len(s)) if fluctuation is None else fluctuation
-        if self.w_fluctuation:
-            shaped = shaped + fluctuation
+        shaped = shaped + fluctuation
         if self.step_cost:
             shaped = shaped - self.step_cost
         ok = ~np.asarray(failed, dtype=bool)

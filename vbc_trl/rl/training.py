@@ -36,6 +36,8 @@ def env_kwargs(cfg: Mapping) -> dict:
         "reward_scale": float(cfg["loss"]["reward_scale"]),
         "failure_reward": float(cfg["loss"]["failure_reward"]),
         "w_fluctuation": float(cfg["loss"]["w_fluctuation"]),
+        "w_fluctuation_max": (None if cfg["loss"]["w_fluctuation_max"] in (None, "")
+                              else float(cfg["loss"]["w_fluctuation_max"])),
         "step_cost": float(cfg["loss"]["step_cost"]),
         "action": e["action"],
         "observation": e["observation"],

@@ -1,0 +1,82 @@
+"""Trace the cycles-vs-fluctuation front of a preference-conditioned policy and compare its
+hypervolume with the classical families' fronts of a ladder.
+
+    python recipes/preference_front.py runs/<run>/checkpoints/epoch_000244.ckpt \
+        --ladder docs/results/ladder/hard/results.json --weights 0,1,2,5,10 --out front/
+
+The checkpoint must have been trained with ``env.observation=preference`` (the weight of the
+fluctuation term drawn per episode, ``loss.w_fluctuation_max``), on the ladder's scenario. At
+each weight of ``--weights`` it runs the ladder's held-out starts (scenario, features,
+dynamics, episodes and seed from the ladder's ``results.json``). Prints the table; ``--out
+DIR`` writes ``results.json`` and ``results.md`` there.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from vbc_trl.cli import ArgumentParser, fail, weights_arg
+
+
+def parse_args(argv):
+    p = ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("checkpoint", metavar="CKPT", help="a checkpoint trained with env.observation=preference")
+    p.add_argument("--ladder", required=True, metavar="RESULTS.json",
+                   help="a ladder's results.json (recipes/evaluate.py --tune-baselines ... --sweep --out)")
+    p.add_argument("--weights", type=weights_arg, default=[0.0, 1.0, 2.0, 5.0, 10.0],
+                   help="the fluctuation weights to evaluate at (default 0,1,2,5,10)")
+    p.add_argument("--out", default=None, metavar="DIR")
+    return p.parse_args(argv)
+
+
+def read_ladder(path: str) -> dict:
+    """The ladder's results, or one line and exit 2 if the file is not one with a frontier."""
+    try:
+        ladder = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        fail(f"--ladder {path}: unreadable ({err})")
+    if not (isinstance(ladder, dict) and {"config", "frontier"} <= ladder.keys()):
+        fail(f"--ladder {path}: not a ladder's results.json with a frontier (evaluate.py --sweep --tune-baselines)")
+    return ladder
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse_args(argv)
+    ladder = read_ladder(args.ladder)
+    import tqdm
+
+    from vbc_trl.evaluation.preference import markdown, preference_front
+    from vbc_trl.files import atomic_output
+    from vbc_trl.rl.checkpoint import read_checkpoint
+
+    try:
+        trained = read_checkpoint(args.checkpoint)["env"]["make_env"]
+    except ValueError as err:
+        fail(str(err))
+    if trained.get("observation") != "preference":
+        fail(f"{args.checkpoint}: observation={trained.get('observation')!r}, not a preference-conditioned "
+             "policy (train with env.observation=preference)")
+    if trained["scenario"] != ladder["config"]["scenario"]:
+        fail(f"{args.checkpoint}: trained on {trained['scenario']}, the ladder is on {ladder['config']['scenario']}")
+    command = "python recipes/preference_front.py " + shlex.join(argv)
+    with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
+        result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
+    text = markdown(result, command)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, content in (("results.json", json.dumps({"command": command, **result}, indent=2)),
+                              ("results.md", text)):
+            with atomic_output(out / name) as tmp:
+                tmp.write_text(content)
+        print(f"wrote {out / 'results.json'}, {out / 'results.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
