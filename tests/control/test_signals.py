@@ -21,6 +21,16 @@ def test_mean_error_over_the_found_markers_normalised_by_the_image():
     np.testing.assert_array_equal(e[2], [0.0, 0.0])  # nothing found: zero, not NaN
 
 
+def test_a_found_marker_without_a_measurement_is_left_out():
+    """With latency the newest image can find a marker whose delayed measurement is still the
+    NaN of its loss (a robot stepped on after its episode ended): the mean is over the
+    markers that have a number, never NaN."""
+    s = np.array([[[12.0, 23.0], [np.nan, np.nan]], [[np.nan, np.nan], [np.nan, np.nan]]])
+    e = mean_feature_error(s, np.ones((2, 2), bool), S_STAR, np.array(SIZE, float))
+    np.testing.assert_allclose(e[0], [2.0 / 64, 3.0 / 48])
+    np.testing.assert_array_equal(e[1], [0.0, 0.0])
+
+
 def test_eq_15_and_eq_17_over_two_cycles():
     signals = ServoSignals(S_STAR, SIZE, 0.1, reward_scale=10.0, failure_reward=-10.0)
     s0 = S_STAR + np.array([[4.0, 3.0], [0.0, 5.0]])

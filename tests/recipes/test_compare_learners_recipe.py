@@ -75,7 +75,7 @@ def test_bad_input_is_one_line_and_exit_2(runs, tmp_path, capsys):
     shutil.copytree(next((runs / "ppo").glob("*/seed0_0")), again / "ppo_seed0")
     cases = [
         ([str(tmp_path / "empty"), "--tune-baselines", str(TUNED)], "no training run"),
-        ([str(runs / "ppo"), str(again), "--tune-baselines", str(TUNED)], "two ppo runs with seed 0"),
+        ([str(runs / "ppo"), str(again), "--tune-baselines", str(TUNED)], "two PPO runs with seed 0"),
         ([str(runs / "ppo"), "--tune-baselines", "/dev/null"], "cannot read the tuned baselines file"),
         ([str(runs / "ppo"), "--tune-baselines", str(TUNED), "--episodes", "0"], "--episodes"),
         ([str(runs / "ppo")], "--tune-baselines"),

@@ -39,10 +39,12 @@ def norm_or_zero(v: np.ndarray) -> np.ndarray:
 
 
 def mean_feature_error(s: np.ndarray, found: np.ndarray, s_star: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``(B, 2)``: the mean of ``s - s_star`` over the found markers of each robot, divided by
-    the image size ``scale = (W, H)``; zero when no marker is found."""
-    total = np.where(found[..., None], s - s_star, 0.0).sum(axis=-2)
-    count = found.sum(axis=-1, keepdims=True)
+    """``(B, 2)``: the mean of ``s - s_star`` over the found markers of each robot that have a
+    measurement, divided by the image size ``scale = (W, H)``; zero when there is none. (With
+    latency a marker found in the newest image can still have the NaN of an older loss.)"""
+    valid = found & np.isfinite(s).all(axis=-1)
+    total = np.where(valid[..., None], s - s_star, 0.0).sum(axis=-2)
+    count = valid.sum(axis=-1, keepdims=True)
     return total / np.maximum(count, 1) / scale
 
 
