@@ -4,6 +4,7 @@ together and waited for by name, and readers of what a run leaves behind."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -75,7 +76,32 @@ class Runs:
             self._results[name] = result
         return result
 
+    def resume_when_done(self, base: str, name: str, overrides: list[str], epoch: int = 2) -> None:
+        """Start run ``name`` with ``overrides`` resumed from run ``base``'s checkpoint of
+        ``epoch`` as soon as ``base`` ends (from a thread; ``resumed`` waits for it)."""
+        def start_when_done():
+            try:
+                done = self.wait(base)
+                ckpt = done.run_dir / "checkpoints" / f"epoch_{epoch:06d}.ckpt"
+                if done.returncode == 0 and ckpt.exists():
+                    self.start(name, [*overrides, f"resume={ckpt}"])
+            except BaseException as err:  # raised again by ``resumed``
+                self._resume_errors.append(err)
+
+        self._resume_errors: list[BaseException] = []
+        self._resume_thread = threading.Thread(target=start_when_done, daemon=True)
+        self._resume_thread.start()
+
+    def resumed(self, name: str) -> Result:
+        """The result of the run ``resume_when_done`` started."""
+        self._resume_thread.join(timeout=TIMEOUT_S)
+        if self._resume_errors:
+            raise self._resume_errors[0]
+        return self.wait(name)
+
     def kill_all(self) -> None:
+        if hasattr(self, "_resume_thread"):
+            self._resume_thread.join(timeout=TIMEOUT_S)
         for proc, *_ in list(self._procs.values()):
             if proc.poll() is None:
                 proc.kill()
@@ -112,3 +138,21 @@ def checkpoints(run_dir: Path) -> dict[int, Path]:
     return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
 
 
+
+
+def load_recipe(name: str):
+    """The module of ``recipes/<name>.py``, to call its ``main`` in this process."""
+    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_recipe_main(recipe, argv, capsys) -> tuple[int, str, str]:
+    """``(exit code, stdout, stderr)`` of ``recipe.main(argv)``."""
+    try:
+        code = recipe.main([str(a) for a in argv])
+    except SystemExit as exit_:
+        code = exit_.code
+    out, err = capsys.readouterr()
+    return code, out, err

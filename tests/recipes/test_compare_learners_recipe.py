@@ -4,7 +4,7 @@ best training score, the result set is written, and bad input is one line and ex
 
 from __future__ import annotations
 
-import importlib.util
+import functools
 import json
 import shutil
 import subprocess
@@ -12,12 +12,9 @@ import sys
 
 import numpy as np
 import pytest
-from recipe_runs import ROOT, TIMEOUT_S
+from recipe_runs import ROOT, TIMEOUT_S, load_recipe, run_recipe_main
 
-SCRIPT = ROOT / "recipes" / "compare_learners.py"
-_spec = importlib.util.spec_from_file_location("compare_learners_recipe", SCRIPT)
-compare_recipe = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(compare_recipe)
+run_main = functools.partial(run_recipe_main, load_recipe("compare_learners"))  # (code, stdout, stderr)
 
 TUNED = ROOT / "docs" / "results" / "ladder" / "hard" / "tuned.json"
 TINY = ["collector.total_frames=128", "collector.num_workers=1", "env.batch_size=4", "collector.steps_per_batch=8",
@@ -39,14 +36,6 @@ def runs(tmp_path_factory):
         assert proc.returncode == 0, err[-2000:]
     return root
 
-
-def run_main(argv, capsys):
-    try:
-        code = compare_recipe.main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_learners_aggregated_over_seeds(runs, tmp_path, capsys):

@@ -8,11 +8,10 @@ resumed run starts as soon as the run it resumes from has finished.
 from __future__ import annotations
 
 import math
-import threading
 
 import pytest
 from omegaconf import OmegaConf
-from recipe_runs import ROOT, TIMEOUT_S, Runs, checkpoints, read_scalar, sentinel_dir, snapshot
+from recipe_runs import ROOT, Runs, checkpoints, read_scalar, sentinel_dir, snapshot
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl.rl.checkpoint import read_checkpoint
@@ -51,19 +50,7 @@ def runs(tmp_path_factory):
     r = Runs(root, RECIPE)
     # critical path first: "base" is resumed from once it is done
     r.start("base", [*TINY, "seed=0", "checkpoint.every=2"])
-    waiter_error: list[BaseException] = []
-
-    def resume_when_base_is_done():
-        try:
-            base = r.wait("base")
-            ckpt = base.run_dir / "checkpoints" / "epoch_000002.ckpt"
-            if base.returncode == 0 and ckpt.exists():
-                r.start("resumed", [*TINY, "seed=0", "checkpoint.every=1", f"resume={ckpt}"])
-        except BaseException as err:  # reported by the test that needs it
-            waiter_error.append(err)
-
-    waiter = threading.Thread(target=resume_when_base_is_done, daemon=True)
-    waiter.start()
+    r.resume_when_done("base", "resumed", [*TINY, "seed=0", "checkpoint.every=1"])
     r.bad_snapshots = {}
     for name, (overrides, _) in BAD_INPUT.items():
         ckpt_dir = sentinel_dir(root / f"bad_{name}")
@@ -71,9 +58,7 @@ def runs(tmp_path_factory):
         r.start(f"bad_{name}", [*TINY, *(o.format(root=root) for o in overrides)], ckpt_dir)
     r.start("same_seed", [*TINY, "seed=0", "checkpoint.every=2"])
     r.start("other_seed", [*TINY, "seed=1", "checkpoint.every=2"])
-    r.resume_waiter, r.waiter_error = waiter, waiter_error
     yield r
-    waiter.join(timeout=TIMEOUT_S)
     r.kill_all()
 
 
@@ -159,10 +144,7 @@ def test_same_seed_same_curve_other_seed_other_curve(runs):
 
 def test_resume_continues_epoch_lr_and_optimizer_state(runs):
     base = runs.wait("base").check()
-    runs.resume_waiter.join(timeout=TIMEOUT_S)
-    if runs.waiter_error:
-        raise runs.waiter_error[0]
-    resumed = runs.wait("resumed").check()
+    resumed = runs.resumed("resumed").check()
     assert resumed.run_dir != base.run_dir
     base_ckpts = checkpoints(base.run_dir)
     start = read_checkpoint(base_ckpts[2])

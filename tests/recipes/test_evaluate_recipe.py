@@ -3,38 +3,26 @@ methods, the paired comparison and the command; starts not visible are reported,
 
 from __future__ import annotations
 
-import importlib.util
+import functools
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import yaml
+from recipe_runs import ROOT, load_recipe, run_recipe_main
 from torchrl.data import Unbounded
 
 from vbc_trl.rl.actors import make_dspg_actor
 from vbc_trl.rl.checkpoint import save_checkpoint
 
-ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "recipes" / "evaluate.py"
-_spec = importlib.util.spec_from_file_location("evaluate_recipe", SCRIPT)
-evaluate_recipe = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(evaluate_recipe)
+run_main = functools.partial(run_recipe_main, load_recipe("evaluate"))  # (code, stdout, stderr)
 
 FAST = ["--features", "analytic", "--no-mcap", "--oracle-cache", "none"]
 
-
-def run_main(argv, capsys):
-    """``(exit code, stdout, stderr)`` of ``main(argv)``."""
-    try:
-        code = evaluate_recipe.main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")

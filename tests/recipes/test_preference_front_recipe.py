@@ -5,18 +5,15 @@ ladder's families are carried over, and bad input is one line and exit 2."""
 
 from __future__ import annotations
 
-import importlib.util
+import functools
 import json
 import subprocess
 import sys
 
 import pytest
-from recipe_runs import ROOT, TIMEOUT_S
+from recipe_runs import ROOT, TIMEOUT_S, load_recipe, run_recipe_main
 
-SCRIPT = ROOT / "recipes" / "preference_front.py"
-_spec = importlib.util.spec_from_file_location("preference_front_recipe", SCRIPT)
-front_recipe = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(front_recipe)
+run_main = functools.partial(run_recipe_main, load_recipe("preference_front"))  # (code, stdout, stderr)
 
 LADDER = ROOT / "docs" / "results" / "ladder" / "hard" / "results.json"
 TINY = ["collector.total_frames=128", "collector.num_workers=1", "env.batch_size=4", "collector.steps_per_batch=8",
@@ -42,14 +39,6 @@ def ladder(tmp_path_factory):
     path.write_text(json.dumps(data))
     return path
 
-
-def run_main(argv, capsys):
-    try:
-        code = front_recipe.main([str(a) for a in argv])
-    except SystemExit as exit_:
-        code = exit_.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def dominated_area(points, reference) -> float:

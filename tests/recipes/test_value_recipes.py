@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import threading
 
 import pytest
 from omegaconf import OmegaConf
@@ -68,19 +67,7 @@ def runs(request, tmp_path_factory):
     r = Runs(root, ROOT / "recipes" / f"{learner}.py")
     r.learner, r.tiny = learner, tiny
     r.start("base", [*tiny, "seed=0", "checkpoint.every=2"])
-    waiter_error: list[BaseException] = []
-
-    def resume_when_base_is_done():
-        try:
-            base = r.wait("base")
-            ckpt = base.run_dir / "checkpoints" / "epoch_000002.ckpt"
-            if base.returncode == 0 and ckpt.exists():
-                r.start("resumed", [*tiny, "seed=0", "checkpoint.every=1", f"resume={ckpt}"])
-        except BaseException as err:  # reported by the test that needs it
-            waiter_error.append(err)
-
-    waiter = threading.Thread(target=resume_when_base_is_done, daemon=True)
-    waiter.start()
+    r.resume_when_done("base", "resumed", [*tiny, "seed=0", "checkpoint.every=1"])
     r.start("same_seed", [*tiny, "seed=0", "checkpoint.every=2"])
     r.start("sweep", ["-m", *tiny, "seed=0,1", "checkpoint.every=4"])
     dspg_checkpoint = _dspg_checkpoint(root)
@@ -90,9 +77,7 @@ def runs(request, tmp_path_factory):
         r.bad_snapshots[name] = snapshot(ckpt_dir)
         r.start(f"bad_{name}", [*tiny, *(o.format(dspg_checkpoint=dspg_checkpoint) for o in overrides)],
                 ckpt_dir)
-    r.resume_waiter, r.waiter_error = waiter, waiter_error
     yield r
-    waiter.join(timeout=TIMEOUT_S)
     r.kill_all()
 
 
@@ -131,10 +116,7 @@ def test_same_seed_same_run(runs):
 
 def test_resume_continues_frames_and_lr(runs):
     base = runs.wait("base").check()
-    runs.resume_waiter.join(timeout=TIMEOUT_S)
-    if runs.waiter_error:
-        raise runs.waiter_error[0]
-    resumed = runs.wait("resumed").check()
+    resumed = runs.resumed("resumed").check()
     ckpts = checkpoints(resumed.run_dir)
     assert sorted(ckpts) == [3, 4]
     final = read_checkpoint(ckpts[4])

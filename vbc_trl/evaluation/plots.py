@@ -214,7 +214,8 @@ def plot_learning_curves(curves: Mapping[str, Mapping], references: Mapping[str,
                          out_path: str | os.PathLike) -> list[Path]:
     """Cycles during training against frames and against wall time: per learner the mean over
     its seeds and the band from the best to the worst seed (``sweeps.learning_curves``),
-    with ``references`` (name: cycles) as horizontal lines."""
+    with ``references`` (name: cycles) as horizontal lines. The cycles axis is logarithmic, so
+    that a learner that never converges does not flatten the others."""
     fig = Figure(figsize=(10, 4), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     for ax, axis, label in ((axes[0], "frames", "env steps (robot-steps)"), (axes[1], "seconds", "wall time (s)")):
@@ -226,7 +227,7 @@ def plot_learning_curves(curves: Mapping[str, Mapping], references: Mapping[str,
             ax.fill_between(c["x"], c["low"], c["high"], color=_marker_colour(i), alpha=0.2, linewidth=0)
         for j, (name, value) in enumerate(references.items()):
             ax.axhline(value, color="0.3", linestyle=("--", ":", "-.")[j % 3], linewidth=1, label=name)
-        ax.set(xlabel=label)
-    axes[0].set(ylabel="cycles (evaluation during training)")
+        ax.set(xlabel=label, yscale="log")
+    axes[0].set(ylabel="cycles (evaluation during training, log scale)")
     axes[0].legend(fontsize=8)
     return _save(fig, out_path)

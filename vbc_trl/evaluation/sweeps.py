@@ -88,6 +88,15 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.step_cost, r.seed))
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (as a report shows
+    it), else absolute."""
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def iqm(values: Sequence[float]) -> float:
     """The interquartile mean: the mean of the values left after cutting ``floor(n / 4)``
     from each end of the sorted values (``scipy.stats.trim_mean(values, 0.25)``)."""
@@ -216,7 +225,7 @@ def compare_learners(runs: Sequence[Run], *, scenario: str, tuning: Mapping, epi
     for run in runs:
         per_run.append({"name": run.name, "arm": run.arm, "learner": run.learner, "seed": run.seed,
                         "step_cost": run.step_cost, "frames": run.frames,
-                        "checkpoint": str(run.checkpoint), "training_score": training_score(trained[run.name], max_steps),
+                        "checkpoint": _shown(run.checkpoint), "training_score": training_score(trained[run.name], max_steps),
                         "training_success_rate": float(np.mean([r.success for r in trained[run.name]])),
                         "summary": summarise(held_out[run.name], seed=seed)})
     learners = {}
