@@ -8,7 +8,9 @@
 # task (env.action=mix_gain, env.observation=full), the same reward (eq. 17 with a failure
 # reward of FAILURE) and about the same budget of frames (REINFORCE and PPO run
 # collector.total_frames=FRAMES; DSPG, whose epochs hold whole episodes, runs FRAMES over
-# DSPG_FRAMES_PER_EPOCH epochs); each evaluates itself every tenth of its run for the curves.
+# DSPG_FRAMES_PER_EPOCH epochs, as measured on each scenario: 16 episodes of about 300 cycles
+# on hard, of about 75 on visp_random); each evaluates itself every tenth of its run for the
+# curves.
 # The learners of PRICED are trained a second time with loss.step_cost=STEP_COST (a cost per
 # cycle, so that the return counts cycles): another arm of the comparison. Then
 # recipes/compare_learners.py on all the scenario's runs, with the tuned baselines of
@@ -16,7 +18,7 @@
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), LEARNERS
 # (dspg reinforce ppo), PRICED (ppo), STEP_COST (1.0), SEEDS (0,1,2,3,4), FRAMES (500000),
-# FAILURE (-100), DSPG_FRAMES_PER_EPOCH (4800: 16 episodes, most of them cut at 300 cycles),
+# FAILURE (-100), DSPG_FRAMES_PER_EPOCH (4800 on hard, 1200 on visp_random, else 4800),
 # RUNS (runs/learners/<time>), OUT (docs/learners).
 set -euo pipefail
 
@@ -30,16 +32,17 @@ step_cost=${STEP_COST:-1.0}
 seeds=${SEEDS:-0,1,2,3,4}
 frames=${FRAMES:-500000}
 failure=${FAILURE:--100}
-dspg_frames=${DSPG_FRAMES_PER_EPOCH:-4800}
 runs=${RUNS:-runs/learners/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}
 
 task=(env.action=mix_gain env.observation=full "loss.failure_reward=$failure" eval.episodes=10
       logger.backend=csv)
 train() {  # train SCENARIO LEARNER FOLDER [OVERRIDE...]: the learner's seed sweep
-    local scenario=$1 learner=$2 folder=$3 length epochs per_epoch
+    local scenario=$1 learner=$2 folder=$3 length epochs per_epoch dspg_frames
     shift 3
     if [[ $learner == dspg ]]; then
+        [[ $scenario == visp_random ]] && dspg_frames=1200 || dspg_frames=4800
+        dspg_frames=${DSPG_FRAMES_PER_EPOCH:-$dspg_frames}
         epochs=$((frames / dspg_frames))
         length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs)
     else
