@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# PPO trained on the baselines' own tuning score (docs/learners.md, "The score as the reward"):
+# a cycle costs 1 (loss.step_cost=1) and a target loss what the score charges for one, twice
+# the step limit of 400 cycles (loss.failure_reward=-800), on eq. 17's shaping; exploration
+# std 0.3 at the start; FRAMES frames per run; 5 seeds per scenario; then
+# recipes/compare_learners.py into OUT/<scenario>/score_reward/.
+#
+#   scripts/score_reward.sh
+#
+# Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
+# FRAMES (1000000), STD (0.3), RUNS (runs/score_reward/<time>), OUT (docs/learners).
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+python=${PYTHON:-python}
+scenarios=${SCENARIOS:-hard visp_random}
+seeds=${SEEDS:-0,1,2,3,4}
+frames=${FRAMES:-1000000}
+std=${STD:-0.3}
+runs=${RUNS:-runs/score_reward/$(date +%Y%m%d-%H%M%S)}
+out=${OUT:-docs/learners}
+
+for scenario in $scenarios; do
+    echo "== $scenario: PPO on the tuning score, seeds $seeds =="
+    "$python" recipes/ppo.py -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+        env.action=mix_gain env.observation=full loss.step_cost=1 loss.failure_reward=-800 "policy.std=$std" \
+        "collector.total_frames=$frames" "eval.every=$((frames / 2048 / 10))" eval.episodes=10 \
+        checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
+    echo "== $scenario: the comparison =="
+    "$python" recipes/compare_learners.py "$runs/$scenario" \
+        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/score_reward"
+done
+echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/score_reward/ from the runs in $runs"
