@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # PPO trained on the baselines' own tuning score (docs/learners.md, "The score as the reward"):
-# a cycle costs 1 (loss.step_cost=1) and a target loss what the score charges for one, twice
-# the step limit of 400 cycles (loss.failure_reward=-800), on eq. 17's shaping; exploration
-# std 0.3 at the start; FRAMES frames per run; 5 seeds per scenario; then
-# recipes/compare_learners.py into OUT/<scenario>/score_reward/.
+# a cycle costs 1 (loss.step_cost=1) and a target loss about what the score charges for one
+# (loss.failure_reward=-800; the score counts twice the step limit, 800 cycles on hard and
+# 1000 on visp_random), on eq. 17's shaping; exploration std 0.3 at the start; FRAMES frames
+# per run; 5 seeds per scenario; then recipes/compare_learners.py into
+# OUT/<scenario>/score_reward/.
 #
 #   scripts/score_reward.sh
 #
