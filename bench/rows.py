@@ -10,9 +10,12 @@ clock (and, when asked, a profiler) around the timed part. The training rows are
 from __future__ import annotations
 
 import functools
+import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from machine import peak_rss_mb
@@ -149,6 +152,51 @@ def row_raw(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
     return n, elapsed, rss
 
 
+def row_raw_batched(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
+    """``ServoLoop`` of ``settings.batch`` robots stepped together, each reset on its own
+    done, no TorchRL: the simulator core the collector rows wrap."""
+    from vbc_trl.control.loop import make_loop
+    from vbc_trl.control.mix import action_to_mix
+
+    loop = make_loop(SCENARIO, settings.features, SEED, batch_size=settings.batch, **settings.sim_options())
+    state = {"cycle": loop.reset()}
+
+    def step() -> int:
+        action = constant_action_np(state["cycle"].observation)
+        cycle = loop.step(action_to_mix(action[:, 0]))
+        state["cycle"] = loop.reset(cycle.done) if cycle.done.any() else cycle
+        return settings.batch
+
+    n, elapsed = timing.loop(step, settings.seconds)
+    rss = peak_rss_mb()
+    loop.close()
+    return n, elapsed, rss
+
+
+#: The plain numpy model of the planar loop the bench runs as a reference row, where the
+#: project's ``shared/`` folder sits beside the checkout.
+TWIN_REF = Path(__file__).resolve().parents[2] / "shared" / "bench" / "twin_ref.py"
+
+
+class RowSkipped(Exception):
+    """A row that cannot run here; its message says why."""
+
+
+def row_twin_ref(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
+    """``shared/bench/twin_ref.py`` at ``settings.batch`` robots for ``settings.seconds``, in a
+    subprocess on one core (it prints robot-steps per second); skipped without it."""
+    import resource
+    import subprocess
+
+    if not TWIN_REF.is_file():
+        raise RowSkipped(f"{TWIN_REF} is not here")
+    out = subprocess.run([sys.executable, str(TWIN_REF), str(settings.batch), repr(settings.seconds)],
+                         capture_output=True, text=True, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    rate = float(out.stdout.split()[-1])  # its last line: robot-steps per second
+    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return round(rate * settings.seconds), settings.seconds, rss
+
+
 def _time_collector(collector, settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
     try:
         n, elapsed = timing.batches(iter(collector), settings.seconds)
@@ -222,7 +270,9 @@ def row_gym_async2(settings: RowSettings, timing: Timing):
 
 
 ROWS = {
+    "twin_ref": row_twin_ref,
     "raw": row_raw,
+    "raw_batched": row_raw_batched,
     "collector_b1": row_collector_b1,
     "collector_batched": row_collector_batched,
     "multisync2_batched": row_multisync2_batched,

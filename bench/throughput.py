@@ -2,7 +2,10 @@
 TorchRL collectors, gymnasium's AsyncVectorEnv for reference, and real training.
 
 The rows (``rows.py``, ``training_rows.py``) drive the same closed loop with the same policy,
-the constant action ``0.0`` (the Jacobian mix ``x = 0.5``, A-JM). A robot-step is one control
+the constant action ``0.0`` (the Jacobian mix ``x = 0.5``, A-JM). In mode ``analytic`` two
+more rows set the scale: ``twin_ref``, the plain numpy model of the planar loop in the
+project's ``shared/bench/twin_ref.py`` (skipped, and said so, where it is not beside the
+checkout), and ``raw_batched``, the simulator core without TorchRL at the batch size. A robot-step is one control
 cycle of one robot, so a batched step of B robots counts B. Each row runs in a fresh
 subprocess (this script with the hidden ``--row NAME MODE`` flag) so that its peak RSS is its
 own; for multi-process rows the peak RSS is the sum of the peak RSS (``VmHWM``) of the row
@@ -39,8 +42,10 @@ from machine import cpu_ticks, machine_info, steal_percent
 from rows import MODES, SCENARIO, WARMUP_S, RowSettings, Timing
 
 ROWS = {**row_module.ROWS, **training_rows.ROWS}
-#: rows run for each mode (the 640x480 mode is too slow for the batched rows to be useful)
-MODE_ROWS = {mode: tuple(row_module.ROWS) for mode in MODES}
+#: rows run for each mode (the 640x480 mode is too slow for the batched rows to be useful;
+#: the numpy reference and the batched raw loop are analytic rows)
+ANALYTIC_ONLY = ("twin_ref", "raw_batched")
+MODE_ROWS = {mode: tuple(n for n in row_module.ROWS if n not in ANALYTIC_ONLY) for mode in MODES}
 MODE_ROWS["rendered_640x480"] = ("raw", "collector_b1")
 MODE_ROWS["analytic"] = tuple(ROWS)
 DEFAULT_SECONDS = {"analytic": 5.0}  # rendered modes: RENDERED_SECONDS
@@ -62,6 +67,9 @@ TARGETS = {
     "rendered_320x240 multisync2_batched/gym_async2": 1.2,
     "rendered_320x240 collector_batched/raw": 0.9,
     "analytic train_w2/train_w1": 1.7,
+    "analytic raw_batched/twin_ref": 0.33,
+    "analytic collector_batched/raw_batched": 0.6,
+    "analytic multisync2_batched/collector_batched": 1.6,
 }
 #: Levels reported beside the targets, not targets: a batch-1 collector at 0.9x the raw
 #: rendered loop needs a raw step of ~11 ms (``bench/collector_floor.py`` measures why a
@@ -122,7 +130,11 @@ def profile_summary(stats_path: str, steps: int) -> str:
 
 def run_row(name: str, settings: RowSettings, profile: str | None = None) -> dict:
     timing = Timing(profile=bool(profile))
-    n, elapsed, rss = ROWS[name](settings, timing)
+    try:
+        n, elapsed, rss = ROWS[name](settings, timing)
+    except row_module.RowSkipped as skipped:
+        return {"name": name, "mode": settings.mode, "steps_per_s": None, "peak_rss_mb": None,
+                "skipped": str(skipped)}
     if profile:
         timing.profiler.dump_stats(profile)
         print(profile_summary(profile, n), file=sys.stderr)
@@ -151,7 +163,7 @@ def spawn_row(name: str, settings: RowSettings, timeout: float) -> dict:
 def median_row(runs: list[dict]) -> dict:
     """One row from its repeats: the median steps/s and the largest peak RSS; every repeat's
     steps/s is kept under ``samples``. A failed repeat fails the row."""
-    failed = [r for r in runs if r.get("error")]
+    failed = [r for r in runs if r.get("error") or r.get("skipped")]
     if failed:
         return failed[0]
     speeds = [r["steps_per_s"] for r in runs]
@@ -165,6 +177,7 @@ def median_row(runs: list[dict]) -> dict:
 
 #: (numerator, denominator) rows whose ratio is reported in every mode that has both
 RATIO_PAIRS = (
+    ("raw_batched", "twin_ref"), ("collector_batched", "raw_batched"),
     ("collector_b1", "raw"), ("collector_batched", "raw"),
     ("multisync2_batched", "collector_batched"), ("multisync2_batched", "gym_async2"),
     ("train_w2", "train_w1"),
@@ -196,7 +209,8 @@ def print_table(rows: list[dict]) -> None:
         rel = r["steps_per_s"] / base if r["steps_per_s"] and base else None
         print(f"{r['name']:<20} {r['mode']:<18} {_fmt(r['steps_per_s'], '10.1f')} "
               f"{_fmt(rel, '7.2f')} {_fmt(r['peak_rss_mb'], '8.0f')}"
-              + (f"  ERROR {r['error']}" if r.get("error") else ""))
+              + (f"  ERROR {r['error']}" if r.get("error") else "")
+              + (f"  skipped: {r['skipped']}" if r.get("skipped") else ""))
 
 
 def parse_args(argv=None) -> argparse.Namespace:
