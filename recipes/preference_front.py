@@ -49,8 +49,7 @@ def main(argv=None) -> int:
     ladder = read_ladder(args.ladder)
     import tqdm
 
-    from vbc_trl.evaluation.preference import markdown, preference_front
-    from vbc_trl.files import atomic_output
+    from vbc_trl.evaluation.preference import markdown, preference_front, write_front
     from vbc_trl.rl.checkpoint import read_checkpoint
 
     try:
@@ -65,16 +64,9 @@ def main(argv=None) -> int:
     command = "python recipes/preference_front.py " + shlex.join(argv)
     with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
-    text = markdown(result, command)
-    print(text)
+    print(markdown(result, command))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        for name, content in (("results.json", json.dumps({"command": command, **result}, indent=2)),
-                              ("results.md", text)):
-            with atomic_output(out / name) as tmp:
-                tmp.write_text(content)
-        print(f"wrote {out / 'results.json'}, {out / 'results.md'}")
+        print(f"wrote {', '.join(str(p) for p in write_front(result, command, args.out))}")
     return 0
 
 

@@ -121,6 +121,8 @@ def test_a_multirun_is_checked_job_by_job(monkeypatch):
     ({"loss.reward_scale": float("nan")}, "loss.reward_scale"),
     ({"loss.baseline": "median"}, "loss.baseline"),
     ({"loss.step_cost": -0.5}, "loss.step_cost"),
+    ({"seed": "x"}, "seed"),
+    ({"seed": -1}, "seed"),
     ({"loss.w_fluctuation": 1.0, "loss.w_fluctuation_max": 0.5}, "loss.w_fluctuation_max"),
     ({"env.observation": "wishes"}, "env.observation"),
     ({"eval.features": "foo"}, "eval.features"),

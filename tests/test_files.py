@@ -3,7 +3,7 @@ left behind, whether the write succeeds or fails."""
 
 import pytest
 
-from vbc_trl.files import atomic_output
+from vbc_trl.files import atomic_output, write_texts
 
 
 def test_success_replaces_the_file_and_leaves_no_temporary(tmp_path):
@@ -25,3 +25,12 @@ def test_failure_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
         raise RuntimeError("killed mid-write")
     assert path.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_write_texts_makes_the_folder_and_writes_each_file_whole(tmp_path):
+    out = tmp_path / "new" / "set"
+    (tmp_path / "new").mkdir()
+    written = write_texts(out, {"b.md": "second\n", "a.json": "{}"})
+    assert written == [out / "b.md", out / "a.json"]
+    assert (out / "b.md").read_text() == "second\n" and (out / "a.json").read_text() == "{}"
+    assert sorted(p.name for p in out.iterdir()) == ["a.json", "b.md"]  # no temporary left

@@ -19,6 +19,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     """Check every value the recipe of ``learner`` uses; raise ``OptionError`` naming the
     first bad key."""
     options.choice("learner", learner, options.LEARNERS)
+    options.integer("seed", cfg["seed"], minimum=0)
     _check_env(cfg["env"])
     _check_collector(cfg["collector"])
     loss = cfg["loss"]

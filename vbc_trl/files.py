@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 
@@ -27,3 +27,16 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         os.replace(tmp, final)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_texts(folder: str | os.PathLike, texts: Mapping[str, str]) -> list[Path]:
+    """Write each ``name: text`` of ``texts`` into ``folder`` (made if missing), each file
+    through ``atomic_output``; the paths written, in order."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in texts.items():
+        with atomic_output(folder / name) as tmp:
+            tmp.write_text(text)
+        written.append(folder / name)
+    return written

@@ -13,10 +13,10 @@ Observations (``options.OBSERVATIONS``):
 
 The reward is eq. 17 with ``R = reward_scale``, ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``
 (pixels and pixels per second over the image diagonal), plus ``-w_fluctuation * ||v_t -
-v_(t-1)||_1`` of the executed twists (``w_fluctuation`` per robot), minus ``step_cost`` per cycle (so that the return counts
-the cycles, which eq. 17 barely does once the error is small); ``failure_reward`` replaces it
-on a failed step (a marker lost, or the step limit reached). Its terms are reported apart
-(``RewardTerms``).
+v_(t-1)||_1`` of the executed twists (``w_fluctuation`` per robot), minus ``step_cost`` per
+cycle (so that the return counts the cycles, which eq. 17 barely does once the error is
+small); ``failure_reward`` replaces it on a failed step (a marker lost, or the step limit
+reached). Its terms are reported apart (``RewardTerms``).
 """
 
 from __future__ import annotations

@@ -8,12 +8,14 @@ ladder (``statistics.frontier``: constant x, constant gains, adaptive gains).
 
 from __future__ import annotations
 
-import math
+import json
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
-import numpy as np
+from .statistics import frontier
 
-from .statistics import hypervolume, pareto_front
+#: The family name of the policy's points in ``statistics.frontier``.
+FAMILY = "preference"
 
 
 def weight_label(weight: float) -> str:
@@ -23,8 +25,8 @@ def weight_label(weight: float) -> str:
 def preference_front(checkpoint: str, weights: Sequence[float], ladder: Mapping, progress=None) -> dict:
     """The checkpoint's summary at each weight on the starts of ``ladder`` (a ladder's
     ``results.json``: its scenario, features, dynamics, episodes and seed), its front and
-    hypervolume against the ladder's reference, beside the ladder's families. Only weights at
-    which every episode converged count (as in ``statistics.frontier``)."""
+    hypervolume against the ladder's reference (``statistics.frontier``: only weights at
+    which every episode converged count), beside the ladder's families."""
     from .metrics import summarise
     from .rollouts import CHECKPOINT_PREFIX, evaluate
 
@@ -36,20 +38,21 @@ def preference_front(checkpoint: str, weights: Sequence[float], ladder: Mapping,
                            features=config["features"], episodes=int(config["episodes"]), seed=int(config["seed"]),
                            dynamics=config["dynamics"], w_fluctuation=float(weight), on_cycles=progress)[name]
         summaries[name] = summarise(records, seed=int(config["seed"]))
-    points = np.array([[s["cycles_mean"], s["fluctuation_mean"]] if s["success_rate"] == 1.0 else [math.nan] * 2
-                       for s in summaries.values()])
-    labels = list(summaries)
-    finite = np.flatnonzero(np.all(np.isfinite(points), axis=1))
-    reference = np.asarray(ladder["frontier"]["reference"], dtype=np.float64)
-    families = {name: family["hypervolume"] for name, family in ladder["frontier"]["families"].items()}
+    front = frontier(summaries, {FAMILY: {name: name for name in summaries}}, ladder["frontier"]["reference"])
     return {
         "checkpoint": str(checkpoint), "scenario": config["scenario"], "episodes": int(config["episodes"]),
         "seed": int(config["seed"]), "weights": [float(w) for w in weights], "summaries": summaries,
-        "front": [labels[i] for i in finite[pareto_front(points[finite])]] if len(finite) else [],
-        "excluded": [labels[i] for i in range(len(labels)) if i not in set(finite.tolist())],
-        "reference": reference.tolist(), "hypervolume": hypervolume(points, reference),
-        "families": families,
+        **front["families"][FAMILY], "reference": front["reference"],
+        "families": {name: family["hypervolume"] for name, family in ladder["frontier"]["families"].items()},
     }
+
+
+def write_front(result: Mapping, command: str, out: str | Path) -> list[Path]:
+    """``results.json`` and ``results.md`` of ``result`` in the folder ``out``."""
+    from ..files import write_texts
+
+    return write_texts(out, {"results.json": json.dumps({"command": command, **result}, indent=2),
+                             "results.md": markdown(result, command)})
 
 
 def markdown(result: Mapping, command: str) -> str:

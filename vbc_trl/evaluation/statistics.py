@@ -96,19 +96,23 @@ def hypervolume(points: np.ndarray, reference) -> float:
     return float(np.sum((xs - front[:, 0]) * (reference[1] - front[:, 1])))
 
 
-def frontier(summaries: Mapping[str, dict], families: Mapping[str, Mapping[str, str]]) -> dict:
+def frontier(summaries: Mapping[str, dict], families: Mapping[str, Mapping[str, str]],
+             reference: Sequence[float] | None = None) -> dict:
     """Each family's front in (mean cycles, mean fluctuation) and its hypervolume, all against
-    one reference point: 1.1 times the largest of each over the points of every family. Only
-    members that converged in every episode count (a mean over the converged episodes of one
-    that lost some would flatter it); the others are listed as ``excluded``."""
+    one reference point: ``reference``, by default 1.1 times the largest of each over the
+    points of every family. Only members that converged in every episode count (a mean over
+    the converged episodes of one that lost some would flatter it); the others are listed as
+    ``excluded``."""
     def point(method):
         s = summaries[method]
         return [s["cycles_mean"], s["fluctuation_mean"]] if s["success_rate"] == 1.0 else [np.nan, np.nan]
 
     points = {f: np.array([point(m) for m in members.values()]) for f, members in families.items()}
-    every = np.concatenate(list(points.values()))
-    every = every[np.all(np.isfinite(every), axis=1)]
-    reference = (1.1 * every.max(axis=0)).tolist() if len(every) else [np.nan, np.nan]
+    if reference is None:
+        every = np.concatenate(list(points.values()))
+        every = every[np.all(np.isfinite(every), axis=1)]
+        reference = (1.1 * every.max(axis=0)).tolist() if len(every) else [np.nan, np.nan]
+    reference = [float(x) for x in reference]
     out = {"reference": reference, "families": {}}
     for family, p in points.items():
         labels = list(families[family])

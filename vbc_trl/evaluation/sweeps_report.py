@@ -8,7 +8,7 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
-from ..files import atomic_output
+from ..files import write_texts
 from .report import fmt
 
 
@@ -75,14 +75,8 @@ def write_comparison(result: Mapping, command: str, out: Path) -> list[Path]:
     """``results.json``, ``results.md`` and the learning curves in the folder ``out``."""
     from .plots import plot_learning_curves
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, text in (("results.json", json.dumps({"command": command, **result}, indent=2, default=float)),
-                       ("results.md", markdown(result, command))):
-        with atomic_output(out / name) as tmp:
-            tmp.write_text(text)
-        written.append(out / name)
+    written = write_texts(out, {"results.json": json.dumps({"command": command, **result}, indent=2, default=float),
+                                "results.md": markdown(result, command)})
     references = {result["reference"]: result["baselines"][result["reference"]]["cycles_mean"],
                   "oracle (first episodes)": result["oracle"]["summary"]["cycles_mean"]}
-    return written + plot_learning_curves(result["curves"], references, out / "curves")
+    return written + plot_learning_curves(result["curves"], references, Path(out) / "curves")
