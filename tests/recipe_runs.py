@@ -134,6 +134,31 @@ def read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
     return rows
 
 
+def tensorboard_scalars(logs: Path, name: str) -> list[tuple[int, float]]:
+    """``(step, value)`` of the TensorBoard scalar ``name`` in ``logs``, read by TensorBoard's
+    ``EventAccumulator`` (values as stored: float32)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(logs))
+    events.Reload()
+    return [(event.step, event.value) for event in events.Scalars(name)]
+
+
+def tensorboard_hparams(logs: Path) -> dict:
+    """The hyperparameters TorchRL's ``TensorboardLogger.log_hparams`` wrote under ``logs``
+    (in the sub-run ``add_hparams`` makes), as TensorBoard's hparams plugin stores them:
+    numbers as doubles (bools among them, as 1.0 and 0.0), the rest strings."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams.plugin_data_pb2 import HParamsPluginData
+
+    (sub_run,) = [p for p in logs.iterdir() if p.is_dir()]
+    events = EventAccumulator(str(sub_run))
+    events.Reload()
+    content = events.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+    stored = HParamsPluginData.FromString(content).session_start_info.hparams
+    return {key: getattr(value, value.WhichOneof("kind")) for key, value in stored.items()}
+
+
 def checkpoints(run_dir: Path) -> dict[int, Path]:
     return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
 

@@ -145,3 +145,48 @@ def test_config_check_loads_no_heavy_library():
             "print(','.join(m for m in heavy if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("backend", ["", "csv", "tensorboard", "wandb", "mlflow"])
+def test_every_installed_logger_backend_is_accepted(base_cfg, backend):
+    validate_config(_cfg(base_cfg, **{"logger.backend": backend}))
+
+
+@pytest.mark.parametrize(("backend", "package"), [("tensorboard", "tensorboard"), ("wandb", "wandb"),
+                                                  ("mlflow", "mlflow")])
+def test_a_logger_backend_whose_package_is_missing_is_refused_naming_its_extra(base_cfg, monkeypatch,
+                                                                               backend, package):
+    """A ``None`` in ``sys.modules`` is how Python marks a package as not importable."""
+    monkeypatch.setitem(sys.modules, package, None)
+    with pytest.raises(OptionError) as info:
+        validate_config(_cfg(base_cfg, **{"logger.backend": backend}))
+    assert str(info.value) == (f"logger.backend={backend!r} is not allowed: the {package} package is not "
+                               f'installed (pip install "vbc-trl[{backend}]")')
+    validate_config(_cfg(base_cfg, **{"logger.backend": "csv"}))  # the other backends still run
+
+
+@pytest.mark.parametrize(("overrides", "key"), [
+    ({"logger.backend": "neptune"}, "logger.backend"),
+    ({"logger.wandb_mode": "cloud"}, "logger.wandb_mode"),
+    ({"logger.project": ""}, "logger.project"),
+    ({"logger.mlflow_uri": 5}, "logger.mlflow_uri"),
+])
+def test_bad_logger_values_are_refused_naming_the_key(base_cfg, overrides, key):
+    with pytest.raises(OptionError, match=rf"^{key}="):
+        validate_config(_cfg(base_cfg, **overrides))
+
+
+def test_a_missing_logger_package_stops_the_recipe_before_it_builds_anything(tmp_path):
+    """Through the real command line: one line naming the key and the extra, exit 2, nothing
+    written, and neither torch nor the env loaded (the check runs before ``main``)."""
+    code = ("import runpy, sys; sys.modules['mlflow'] = None; "
+            f"sys.argv = ['ppo.py', 'logger.backend=mlflow', 'checkpoint.dir={tmp_path / 'runs'}']; "
+            "import atexit; atexit.register(lambda: print('torch' in sys.modules)); "
+            f"runpy.run_path({str(CONFIG_DIR.parent / 'ppo.py')!r}, run_name='__main__')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        "error: logger.backend='mlflow' is not allowed: the mlflow package is not installed "
+        '(pip install "vbc-trl[mlflow]")']
+    assert out.stdout.strip() == "False"
+    assert not (tmp_path / "runs").exists()

@@ -2,6 +2,8 @@
 is allowed when it refuses."""
 
 import math
+import re
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +60,16 @@ def test_the_lists_agree_with_what_uses_them():
     assert {m for ms in options.SCENARIO_KINDS.values() for m in ms} == set(options.MOTION_MODELS)
     assert options.MIX_GRID[0] == 0.0 and options.MIX_GRID[-1] == 1.0 and len(options.MIX_GRID) == 11
     assert "paper" in options.scenario_names()
+
+
+def test_every_logger_package_has_the_extra_its_error_names():
+    """``logger_backend`` tells the user to ``pip install "vbc-trl[<backend>]"``: that extra
+    exists, installs the backend's package, and ``dev`` installs it too."""
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    extras = tomllib.loads((Path(options.__file__).parents[1] / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    assert set(options.LOGGER_PACKAGES) == set(options.LOGGERS) - {"csv"}
+    for backend, package in options.LOGGER_PACKAGES.items():
+        names = {re.split(r"[<>=\[ ]", requirement)[0] for requirement in extras[backend]}
+        assert names == {package}, backend
+        assert set(extras[backend]) <= set(extras["dev"]), backend

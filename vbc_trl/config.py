@@ -34,7 +34,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.number("policy.std", cfg["policy"]["std"], low=0.0, low_open=True)
     _LEARNER_CHECKS[learner](cfg)
     options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
-    options.choice("logger.backend", cfg["logger"]["backend"] or "", ("", *options.LOGGERS))
+    _check_logger(cfg["logger"])
     ev = cfg["eval"]
     options.integer("eval.every", ev["every"], minimum=0)
     options.integer("eval.episodes", ev["episodes"], minimum=1)
@@ -66,6 +66,16 @@ def _check_collector(col: Mapping) -> None:
     options.number("collector.cpus_per_worker", col.get("cpus_per_worker", 1), low=0.0, low_open=True)
     options.integer("collector.max_restarts", col.get("max_restarts", 0), minimum=0)
     options.integer("collector.steps_per_batch", col["steps_per_batch"], minimum=1)
+
+
+def _check_logger(logger: Mapping) -> None:
+    options.logger_backend(logger["backend"], "logger.backend")
+    if not isinstance(logger["project"], str) or not logger["project"]:
+        raise OptionError(f"logger.project={logger['project']!r} is not allowed: must be a non-empty name")
+    options.choice("logger.wandb_mode", logger["wandb_mode"], options.WANDB_MODES)
+    if not isinstance(logger["mlflow_uri"] or "", str):
+        raise OptionError(f"logger.mlflow_uri={logger['mlflow_uri']!r} is not allowed: must be a tracking URI, "
+                          "or empty for <run>/mlflow.db")
 
 
 def _check_grad_norm(optim: Mapping) -> None:

@@ -9,6 +9,7 @@ load.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,7 +42,12 @@ COLLECTOR_BACKENDS = ("local", "ray")
 #: The optimisers of the training recipes.
 OPTIMIZERS = ("sgd", "adam")
 #: TorchRL logger backends the recipes offer (empty: no logger).
-LOGGERS = ("csv", "tensorboard")
+LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
+#: The package each logger backend needs beyond the core dependencies; the project's extra of
+#: the backend's name installs it.
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
+#: Where a W&B run goes: its files only (``wandb sync`` uploads them later), or the server.
+WANDB_MODES = ("offline", "online")
 #: The learners of the training recipes (``recipes/<learner>.py``, ``vbc_trl.rl.learners``)
 #: and the name of each one's policy in an evaluation.
 LEARNERS = ("dspg", "reinforce", "ppo")
@@ -153,3 +159,13 @@ def ray_address(value, key: str = "collector.ray_address") -> tuple[str, int] | 
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise OptionError(f"{key}={text!r} is not allowed: host:port of a Ray head, or empty")
     return host, int(port)
+
+
+def logger_backend(value, key: str = "logger.backend") -> str:
+    """A logger backend (empty: none) whose package is installed; ``""`` for none."""
+    backend = choice(key, value or "", ("", *LOGGERS))
+    package = LOGGER_PACKAGES.get(backend)
+    if package and importlib.util.find_spec(package) is None:
+        raise OptionError(f"{key}={backend!r} is not allowed: the {package} package is not installed "
+                          f'(pip install "vbc-trl[{backend}]")')
+    return backend

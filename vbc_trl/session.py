@@ -1,6 +1,7 @@
 """What every training recipe's ``main`` does the same way, around its learner: start the
 collector, keep the main loop's failures to one line, and end the run with its final
-checkpoint and learning curve. A recipe reads top to bottom with these three calls in it."""
+checkpoint, learning curve, closed logger and summary. A recipe reads top to bottom with
+these three calls in it."""
 
 from __future__ import annotations
 
@@ -47,15 +48,51 @@ def training(collector, checkpoints) -> Iterator[None]:
         collector.shutdown()
 
 
-def finish(checkpoints, progress, metrics: dict, run_dir: Path) -> Path:
-    """The final checkpoint and ``learning_curve.png``; prints ``final checkpoint: <path>``."""
+#: The training metrics the run's summary reports (with every ``eval/`` metric of the last
+#: epoch).
+SUMMARY_METRICS = ("train/return", "train/success_rate", "train/episode_length")
+
+
+def finish(checkpoints, progress, metrics: dict, run_dir: Path, logger=None) -> Path:
+    """The final checkpoint and ``learning_curve.png``, the ``logger`` closed (its files
+    complete), and the run's summary printed (``summary_lines``)."""
     from .evaluation.plots import plot_learning_curve
+    from .rl.tracking import close_logger
 
     final = checkpoints.save(progress, metrics)
     if progress.history:
         plot_learning_curve(progress.history, run_dir / "learning_curve.png")
-    print(f"final checkpoint: {final}")
+    if logger is not None:
+        close_logger(logger)
+    print("\n".join(summary_lines(checkpoints, metrics, final, run_dir)))
     return final
+
+
+def summary_lines(checkpoints, metrics: Mapping, final: Path, run_dir: Path) -> list[str]:
+    """Where a finished run stands, a line each: its directory, its last epoch's metrics,
+    ``final checkpoint: <path>``, the best checkpoint (by the metrics ``checkpoints`` ranks
+    with) and where the logger wrote."""
+    from .rl.tracking import logger_location
+
+    shown = [k for k in metrics if k in SUMMARY_METRICS or k.startswith("eval/")]
+    ranked = ", ".join(key for key, _ in checkpoints.ranking)
+    if checkpoints.best is None:
+        best = f"none (no checkpoint has {ranked})"
+    else:
+        _, path, best_metrics = checkpoints.best
+        best = f"{path} (epoch {best_metrics['epoch']}: {_values(best_metrics, [k for k, _ in checkpoints.ranking])})"
+    logger_cfg = checkpoints.config["logger"]
+    logged = (f"{logger_cfg['backend']}, {logger_location(logger_cfg, run_dir)}" if logger_cfg["backend"]
+              else "none (logger.backend is empty)")
+    return [f"run directory: {run_dir}",
+            f"final metrics (epoch {metrics['epoch']}, {metrics['frames']} frames): {_values(metrics, shown)}",
+            f"final checkpoint: {final}",
+            f"best checkpoint: {best}",
+            f"logger: {logged}"]
+
+
+def _values(metrics: Mapping, keys) -> str:
+    return ", ".join(f"{key} {float(metrics[key]):.4g}" for key in keys)
 
 
 def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optimizer, scheduler,
@@ -109,4 +146,4 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
                 metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg["seed"]))
             end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger, checkpoints=checkpoints,
                       bar=bar)
-        return finish(checkpoints, progress, metrics, run_dir)
+        return finish(checkpoints, progress, metrics, run_dir, logger)

@@ -39,8 +39,15 @@ checkpoint:
   dir: runs             # each run gets a directory under it (hydra.run.dir)
   every: 100            # epochs between checkpoints (and one at the end)
 
-logger:
-  backend: csv          # csv, tensorboard, or empty for none
+logger:                 # TorchRL's loggers; none of them reaches the network unless told to
+  backend: csv          # csv or tensorboard (<run>/logs), wandb (<run>/wandb), mlflow, or empty
+                        # for none; tensorboard, wandb and mlflow each need the extra of their
+                        # name: pip install "vbc-trl[tensorboard]" (or [wandb], [mlflow])
+  project: vbc-trl      # wandb: the project; mlflow: the experiment (runs are named after <run>)
+  wandb_mode: offline   # wandb: offline (files only; `wandb sync <run>/wandb/offline-run-*`
+                        # uploads them) or online (needs `wandb login`)
+  mlflow_uri: ""        # mlflow: a tracking URI (http://host:5000, sqlite:///...); empty: the
+                        # SQLite store <run>/mlflow.db (`mlflow ui --backend-store-uri sqlite:///<run>/mlflow.db`)
 
 eval:
   every: 0              # epochs between evaluations on eval.scenario; 0 for none

@@ -6,7 +6,16 @@ import pytest
 import torch
 from factories import recipe_config, with_overrides
 
-from vbc_trl.rl.training import derive_seed, exploration_std, make_optimizer, make_scheduler
+from vbc_trl.rl.training import (
+    BEST_BY,
+    CheckpointWriter,
+    Progress,
+    checkpoint_score,
+    derive_seed,
+    exploration_std,
+    make_optimizer,
+    make_scheduler,
+)
 
 
 @pytest.fixture(scope="module")
@@ -119,3 +128,51 @@ def test_exploration_std_single_epoch(base_cfg):
     cfg = _cfg(base_cfg, **{"policy.std": 0.4, "policy.std_final": 0.2, "optim.epochs": 1})
     assert exploration_std(cfg, 0) == pytest.approx(0.4)
     assert exploration_std(cfg, 1) == pytest.approx(0.2)
+
+
+def _writer(tmp_path, eval_every: int) -> CheckpointWriter:
+    cfg = with_overrides(recipe_config("dspg"), **{"eval.every": eval_every})
+    actor = torch.nn.Linear(4, 1)
+    optimizer = torch.optim.SGD(actor.parameters(), lr=0.1)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 1.0)
+    return CheckpointWriter(tmp_path / "checkpoints", actor=actor, optimizer=optimizer, scheduler=scheduler,
+                            config=cfg, env={"learner": "dspg"})
+
+
+def _save_all(writer, metrics_by_epoch) -> dict:
+    return {epoch: writer.save(Progress(epoch=epoch), {"epoch": epoch, **m}) for epoch, m in metrics_by_epoch.items()}
+
+
+def test_the_best_checkpoint_of_an_evaluating_run_succeeds_most_then_fastest(tmp_path):
+    """Ranked by eval/success_rate, then the fewest eval/cycles_mean; an epoch that was not
+    evaluated (no eval metrics) never ranks, a run that never succeeded (NaN cycles) ranks
+    below any that did at the same rate."""
+    evaluated = {1: {"eval/success_rate": 0.5, "eval/cycles_mean": 20.0},
+                 2: {"eval/success_rate": 1.0, "eval/cycles_mean": 45.0},
+                 3: {"train/return": 99.0},
+                 4: {"eval/success_rate": 1.0, "eval/cycles_mean": 40.0},
+                 5: {"eval/success_rate": 1.0, "eval/cycles_mean": 41.0},
+                 6: {"eval/success_rate": 0.0, "eval/cycles_mean": math.nan}}
+    writer = _writer(tmp_path, eval_every=1)
+    paths = _save_all(writer, evaluated)
+    by_hand = max((e for e, m in evaluated.items() if "eval/success_rate" in m),
+                  key=lambda e: (evaluated[e]["eval/success_rate"], -evaluated[e]["eval/cycles_mean"]))
+    _, path, metrics = writer.best
+    assert by_hand == 4 and path == paths[4] and path.is_file() and metrics["epoch"] == 4
+    assert checkpoint_score(evaluated[6], BEST_BY["eval"]) < checkpoint_score(evaluated[1], BEST_BY["eval"])
+    assert checkpoint_score(evaluated[3], BEST_BY["eval"]) is None
+
+
+def test_the_best_checkpoint_of_a_run_without_evaluation_has_the_highest_return(tmp_path):
+    returns = {1: -5.0, 2: -2.0, 3: math.nan, 4: -3.0}
+    writer = _writer(tmp_path, eval_every=0)
+    paths = _save_all(writer, {e: {"train/return": r} for e, r in returns.items()})
+    assert writer.ranking == BEST_BY["train"]
+    assert writer.best[1] == paths[max((e for e in returns if not math.isnan(returns[e])), key=returns.get)]
+    assert writer.last() == paths[4]
+
+
+def test_no_best_checkpoint_before_one_ranks(tmp_path):
+    writer = _writer(tmp_path, eval_every=5)
+    writer.save(Progress(epoch=1), {"epoch": 1, "train/return": 1.0})
+    assert writer.best is None

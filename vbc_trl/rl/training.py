@@ -21,6 +21,7 @@ from .. import options
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
+from .tracking import flat_hparams, open_logger
 
 
 def env_kwargs(cfg: Mapping) -> dict:
@@ -102,12 +103,14 @@ def make_training_collector(cfg: Mapping, actor, run_dir: Path):
 
 
 def make_logger(cfg: Mapping, run_dir: Path) -> Logger | None:
-    backend = cfg["logger"]["backend"] or ""
-    if not backend:
+    """The run's TorchRL logger of ``logger.backend`` (``tracking.open_logger``; ``None`` when
+    it is empty), with the resolved config logged as its hyperparameters, one ``a.b.c`` key
+    each."""
+    if not cfg["logger"]["backend"]:
         return None
-    from torchrl.record.loggers import get_logger
-
-    return get_logger(backend, logger_name=str(run_dir), experiment_name="logs")
+    logger = open_logger(cfg["logger"], run_dir)
+    logger.log_hparams(flat_hparams(cfg))
+    return logger
 
 
 @dataclass
@@ -139,20 +142,46 @@ def resume(cfg: Mapping, actor, optimizer, scheduler, critic=None) -> Progress:
     return Progress(int(progress["epoch"]), int(progress["frames"]), list(progress.get("history", [])))
 
 
+#: How a run ranks its checkpoints, by the metrics each one was saved with, in order of
+#: precedence (+1: higher is better, -1: lower): by the evaluation when the run evaluates
+#: (``eval.every`` > 0), by the training return otherwise.
+BEST_BY = {"eval": (("eval/success_rate", 1), ("eval/cycles_mean", -1)),
+           "train": (("train/return", 1),)}
+
+
+def checkpoint_score(metrics: Mapping, ranking: tuple) -> tuple[float, ...] | None:
+    """``metrics`` as a tuple that compares as ``ranking`` ranks them (a missing or NaN
+    value after the first counts as the worst); ``None`` when the first is missing or NaN
+    (an epoch not evaluated, or one in which no episode ended)."""
+    values = [float(metrics.get(key, math.nan)) for key, _ in ranking]
+    if not math.isfinite(values[0]):
+        return None
+    return tuple(sign * v if math.isfinite(v) else -math.inf for v, (_, sign) in zip(values, ranking, strict=True))
+
+
 class CheckpointWriter:
-    """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts."""
+    """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts, and keeps
+    the best of those it wrote (``BEST_BY``: by the evaluation when ``config`` evaluates; the
+    earliest of equals)."""
 
     def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict,
                  critic=None) -> None:
         self.directory = Path(directory)
         self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler, "critic": critic}
         self.config, self.env = config, env
+        self.ranking = BEST_BY["eval" if int(config["eval"]["every"]) else "train"]
+        #: ``(score, path, metrics)`` of the best checkpoint written; ``None`` before one ranks.
+        self.best: tuple[tuple, Path, dict] | None = None
 
     def save(self, progress: Progress, metrics: dict) -> Path:
-        return save_checkpoint(
+        path = save_checkpoint(
             self.directory / f"epoch_{progress.epoch:06d}.ckpt", **self.states,
             progress=progress.as_dict(), config=self.config, env=self.env, metrics=metrics,
         )
+        score = checkpoint_score(metrics, self.ranking)
+        if score is not None and (self.best is None or score > self.best[0]):
+            self.best = (score, path, dict(metrics))
+        return path
 
     def last(self) -> Path | None:
         kept = sorted(self.directory.glob("epoch_*.ckpt"))
@@ -250,9 +279,8 @@ def eval_options(cfg: Mapping, epoch: int) -> dict:
 
 
 def log_metrics(logger: Logger | None, metrics: Mapping) -> None:
-    """Log the namespaced scalars of ``metrics`` against the frame count."""
+    """Log the namespaced scalars of ``metrics`` against the frame count, in one call (one
+    W&B history row, one MLflow batch)."""
     if logger is None:
         return
-    for key, value in metrics.items():
-        if "/" in key:
-            logger.log_scalar(key, value, step=metrics["frames"])
+    logger.log_metrics({key: value for key, value in metrics.items() if "/" in key}, step=metrics["frames"])
