@@ -6,7 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from vbc_trl.evaluation.statistics import bootstrap_mean_ci, paired_difference
+from vbc_trl.evaluation.statistics import (
+    MIN_CI_SAMPLES,
+    bootstrap_mean_ci,
+    paired_difference,
+    small_sample,
+)
 
 
 def test_bootstrap_ci_contains_mean_and_is_reproducible():
@@ -28,6 +33,7 @@ def test_paired_difference_of_identical_methods_is_zero_with_even_odds():
         "ci_high": 0.0,
         "prob_improvement": 0.5,
         "pairs": 4,
+        "ci_small_sample": True,
     }
 
 
@@ -53,3 +59,13 @@ def test_bootstrap_interval_matches_a_numpy_percentile_bootstrap():
     assert mean == pytest.approx(values.mean())
     assert low == pytest.approx(ref_low, abs=0.5) and high == pytest.approx(ref_high, abs=0.5)
     assert high - low == pytest.approx(2 * 1.96 * values.std() / math.sqrt(50), rel=0.15)
+
+
+def test_small_sample_is_below_min_ci_samples_pairs():
+    assert small_sample(MIN_CI_SAMPLES - 1) and not small_sample(MIN_CI_SAMPLES)
+    both_failed = [np.nan] * 3
+    cycles = list(range(MIN_CI_SAMPLES + 3))
+    result = paired_difference(cycles[:MIN_CI_SAMPLES] + both_failed, cycles[:MIN_CI_SAMPLES] + [1.0] * 3, seed=0)
+    assert (result["pairs"], result["ci_small_sample"]) == (MIN_CI_SAMPLES, False)
+    result = paired_difference(cycles[: MIN_CI_SAMPLES - 1] + both_failed, cycles[: MIN_CI_SAMPLES + 2], seed=0)
+    assert (result["pairs"], result["ci_small_sample"]) == (MIN_CI_SAMPLES - 1, True)

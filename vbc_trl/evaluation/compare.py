@@ -116,7 +116,7 @@ def floor_summary(scenario: str, starts: np.ndarray, overrides: Mapping, seed: i
     """The floor's row (``summarise``'s keys; cycle statistics only) and its cycles per start."""
     from ..control.loop import make_loop
     from .floor import floor_cycles
-    from .statistics import bootstrap_mean_ci
+    from .statistics import bootstrap_mean_ci, small_sample
 
     loop_options = {k: v for k, v in overrides.items() if k in ("dynamics", "max_steps")}
     loop = make_loop(scenario, "analytic", seed, **loop_options)
@@ -126,7 +126,7 @@ def floor_summary(scenario: str, starts: np.ndarray, overrides: Mapping, seed: i
     row = {"method": "floor", "episodes": len(cycles), "successes": len(cycles), "success_rate": 1.0,
            "target_losses": 0, "cycles_mean": mean, "cycles_std": float(cycles.std(ddof=1)) if len(cycles) > 1 else nan,
            "cycles_median": float(np.median(cycles)), "cycles_ci_low": low, "cycles_ci_high": high,
-           "final_error_mean": nan, "fluctuation_mean": nan, "deviation_mean": nan, "path_ratio_mean": nan}
+           "ci_small_sample": small_sample(len(cycles)), "final_error_mean": nan, "fluctuation_mean": nan, "deviation_mean": nan, "path_ratio_mean": nan}
     return row, [int(c) for c in cycles]
 
 

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..control.record import EpisodeRecord
-from .statistics import bootstrap_mean_ci
+from .statistics import bootstrap_mean_ci, small_sample
 
 
 def convergence_cycles(record: EpisodeRecord) -> float:
@@ -109,7 +109,8 @@ def summarise(records: Sequence[EpisodeRecord], seed: int) -> dict:
     Cycle statistics (mean, sample std, median, bootstrap interval) are over the successful
     episodes only, since a failed episode has no convergence time; ``target_losses`` counts
     episodes ended by a lost marker; the other means are over all episodes, skipping NaNs.
-    ``seed`` seeds the bootstrap.
+    ``seed`` seeds the bootstrap; ``ci_small_sample`` marks a cycles interval over fewer than
+    ``statistics.MIN_CI_SAMPLES`` converged episodes.
     """
     if not records:
         raise ValueError("summarise needs at least one record")
@@ -137,6 +138,7 @@ def summarise(records: Sequence[EpisodeRecord], seed: int) -> dict:
         "cycles_median": float(np.median(cycles)) if cycles.size else float("nan"),
         "cycles_ci_low": ci_low,
         "cycles_ci_high": ci_high,
+        "ci_small_sample": small_sample(cycles.size),
         "final_error_mean": _nanmean_or_nan(column("final_error_px")),
         "fluctuation_mean": _nanmean_or_nan(fluctuation),
         "fluctuation_ci_low": fluct_low,

@@ -15,9 +15,13 @@ from pathlib import Path
 
 from ..files import atomic_output
 from .metrics import episode_metrics
-from .statistics import frontier
+from .statistics import MIN_CI_SAMPLES, frontier
 
 BOUND = "oracle (bound)"
+#: The mark of an interval over fewer than ``statistics.MIN_CI_SAMPLES`` values, and its note.
+SMALL_SAMPLE_MARK = "†"
+SMALL_SAMPLE_NOTE = (f"{SMALL_SAMPLE_MARK} an interval over fewer than {MIN_CI_SAMPLES} values (converged "
+                     "episodes, pairs or seeds): too few for a bootstrap interval to be trusted.")
 
 
 def fmt(value, spec="{:.1f}") -> str:
@@ -27,10 +31,22 @@ def fmt(value, spec="{:.1f}") -> str:
     return spec.format(value)
 
 
-def _ci(s) -> str:
-    if math.isnan(s["cycles_ci_low"]):
+def interval(low: float, high: float, small_sample: bool, spec: str = "{:.1f}") -> str:
+    """``[low, high]``, marked ``SMALL_SAMPLE_MARK`` when it comes from too few values; ``-``
+    when there is none."""
+    if low is None or math.isnan(low):
         return "-"
-    return f"[{s['cycles_ci_low']:.1f}, {s['cycles_ci_high']:.1f}]"
+    return f"[{spec.format(low)}, {spec.format(high)}]" + (SMALL_SAMPLE_MARK if small_sample else "")
+
+
+def small_sample_note(rows: Sequence[Mapping]) -> list[str]:
+    """The lines to put under a table of ``rows``: a blank line and ``SMALL_SAMPLE_NOTE`` if
+    one of their intervals is marked, else none."""
+    return ["", SMALL_SAMPLE_NOTE] if any(r["ci_small_sample"] for r in rows) else []
+
+
+def _ci(s) -> str:
+    return interval(s["cycles_ci_low"], s["cycles_ci_high"], s["ci_small_sample"])
 
 
 #: (title, cell) of the per-method table.
@@ -55,7 +71,7 @@ PAIRED_COLUMNS = (
     ("baseline", lambda c: c["baseline"]),
     ("pairs", lambda c: str(c["pairs"])),
     ("diff cycles", lambda c: fmt(c["mean"], "{:+.1f}")),
-    ("95% CI", lambda c: "-" if math.isnan(c["ci_low"]) else f"[{c['ci_low']:+.1f}, {c['ci_high']:+.1f}]"),
+    ("95% CI", lambda c: interval(c["ci_low"], c["ci_high"], c["ci_small_sample"], "{:+.1f}")),
     ("P(improvement)", lambda c: fmt(c["prob_improvement"], "{:.2f}")),
 )
 
@@ -134,6 +150,7 @@ class Report:
                  f"episodes={c['episodes']} seed={c['seed']}", format_table(self.rows)]
         if self.comparisons:
             lines += ["", format_table(self.comparisons, PAIRED_COLUMNS)]
+        lines += small_sample_note([*self.rows, *self.comparisons])
         if self.oracle is not None:
             g, base = self.oracle["gain_over_baseline"], self.oracle["baseline"]
             lines.append(f"\n{BOUND}: analytic, first {self.oracle['episodes']} episodes"
@@ -170,7 +187,8 @@ class Report:
               self.command, "```", "",
               f"features={c['features']}, dynamics={c['dynamics']}, episodes={c['episodes']}, "
               f"seed={c['seed']}; every method ran the same starts with the same noise (paired). "
-              "Cycle statistics are over the converged episodes.", "", markdown_table(self.rows), ""]
+              "Cycle statistics are over the converged episodes.", "", markdown_table(self.rows),
+              *small_sample_note(self.rows), ""]
         if self.tuning is not None:
             t = self.tuning
             md += ["## Tuned baselines", "",
@@ -183,7 +201,8 @@ class Report:
                    "under the speed and acceleration limits (`vbc_trl.evaluation.floor`).", ""]
         if self.comparisons:
             md += ["## Paired comparison (cycles, method minus baseline; negative: the method is faster)", "",
-                   markdown_table(self.comparisons, PAIRED_COLUMNS), ""]
+                   markdown_table(self.comparisons, PAIRED_COLUMNS),
+                   *small_sample_note(self.comparisons), ""]
         if self.oracle is not None:
             md += self._oracle_markdown()
         if self.sweep:

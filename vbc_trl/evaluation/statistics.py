@@ -2,7 +2,9 @@
 
 The bootstrap is TorchRL's percentile bootstrap (``torchrl.collectors.bootstrap_estimate``)
 driven by a ``torch.Generator`` seeded with the caller's seed, so every interval is
-reproducible; ``paired_difference`` compares two methods run from the same starts.
+reproducible; ``paired_difference`` compares two methods run from the same starts. An
+interval from fewer than ``MIN_CI_SAMPLES`` values is marked ``ci_small_sample``: a percentile
+bootstrap of a handful of values is too narrow to trust, and tables flag it.
 """
 
 from __future__ import annotations
@@ -13,6 +15,14 @@ import numpy as np
 
 CONFIDENCE = 0.95
 NUM_RESAMPLES = 1000
+#: The fewest values whose interval the tables print without a warning.
+MIN_CI_SAMPLES = 10
+
+
+def small_sample(count: int) -> bool:
+    """Whether an interval over ``count`` values is too small a sample to trust: fewer than
+    ``MIN_CI_SAMPLES``."""
+    return int(count) < MIN_CI_SAMPLES
 
 
 def bootstrap_mean_ci(
@@ -49,7 +59,7 @@ def paired_difference(
     failed); only pairs where both succeeded count. Returns the mean of ``a - b`` (negative:
     A converges faster) with its bootstrap interval, ``prob_improvement``, the fraction of
     pairs where A needs fewer cycles than B with ties counting one half (so identical methods
-    score 0.5), and the number of ``pairs`` used.
+    score 0.5), the number of ``pairs`` used and ``ci_small_sample`` (``small_sample(pairs)``).
     """
     a = np.asarray(a_values, dtype=np.float64)
     b = np.asarray(b_values, dtype=np.float64)
@@ -67,6 +77,7 @@ def paired_difference(
         "ci_high": ci_high,
         "prob_improvement": float(wins),
         "pairs": int(a.size),
+        "ci_small_sample": small_sample(a.size),
     }
 
 

@@ -9,15 +9,16 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..files import write_texts
-from .report import fmt
+from .report import fmt, interval, small_sample_note
+from .statistics import small_sample
 
 
-def _interval(entry: Mapping, spec: str = "{:.1f}") -> str:
-    return f"{fmt(entry['iqm'], spec)} [{fmt(entry['ci_low'], spec)}, {fmt(entry['ci_high'], spec)}]"
+def _over_seeds(entry: Mapping, seeds: int, spec: str = "{:.1f}") -> str:
+    return f"{fmt(entry['iqm'], spec)} {interval(entry['ci_low'], entry['ci_high'], small_sample(seeds), spec)}"
 
 
 def _difference(d: Mapping) -> str:
-    return f"{fmt(d['mean'], '{:+.1f}')} [{fmt(d['ci_low'], '{:+.1f}')}, {fmt(d['ci_high'], '{:+.1f}')}]"
+    return f"{fmt(d['mean'], '{:+.1f}')} {interval(d['ci_low'], d['ci_high'], d['ci_small_sample'], '{:+.1f}')}"
 
 
 def markdown(result: Mapping, command: str) -> str:
@@ -35,17 +36,20 @@ def markdown(result: Mapping, command: str) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, entry in result["learners"].items():
-        agg = entry["aggregate"]
+        agg, seeds = entry["aggregate"], len(entry["seeds"])
         frames = sum(entry["frames"]) / len(entry["frames"])
         lines.append(
-            f"| {name} | {len(entry['seeds'])} | {frames:,.0f} | {_interval(agg['cycles_mean'])} "
-            f"| {_interval(agg['success_rate'], '{:.2f}')} | {_interval(agg['target_losses'], '{:.0f}')} "
-            f"| {_interval(agg['fluctuation_mean'], '{:.3f}')} | {entry['best_seed']} "
+            f"| {name} | {seeds} | {frames:,.0f} | {_over_seeds(agg['cycles_mean'], seeds)} "
+            f"| {_over_seeds(agg['success_rate'], seeds, '{:.2f}')} "
+            f"| {_over_seeds(agg['target_losses'], seeds, '{:.0f}')} "
+            f"| {_over_seeds(agg['fluctuation_mean'], seeds, '{:.3f}')} | {entry['best_seed']} "
             f"| {fmt(entry['best_summary']['cycles_mean'])} | {_difference(entry['vs_tuned_adaptive'])} "
             f"| {_difference(entry['vs_oracle'])} |")
+    flagged = [{"ci_small_sample": small_sample(len(e["seeds"]))} for e in result["learners"].values()]
+    flagged += [e[k] for e in result["learners"].values() for k in ("vs_tuned_adaptive", "vs_oracle")]
     oracle = result["oracle"]
     lines += [
-        "", "\"vs\" columns: the best seed by training score, paired, in cycles (negative: the learner is "
+        *small_sample_note(flagged), "", "\"vs\" columns: the best seed by training score, paired, in cycles (negative: the learner is "
         f"faster); against the oracle on its first {oracle['episodes']} episodes.", "",
         "## Baselines, oracle and floor (held-out starts)", "",
         "| method | episodes | cycles | 95% CI | success | losses | fluctuation |",
@@ -54,10 +58,11 @@ def markdown(result: Mapping, command: str) -> str:
     rows = [*result["baselines"].values(), {**oracle["summary"], "method": f"{oracle['method']}: first "
                                              f"{oracle['episodes']} episodes"}, result["floor"]]
     for s in rows:
-        lines.append(f"| {s['method']} | {s['episodes']} | {fmt(s['cycles_mean'])} | [{fmt(s['cycles_ci_low'])}, "
-                     f"{fmt(s['cycles_ci_high'])}] | {fmt(s['success_rate'], '{:.2f}')} | {s['target_losses']} "
+        lines.append(f"| {s['method']} | {s['episodes']} | {fmt(s['cycles_mean'])} "
+                     f"| {interval(s['cycles_ci_low'], s['cycles_ci_high'], s['ci_small_sample'])} "
+                     f"| {fmt(s['success_rate'], '{:.2f}')} | {s['target_losses']} "
                      f"| {fmt(s.get('fluctuation_mean'), '{:.3f}')} |")
-    lines += ["", f"{ref} against the oracle on its episodes: {_difference(oracle['reference_vs_oracle'])} cycles.",
+    lines += [*small_sample_note(rows), "", f"{ref} against the oracle on its episodes: {_difference(oracle['reference_vs_oracle'])} cycles.",
               "", "## Every run", "",
               "| run | frames | training score | training success | held-out cycles | success | losses "
               "| fluctuation | checkpoint |",
