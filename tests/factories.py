@@ -27,6 +27,7 @@ def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
         "pose": np.linspace([0.0, 0.0, 0.0], [0.3, 0.0, 0.5], T + 1),
         "twist": np.tile([0.1, 0.0, 0.05], (T, 1)),
         "mix": np.linspace(0.2, 0.8, T),
+        "gain": np.linspace(0.5, 0.3, T),
         "reward": -np.ones(T),
         "error_px": np.linspace(13.0, 0.0, T + 1),
         "success": True,

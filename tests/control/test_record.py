@@ -14,7 +14,7 @@ def _frame(t, done_at):
     return {
         "s": np.full((B, 1, 2), float(t)), "found": np.ones((B, 1), bool),
         "pose": np.full((B, 3), float(t)), "twist": np.full((B, 3), 0.1 * t),
-        "mix": np.full((B, 1), 0.5), "reward": np.full(B, -float(t)),
+        "mix": np.full((B, 1), 0.5), "gain": np.full(B, 0.2 + t), "reward": np.full(B, -float(t)),
         "error_px": np.full((B, 1), 10.0 - t), "success": done, "lost": np.zeros(B, bool),
         "truncated": np.zeros(B, bool),
     }, done
@@ -39,6 +39,7 @@ def test_each_record_ends_at_its_robots_first_done():
     np.testing.assert_array_equal(first.pose[:, 0], [0, 1, 2])
     np.testing.assert_array_equal(second.error_px, [10, 9, 8, 7, 6])
     np.testing.assert_array_equal(second.reward, [-1, -2, -3, -4])
+    np.testing.assert_array_equal(second.gain, [1.2, 2.2, 3.2, 4.2])
     assert first.success and not first.lost and first.method == "M"
 
 

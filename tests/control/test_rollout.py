@@ -20,9 +20,18 @@ def test_numpy_and_torchrl_rollouts_give_the_same_episodes(name):
                              episodes=EPISODES, seed=SEED)[name]
     for a, b in zip(numpy_records, torch_records, strict=True):
         assert (a.cycles, a.success, a.lost) == (b.cycles, b.success, b.lost)
-        for field in ("s", "pose", "twist", "mix", "reward", "error_px"):
+        for field in ("s", "pose", "twist", "mix", "gain", "reward", "error_px"):
             np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-5, atol=1e-5,
                                        err_msg=field)  # the TorchRL records pass through float32
+
+
+def test_the_record_holds_the_gain_of_each_cycle():
+    loop = make_loop("random", "analytic", SEED, batch_size=2)
+    constant = rollout(loop, controller_from_name("a-jm@0.7"))
+    assert all(np.array_equal(r.gain, np.full(r.cycles, 0.7)) for r in constant)
+    adaptive = rollout(loop, controller_from_name("a-jm@adaptive:4:0.4:30"))
+    for record in adaptive:  # ViSP's law: towards 0.4 far from the goal, 4 at it
+        assert 0.4 <= record.gain[0] < record.gain[-1] < 4.0
 
 
 def test_max_cycles_cuts_every_episode():

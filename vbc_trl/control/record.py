@@ -23,6 +23,7 @@ _FLOAT_FIELDS = (
     "pose",
     "twist",
     "mix",
+    "gain",
     "reward",
     "error_px",
 )
@@ -48,6 +49,8 @@ class EpisodeRecord:
         twist: ``(T, D)`` twist applied at each cycle: planar ``(vx m/s, vy m/s, wz rad/s)``,
             free camera ``(vx, vy, vz m/s, wx, wy, wz rad/s)`` in the camera frame.
         mix: ``(T,)`` Jacobian mix ``x`` used at each cycle.
+        gain: ``(T,)`` servo gain ``lambda`` (1/s) used at each cycle; NaN where no command
+            was computed (a marker not found).
         reward: ``(T,)`` reward received for each cycle.
         error_px: ``(T+1,)`` mean over markers of ``||s_i - s*_i||`` in pixels.
         success: the features converged.
@@ -68,6 +71,7 @@ class EpisodeRecord:
     pose: np.ndarray
     twist: np.ndarray
     mix: np.ndarray
+    gain: np.ndarray
     reward: np.ndarray
     error_px: np.ndarray
     success: bool
@@ -107,6 +111,7 @@ class EpisodeRecord:
             "pose": (T + 1, P),
             "twist": (T, D),
             "mix": (T,),
+            "gain": (T,),
             "reward": (T,),
             "error_px": (T + 1,),
         }
@@ -132,9 +137,10 @@ class EpisodeRecord:
 
 
 #: What ``EpisodeRecorder.add`` reads of every cycle, each with a leading robot axis ``B``.
-FRAME_KEYS = ("s", "found", "pose", "twist", "mix", "reward", "error_px", "success", "lost", "truncated")
+FRAME_KEYS = ("s", "found", "pose", "twist", "mix", "gain", "reward", "error_px", "success", "lost",
+              "truncated")
 #: The frame entries that hold one value per robot (given as ``(B,)`` or ``(B, 1)``).
-_SCALAR_KEYS = frozenset({"mix", "reward", "error_px", "success", "lost", "truncated"})
+_SCALAR_KEYS = frozenset({"mix", "gain", "reward", "error_px", "success", "lost", "truncated"})
 #: What it reads of the first measurement.
 FIRST_KEYS = ("s", "found", "pose", "error_px")
 
@@ -201,6 +207,7 @@ class EpisodeRecorder:
                 pose=rows("pose", with_first=True),
                 twist=rows("twist"),
                 mix=rows("mix"),
+                gain=rows("gain"),
                 reward=rows("reward"),
                 error_px=rows("error_px", with_first=True),
                 success=bool(stacked["success"][T - 1, b]),

@@ -24,7 +24,7 @@ def cycle_frame(cycle: Cycle) -> dict:
     """The ``EpisodeRecorder`` entries of one cycle."""
     m = cycle.measurement
     return {"s": m.s, "found": m.found, "pose": m.pose, "twist": m.twist, "mix": cycle.mix,
-            "reward": cycle.reward, "error_px": m.error_px, "success": m.success, "lost": m.lost,
+            "gain": cycle.gain, "reward": cycle.reward, "error_px": m.error_px, "success": m.success, "lost": m.lost,
             "truncated": m.truncated}
 
 

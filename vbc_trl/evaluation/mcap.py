@@ -11,12 +11,19 @@ are protobuf-encoded, the scalar topics are JSON with a JSON schema:
   points at the desired features and each marker's trail so far, cycles ``0..T``; shifted by
   half a pixel, since Foxglove puts the origin at the top-left corner of the top-left pixel
   and the record (like ``vbc_trl.sim.camera``) at its centre;
-- ``/tf`` ``foxglove.FrameTransform``: ``world -> base_link`` from the pose and
-  ``base_link -> camera`` (the camera frame is the robot frame raised by ``camera_height``,
-  see ``vbc_trl.sim.target.camera_frame_points``), both at every cycle ``0..T``;
+- ``/camera/calibration`` ``foxglove.CameraCalibration`` of the simulated camera (frame
+  ``camera``, as the image), cycles ``0..T``: the Image panel projects 3-D scenes with it and
+  the 3D panel draws the camera's frustum;
+- ``/tf`` ``foxglove.FrameTransform``: the camera's frames at every cycle ``0..T``
+  (``world -> base_link -> camera`` for a planar base, ``world -> camera`` for a free camera;
+  ``vbc_trl.evaluation.foxglove_scene``);
+- ``/scene`` ``foxglove.SceneUpdate`` in ``world``, cycles ``0..T``: the markers as discs of
+  their colours, the camera's path so far as a line strip, and its goal position;
 - ``/servo/error`` ``{error_px, e: [{u, v}, ...]}`` at cycles ``0..T`` (``null`` where a
-  marker was not found), ``/servo/twist`` ``{vx, vy, wz}``, ``/policy/mix`` ``{x}`` and
-  ``/rl/reward`` ``{reward}`` at cycles ``0..T-1``.
+  marker was not found), ``/servo/twist`` (``{vx, vy, wz}`` for a planar base, ``{vx, vy, vz,
+  wx, wy, wz}`` for a free camera), ``/policy/mix`` ``{x}``, ``/servo/gain`` ``{gain}``
+  (``null`` where no command was computed) and ``/rl/reward`` ``{reward}`` at cycles
+  ``0..T-1``.
 
 Every message is stamped with simulated time ``cycle * dt`` from 0: log time, publish time
 and the header timestamps agree, so Foxglove plays the episode at its real rate.
@@ -32,36 +39,46 @@ import cv2
 import foxglove
 import numpy as np
 from foxglove.channels import (
+    CameraCalibrationChannel,
     CompressedImageChannel,
     FrameTransformChannel,
     ImageAnnotationsChannel,
+    SceneUpdateChannel,
 )
 from foxglove.messages import (
     CircleAnnotation,
     Color,
     CompressedImage,
-    FrameTransform,
     ImageAnnotations,
     Point2,
     PointsAnnotation,
     PointsAnnotationType,
-    Quaternion,
     Timestamp,
-    Vector3,
 )
 
 from ..control.record import EpisodeRecord
 from ..files import atomic_output
-from ..sim import robot
+from .foxglove_scene import (
+    CAMERA_FRAME,
+    ReplayScene,
+    calibration,
+    replay_scene,
+    scene_update,
+    transforms,
+)
 
 IMAGE_TOPIC = "/camera/image"
 ANNOTATIONS_TOPIC = "/camera/annotations"
+CALIBRATION_TOPIC = "/camera/calibration"
 TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
 ERROR_TOPIC = "/servo/error"
 TWIST_TOPIC = "/servo/twist"
 MIX_TOPIC = "/policy/mix"
+GAIN_TOPIC = "/servo/gain"
 REWARD_TOPIC = "/rl/reward"
-WORLD_FRAME, BASE_FRAME, CAMERA_FRAME = "world", "base_link", "camera"
+#: The twist's names: a planar base's, a free camera's.
+TWIST_NAMES = {3: ("vx", "vy", "wz"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
 
 _NUMBER = {"type": "number"}
 _NULLABLE_NUMBER = {"type": ["number", "null"]}
@@ -81,11 +98,12 @@ _JSON_SCHEMAS = {
         },
     },
     TWIST_TOPIC: {
-        "title": "vbc_trl.Twist2D",
+        "title": "vbc_trl.Twist",
         "type": "object",
-        "properties": {"vx": _NUMBER, "vy": _NUMBER, "wz": _NUMBER},
+        "properties": {name: _NUMBER for name in TWIST_NAMES[6]},
     },
     MIX_TOPIC: {"title": "vbc_trl.Mix", "type": "object", "properties": {"x": _NUMBER}},
+    GAIN_TOPIC: {"title": "vbc_trl.Gain", "type": "object", "properties": {"gain": _NULLABLE_NUMBER}},
     REWARD_TOPIC: {"title": "vbc_trl.Reward", "type": "object", "properties": {"reward": _NUMBER}},
 }
 
@@ -175,32 +193,16 @@ def _annotations(record: EpisodeRecord, cycle: int, stamp: Timestamp) -> ImageAn
     return ImageAnnotations(timestamp=stamp, circles=circles, points=[desired, *trails])
 
 
-def _transforms(pose: np.ndarray, camera_height: float, stamp: Timestamp) -> list[FrameTransform]:
-    """``world -> base_link`` for a planar pose ``(x, y, yaw)`` and ``base_link -> camera``."""
-    x, y, yaw = pose
-    return [
-        FrameTransform(
-            timestamp=stamp,
-            parent_frame_id=WORLD_FRAME,
-            child_frame_id=BASE_FRAME,
-            translation=Vector3(x=float(x), y=float(y), z=0.0),
-            rotation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
-        ),
-        FrameTransform(
-            timestamp=stamp,
-            parent_frame_id=BASE_FRAME,
-            child_frame_id=CAMERA_FRAME,
-            translation=Vector3(x=0.0, y=0.0, z=float(camera_height)),
-            rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
-        ),
-    ]
-
-
-def _log_rollout(record: EpisodeRecord, context: foxglove.Context, camera_height: float) -> None:
+def _log_rollout(record: EpisodeRecord, context: foxglove.Context, scene: ReplayScene) -> None:
     """Log every message of ``record`` to the channels of ``context``, cycle by cycle."""
     images = CompressedImageChannel(IMAGE_TOPIC, context=context)
     annotations = ImageAnnotationsChannel(ANNOTATIONS_TOPIC, context=context)
+    calibrations = CameraCalibrationChannel(CALIBRATION_TOPIC, context=context)
     tf = FrameTransformChannel(TF_TOPIC, context=context)
+    scenes = SceneUpdateChannel(SCENE_TOPIC, context=context)
+    path = scene.camera_positions(record.pose)
+    goal = scene.camera_positions(record.goal_pose[None])[0]
+    twist_names = TWIST_NAMES[record.twist.shape[1]]
     scalars = {
         topic: foxglove.Channel(topic, schema=schema, context=context)
         for topic, schema in _JSON_SCHEMAS.items()
@@ -215,34 +217,36 @@ def _log_rollout(record: EpisodeRecord, context: foxglove.Context, camera_height
             log_time=ns,
         )
         annotations.log(_annotations(record, cycle, stamp), log_time=ns)
-        for transform in _transforms(record.pose[cycle], camera_height, stamp):
+        calibrations.log(calibration(scene, stamp), log_time=ns)
+        for transform in transforms(scene, record.pose[cycle], stamp):
             tf.log(transform, log_time=ns)
+        scenes.log(scene_update(scene, path[: cycle + 1], goal, stamp), log_time=ns)
         per_marker = [{"u": _finite_or_none(u), "v": _finite_or_none(v)} for u, v in error[cycle]]
         scalars[ERROR_TOPIC].log(
             {"error_px": _finite_or_none(record.error_px[cycle]), "e": per_marker}, log_time=ns
         )
         if cycle < record.cycles:  # what was applied after this measurement
-            vx, vy, wz = record.twist[cycle]
-            scalars[TWIST_TOPIC].log({"vx": vx, "vy": vy, "wz": wz}, log_time=ns)
+            twist = dict(zip(twist_names, record.twist[cycle].tolist(), strict=True))
+            scalars[TWIST_TOPIC].log(twist, log_time=ns)
             scalars[MIX_TOPIC].log({"x": record.mix[cycle]}, log_time=ns)
+            scalars[GAIN_TOPIC].log({"gain": _finite_or_none(record.gain[cycle])}, log_time=ns)
             scalars[REWARD_TOPIC].log({"reward": record.reward[cycle]}, log_time=ns)
 
 
-def export_rollout(
-    record: EpisodeRecord, path: str | os.PathLike, *, camera_height: float | None = None
-) -> Path:
-    """Write ``record`` to the MCAP file ``path`` (replacing it atomically) and return it.
+def export_rollout(record: EpisodeRecord, path: str | os.PathLike, *, scenario: str = "paper") -> Path:
+    """Write ``record``, an episode of ``scenario`` (a name or a ``.yaml`` path), to the MCAP
+    file ``path`` (replacing it atomically) and return it.
 
-    The episode's outcome (method, success, lost, truncated, cycles, dt) is stored as MCAP
-    metadata ``episode``. ``camera_height`` (m) places the camera above ``base_link`` in
-    ``/tf``; by default the robot's (``vbc_trl.sim.robot.camera_height``).
+    The scenario gives what the record does not hold: the camera's intrinsics, the markers
+    and the camera's mounting (``foxglove_scene.replay_scene``). The episode's outcome
+    (method, success, lost, truncated, cycles, dt) is stored as MCAP metadata ``episode``.
     """
     final = Path(path)
-    height = robot.camera_height() if camera_height is None else float(camera_height)
+    scene = replay_scene(scenario, record.image_size)
     context = foxglove.Context()
     with atomic_output(final) as tmp:
         with foxglove.open_mcap(tmp, context=context) as writer:
-            _log_rollout(record, context, height)
+            _log_rollout(record, context, scene)
             writer.write_metadata(
                 "episode",
                 {
@@ -252,6 +256,7 @@ def export_rollout(
                     "truncated": str(bool(record.truncated)),
                     "cycles": str(record.cycles),
                     "dt": repr(float(record.dt)),
+                    "scenario": str(scenario),
                 },
             )
     return final

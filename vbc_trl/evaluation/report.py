@@ -274,7 +274,8 @@ def write_report(report: Report, out: Path) -> list[str]:
     for name in report.main_methods:
         record = results[name].image_record
         if record is not None:
-            files.append(export_rollout(record, out / f"rollout_{slug(name)}.mcap").name)
+            mcap = export_rollout(record, out / f"rollout_{slug(name)}.mcap", scenario=report.config["scenario"])
+            files.append(mcap.name)
     with atomic_output(out / "results.md") as tmp:
         tmp.write_text(report.markdown(files))
     return [*files, "results.md"]

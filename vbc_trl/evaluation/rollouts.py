@@ -34,7 +34,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from ..control.controllers import controller_from_name
 from ..control.loop import make_loop
-from ..control.record import EpisodeRecord, EpisodeRecorder
+from ..control.record import FRAME_KEYS, EpisodeRecord, EpisodeRecorder
 from ..control.rollout import rollout
 from ..rl.env import ENV_ARGS, make_env
 from ..sim.scenarios import load_scenario
@@ -77,15 +77,12 @@ def rollout_episodes(
         while not recorder.all_done:
             td = env.step(policy(td))
             step = td.get("next")
-            recorder.add({k: _numpy(step, k) for k in _FRAME_KEYS}, _numpy(step, "done") > 0)
+            recorder.add({k: _numpy(step, k) for k in FRAME_KEYS}, _numpy(step, "done") > 0)
             _keep_images(step, images)
             if on_step is not None:
                 on_step(1)
             td = step_mdp(td)
     return recorder.records(images)
-
-
-_FRAME_KEYS = ("s", "found", "pose", "twist", "mix", "reward", "error_px", "success", "lost", "truncated")
 
 
 def _keep_images(td: TensorDictBase, images: list[list[bytes]]) -> None:
