@@ -262,7 +262,7 @@ def write_report(report: Report, out: Path) -> list[str]:
             writer.writerows(data)
     files = ["results.json", "results.csv", "episodes.csv"]
     results = report.results
-    files += [p.name for p in plot_fig4({n: results[n].records[0] for n in report.main_methods}, out)]
+    files += [p.name for p in plot_fig4({n: results[n].records for n in report.main_methods}, out)]
     for name in report.learned:
         base = "mix" if len(report.learned) == 1 else f"mix_{slug(name)}"
         files += [p.name for p in plot_mix(results[name].records[0], out / base)]
