@@ -245,13 +245,14 @@ def row_multisync2_batched(settings: RowSettings, timing: Timing):
 
 def row_gym_async2(settings: RowSettings, timing: Timing):
     """``gymnasium.vector.AsyncVectorEnv``, two worker processes of one robot each."""
-    from gym_env import ServoGymEnv
     from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
+    from vbc_trl.gymnasium_env.servo_env import VisualServoGymEnv
+
     workers = 2
-    envs = AsyncVectorEnv(
-        [functools.partial(ServoGymEnv, SCENARIO, settings.features, settings.sim_options(), SEED + i)
-         for i in range(workers)],
+    envs = AsyncVectorEnv(  # reset(seed=SEED) seeds worker i with SEED + i
+        [functools.partial(VisualServoGymEnv, SCENARIO, settings.features, **settings.sim_options())
+         for _ in range(workers)],
         context="spawn",
         autoreset_mode=AutoresetMode.SAME_STEP,  # reset inside the done step, like the others
     )

@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
-RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "rl": 3, "evaluation": 4,
+RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "rl": 3, "gymnasium_env": 3, "evaluation": 4,
          "config": 5, "cli": 5, "session": 5}
 
 

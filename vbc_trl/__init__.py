@@ -8,6 +8,7 @@ The package follows the data, one room above the other (``docs/architecture.md``
     control/     the servo law and the classical controllers, the closed loop, eq. 15/17 and
                  numpy rollouts to EpisodeRecord
     rl/          TorchRL: the env, actors, losses, episodes, collectors, Ray, training, checkpoints
+    gymnasium_env/  the same env for Gymnasium (``vbc_trl/VisualServo-v0``), no torch
     evaluation/  rollouts of any policy on seeded starts, oracle, metrics, statistics, starts,
                  plots, MCAP, reports
 
@@ -18,6 +19,8 @@ The names below are loaded from their modules on first use, so that importing a 
 from __future__ import annotations
 
 import importlib
+
+from .gymnasium_env.registration import register_when_gymnasium_loads
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
@@ -35,6 +38,7 @@ _EXPORTS = {
     "SimConfig": "sim.simulator",
     "StartNotVisibleError": "sim.visibility",
     "VisualServoEnv": "rl.env",
+    "VisualServoGymEnv": "gymnasium_env.servo_env",
     "action_to_mix": "control.mix",
     "control_law": "control.law",
     "evaluate": "evaluation.rollouts",
@@ -53,6 +57,8 @@ _EXPORTS = {
 }
 
 __all__ = sorted(_EXPORTS)
+
+register_when_gymnasium_loads()  # gymnasium.make("vbc_trl/VisualServo-v0"), once Gymnasium is imported
 
 
 def __getattr__(name: str):

@@ -1,6 +1,6 @@
 """The paper's eq. 16: an unbounded policy action ``a`` picks the Jacobian mix
-``x = atan(a) / pi + 0.5`` in ``(0, 1)``; the same bounded map picks a gain in
-``(gain_min, gain_max)``.
+``x = atan(a) / pi + 0.5`` in ``(0, 1)``; the same bounded map picks the TorchRL env's gain
+as a share of ``(gain_min, gain_max)`` (``vbc_trl.control.actions``).
 
 A fixed mix ``c`` is written as the action ``tan(pi (c - 0.5))``, clipped to ``+-MAX_ACTION``
 so that ``c = 0`` and ``c = 1`` stay finite: ``atan(1e12) / pi + 0.5`` is ``1 - 3e-13``.
@@ -29,12 +29,6 @@ def mix_to_action(mix: float) -> float:
     if not 0.0 <= mix <= 1.0:
         raise ValueError(f"x={mix!r} is not allowed: the Jacobian mix must lie in [0, 1]")
     return float(np.clip(math.tan(math.pi * (mix - 0.5)), -MAX_ACTION, MAX_ACTION))
-
-
-def action_to_gain(action, gain_min: float, gain_max: float):
-    """The same bounded map for the gain: ``gain_min + (gain_max - gain_min) (atan(a) / pi + 0.5)``,
-    in ``(gain_min, gain_max)``."""
-    return gain_min + (gain_max - gain_min) * action_to_mix(action)
 
 
 def applied_mix(x) -> np.ndarray:

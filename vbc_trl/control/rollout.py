@@ -28,6 +28,16 @@ def cycle_frame(cycle: Cycle) -> dict:
             "truncated": m.truncated}
 
 
+def episode_recorder(loop: ServoLoop, method: str) -> EpisodeRecorder:
+    """A recorder of the episodes ``loop`` has just been reset into, for ``method``."""
+    sim = loop.sim
+    return EpisodeRecorder(
+        method, cycle_frame(loop.cycle),
+        goal_pose=sim.scenario.goal, s_star=sim.s_star, dt=sim.config.control_period,
+        image_size=(sim.config.width, sim.config.height),
+    )
+
+
 def rollout(
     loop: ServoLoop, controller: Controller, *, method: str = "controller",
     starts: np.ndarray | None = None, max_cycles: int | None = None, record_images: int = 0,
@@ -40,11 +50,7 @@ def rollout(
     ``on_step(1)`` is called after each step of the batch."""
     cycle = loop.reset(starts=starts)
     sim = loop.sim
-    recorder = EpisodeRecorder(
-        method, cycle_frame(cycle),
-        goal_pose=sim.scenario.goal, s_star=sim.s_star, dt=sim.config.control_period,
-        image_size=(sim.config.width, sim.config.height),
-    )
+    recorder = episode_recorder(loop, method)
     images = [[] for _ in range(record_images)]
     _keep_images(sim, images)
     limit = np.inf if max_cycles is None else int(max_cycles)

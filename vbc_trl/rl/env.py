@@ -8,7 +8,8 @@ Action Space
     ``action``: float32, unbounded, by ``action`` (``options.ACTIONS``): ``mix`` ``(B, 1)``,
     ``x = atan(a) / pi + 0.5`` (eq. 16), the gain the loop's; ``gain`` ``(B, 1)``, the gain
     ``gain_min + (gain_max - gain_min) (atan(a) / pi + 0.5)`` (1/s) with the mix ``mix``;
-    ``mix_gain`` ``(B, 2)``, both.
+    ``mix_gain`` ``(B, 2)``, both (``vbc_trl.control.actions``, which the Gymnasium env
+    shares with its bounded action ``u = 2 atan(a) / pi``).
 Observation Space
     ``observation``: float32, by ``observation`` (``options.OBSERVATIONS``): ``paper``
     ``(B, 4)``, eq. 15: ``(e_x, de_x/dt, e_y, de_y/dt)``, the mean feature error along image x
@@ -51,9 +52,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .. import options
+from ..control.actions import ActionMap
 from ..control.loop import Cycle, ServoLoop, make_loop
-from ..control.mix import action_to_gain, action_to_mix
+from ..control.mix import action_to_mix
 from ..control.signals import observation_size
 
 
@@ -75,12 +76,7 @@ class VisualServoEnv(EnvBase):
         device: str = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([loop.batch_size]))
-        self.action = options.choice("action", action, options.ACTIONS)
-        self.gain_min = options.number("gain_min", gain_min, low=0.0)
-        self.gain_max = options.number("gain_max", gain_max)
-        if self.gain_max <= self.gain_min:
-            raise options.OptionError(f"gain_max={gain_max!r} is not allowed: must be > gain_min={gain_min!r}")
-        self.mix = options.number("mix", mix, low=0.0, high=1.0)
+        self.actions = ActionMap(action, gain_min, gain_max, mix)
         self.loop = loop
         self.sim = loop.sim
         self.config = config = loop.config
@@ -130,7 +126,7 @@ class VisualServoEnv(EnvBase):
                 self.config.height, self.config.width, 3, dtype=torch.uint8
             )
         self.observation_spec = Composite(observation, shape=B, device=self.device)
-        self.action_spec = unbounded(2 if self.action == "mix_gain" else 1)
+        self.action_spec = unbounded(self.actions.size)
         self.reward_spec = unbounded(1)
         self.done_spec = Composite(
             done=flag(1), terminated=flag(1), truncated=flag(1), shape=B, device=self.device
@@ -195,11 +191,7 @@ class VisualServoEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().double().numpy()
-        action = action.reshape(self.batch_size[0], -1)
-        if self.action == "mix":
-            return self._make_tensordict(self.loop.step(action_to_mix(action[:, 0])))
-        gain = action_to_gain(action[:, -1], self.gain_min, self.gain_max)
-        mix = action_to_mix(action[:, 0]) if self.action == "mix_gain" else self.mix
+        mix, gain = self.actions.command(action_to_mix(action.reshape(self.batch_size[0], -1)))
         return self._make_tensordict(self.loop.step(mix, gain))
 
     def close(self, *, raise_if_closed: bool = True) -> None:
