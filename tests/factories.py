@@ -63,3 +63,26 @@ def with_overrides(base: dict, **overrides) -> dict:
             node = node[key]
         node[leaf] = value
     return cfg
+
+
+def policy_checkpoint(path: Path, learner: str = "ppo", *, seed: int = 0, weight_scale: float = 1.0,
+                      overrides: dict | None = None, **env) -> Path:
+    """A checkpoint of ``learner``'s actor as its recipe builds it (``recipes/config/<learner>.yaml``
+    with the ``env.<key>`` overrides ``env`` and the dotted-key ``overrides``), seeded ``seed``, its last layer's weights
+    drawn from ``N(0, weight_scale / sqrt(fan_in))`` so that the action depends on the state
+    (the recipes start it near 0), saved with ``save_checkpoint``."""
+    import torch
+
+    from vbc_trl.rl.actors import mean_network
+    from vbc_trl.rl.checkpoint import save_checkpoint
+    from vbc_trl.rl.learners import make_models
+
+    cfg = with_overrides(recipe_config(learner), **{f"env.{k}": v for k, v in env.items()}, **(overrides or {}))
+    torch.manual_seed(seed)
+    models = make_models(cfg, learner)
+    last = mean_network(models.actor)[-1]
+    with torch.no_grad():
+        last.weight.normal_(0.0, weight_scale / last.weight.shape[1] ** 0.5)
+    return save_checkpoint(path, actor=models.actor, optimizer=None, scheduler=None,
+                           progress={"epoch": 0, "frames": 0}, config=cfg, env=models.meta,
+                           metrics={})

@@ -1,5 +1,5 @@
 """The package's layout holds: rooms import only downwards (options and files at the bottom,
-then sim, control, rl, evaluation, and the recipe plumbing on top), no module imports itself
+then sim, control, deploy, rl, evaluation, and the recipe plumbing and commands on top), no module imports itself
 back through others, every module has its test module, and the public names load on first
 use."""
 
@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
-RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "rl": 3, "evaluation": 4,
-         "config": 5, "cli": 5, "session": 5}
+RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "deploy": 3, "rl": 4, "evaluation": 5,
+         "config": 6, "cli": 6, "session": 6, "export": 6}
 
 
 def _module_name(path: Path) -> str:

@@ -7,7 +7,9 @@ The package follows the data, one room above the other (``docs/architecture.md``
                  streams, scenarios and the batched simulator
     control/     the servo law and the classical controllers, the closed loop, eq. 15/17 and
                  numpy rollouts to EpisodeRecord
-    rl/          TorchRL: the env, actors, losses, episodes, collectors, Ray, training, checkpoints
+    deploy/      an exported policy's controller for a robot (numpy and onnxruntime)
+    rl/          TorchRL: the env, actors, losses, episodes, collectors, Ray, training,
+                 checkpoints, the policy's export
     evaluation/  rollouts of any policy on seeded starts, oracle, metrics, statistics, starts,
                  plots, MCAP, reports
 
@@ -31,6 +33,7 @@ _EXPORTS = {
     "controller_from_name": "control.controllers",
     "Scenario": "sim.scenarios",
     "ServoLoop": "control.loop",
+    "ServoController": "deploy.controller",
     "ServoSimulator": "sim.simulator",
     "SimConfig": "sim.simulator",
     "StartNotVisibleError": "sim.visibility",

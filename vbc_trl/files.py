@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import uuid
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -27,6 +28,33 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         os.replace(tmp, final)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a fresh empty folder next to ``path`` for the caller to fill; on success it takes
+    the place of ``path``, all at once.
+
+    A folder already at ``path`` is renamed aside, the new one renamed in, and the old one
+    removed only then; a failed fill leaves ``path`` as it was and no temporary behind. The
+    caller decides whether an existing ``path`` may be replaced.
+    """
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tag = uuid.uuid4().hex
+    tmp = final.with_name(f".{final.name}.{tag}.tmp")
+    tmp.mkdir()
+    try:
+        yield tmp
+        if final.exists():
+            old = final.with_name(f".{final.name}.{tag}.old")
+            os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_texts(folder: str | os.PathLike, texts: Mapping[str, str]) -> list[Path]:

@@ -9,6 +9,8 @@ from vbc_trl.control.mix import action_to_mix
 from vbc_trl.rl.actors import (
     fixed_mix_policy,
     make_dspg_actor,
+    make_gaussian_actor,
+    mean_network,
     policy_from_name,
     set_exploration_std,
 )
@@ -88,3 +90,21 @@ def test_actor_samples_by_default_and_returns_the_mean_when_deterministic():
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = actor(_obs(64))
     assert torch.equal(td["action"], td["loc"])
+
+
+@pytest.mark.parametrize("build", [make_dspg_actor, make_gaussian_actor])
+def test_mean_network_gives_the_deterministic_action(build):
+    torch.manual_seed(0)
+    actor = build(Composite(observation=Unbounded(4)), Unbounded(2), std=0.7)
+    td = _obs(6)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = actor(td.clone())["action"]
+        assert torch.equal(mean_network(actor)(td["observation"]), expected)
+        sampled = actor(td.clone())
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        assert not torch.equal(actor(td.clone())["action"], sampled["action"])
+
+
+def test_mean_network_refuses_a_fixed_policy():
+    with pytest.raises(ValueError, match="actor has no mean network"):
+        mean_network(policy_from_name("c-jm"))

@@ -10,7 +10,8 @@ env and a collector can run any of them:
   they learn beside it.
 
 ``ACTORS`` names the actor kinds; ``make_actor_of_kind`` builds one from the description a
-checkpoint stores (``actor_description``).
+checkpoint stores (``actor_description``); ``mean_network`` is the network of either kind's
+deterministic action, what an exported policy runs.
 """
 
 from __future__ import annotations
@@ -185,6 +186,18 @@ def make_actor_of_kind(observation_spec: TensorSpec, action_spec: TensorSpec, de
         raise ValueError(f"actor kind {kind!r} is not known: choose from {', '.join(ACTORS)}")
     return build(observation_spec, action_spec, hidden=tuple(description["hidden"]),
                  std=float(description["std"]))
+
+
+def mean_network(actor: ProbabilisticActor) -> nn.Module:
+    """The network ``observation -> action`` of an actor's deterministic action (the mean of
+    its Normal, what ``ExplorationType.DETERMINISTIC`` writes), without the std and the
+    distribution: the part of a policy that leaves TorchRL (``vbc_trl.rl.policy_export``)."""
+    head = actor[0].module if isinstance(actor, ProbabilisticActor) else None
+    if isinstance(head, _FixedStdGaussianHead):
+        return head.net
+    if isinstance(head, nn.Sequential) and isinstance(head[-1], AddStateIndependentNormalScale):
+        return head[0]
+    raise ValueError("actor has no mean network: build it with make_dspg_actor or make_gaussian_actor")
 
 
 def set_exploration_std(actor: nn.Module, std: float) -> None:

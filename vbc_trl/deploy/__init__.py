@@ -1,0 +1,4 @@
+"""What runs in a robot's control loop once a policy is exported (``vbc-export``): the
+controller's description (``controller.json``) and ``ServoController``, which turns each
+cycle's measurement into a twist with the exported policy (ONNX, through onnxruntime) and the
+servo law. numpy and onnxruntime only: nothing here imports torch or TorchRL."""

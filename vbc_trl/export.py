@@ -1,0 +1,58 @@
+"""``vbc-export CKPT OUT_DIR``: a trained checkpoint's controller for a robot's control loop.
+
+Writes into OUT_DIR, all at once, ``policy.pt2`` (the deterministic policy as a
+``torch.export`` program), ``policy.onnx`` (the same, checked against torch through
+onnxruntime) and ``controller.json``; ``vbc_trl.deploy.controller.ServoController.load(OUT_DIR)``
+runs them with numpy and onnxruntime only (``vbc_trl.rl.policy_export``)::
+
+    vbc-export runs/<run>/checkpoints/epoch_001000.ckpt exported/
+    python -m vbc_trl.export CKPT exported/ --overwrite
+
+A checkpoint that cannot be read, or an OUT_DIR that exists and is not an empty folder
+(without ``--overwrite``), is one line on stderr and exit code 2, before anything is written.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .cli import ArgumentParser, fail
+
+
+def parse_args(argv: Sequence[str] | None):
+    p = ArgumentParser(prog="vbc-export", description="Export a checkpoint's deterministic policy "
+                       "(torch.export, ONNX) and the controller that runs it on numpy and onnxruntime.")
+    p.add_argument("checkpoint", metavar="CKPT", help="a vbc-trl training checkpoint (.ckpt)")
+    p.add_argument("out_dir", metavar="OUT_DIR", help="the folder to write (made if missing)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it holds files")
+    return p.parse_args(argv)
+
+
+def check_out_dir(out_dir: Path, overwrite: bool) -> None:
+    """Exit 2 if ``out_dir`` is a file, or a folder with files in it and not ``overwrite``."""
+    if out_dir.exists() and not out_dir.is_dir():
+        fail(f"OUT_DIR {str(out_dir)!r} is a file: give a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
+        fail(f"OUT_DIR {str(out_dir)!r} exists and is not empty: pass --overwrite to replace it")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    out_dir = Path(args.out_dir)
+    check_out_dir(out_dir, args.overwrite)
+    from .rl.checkpoint import read_checkpoint
+    from .rl.policy_export import export_checkpoint
+
+    try:
+        read_checkpoint(args.checkpoint)
+    except ValueError as err:
+        fail(str(err))
+    export_checkpoint(args.checkpoint, out_dir)
+    print(f"wrote {out_dir}/: policy.pt2, policy.onnx, controller.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
