@@ -29,7 +29,8 @@ import numpy as np
 import onnxruntime
 
 from ..control.law import DIRECTIONS
-from ..control.mix import action_to_gain, action_to_mix
+from ..control.actions import ActionMap
+from ..control.mix import action_to_mix
 from ..control.signals import Scheduling, ServoSignals
 from ..sim.camera import CameraIntrinsics
 from .spec import ControllerSpec
@@ -143,10 +144,9 @@ class ServoController:
         return Scheduling(np.array([e1_inf]), twist, self._command[None])
 
     def _mix_and_gain(self, action: np.ndarray) -> tuple[float, float]:
-        """Eq. 16 for the policy's choice; the spec's fixed gain or mix for the other part."""
+        """Eq. 16 for the policy's choice, then what it commands (``control.actions``, as in the
+        env); the spec's loop gain where the policy chooses the mix only."""
         spec = self.spec
-        if spec.action == "mix":
-            return float(action_to_mix(action[0])), spec.gain
-        gain = float(action_to_gain(action[-1], spec.gain_min, spec.gain_max))
-        mix = float(action_to_mix(action[0])) if spec.action == "mix_gain" else spec.mix
-        return mix, gain
+        mix, gain = ActionMap(spec.action, spec.gain_min, spec.gain_max, spec.mix).command(
+            action_to_mix(np.asarray(action, dtype=np.float64).reshape(1, -1)))
+        return float(np.asarray(mix).reshape(-1)[0]), spec.gain if gain is None else float(gain[0])

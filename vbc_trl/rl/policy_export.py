@@ -102,12 +102,12 @@ def controller_spec(env: VisualServoEnv, meta: dict, source: dict) -> Controller
     camera = sim.camera
     depth_star = np.asarray(sim.depth_star, dtype=np.float64)
     return ControllerSpec(
-        observation=signals.observation, action=env.action, motion=env.config.motion,
+        observation=signals.observation, action=env.actions.action, motion=env.config.motion,
         camera={"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
                 "cx": camera.cx, "cy": camera.cy},
         s_star=sim.s_star.tolist(), depth_star=depth_star.tolist(),
         control_period=float(env.config.control_period), gain=float(env.loop.gain),
-        gain_min=env.gain_min, gain_max=env.gain_max, mix=env.mix,
+        gain_min=env.actions.gain_min, gain_max=env.actions.gain_max, mix=env.actions.mix,
         w_fluctuation=float(signals.w_fluctuation), observation_dim=int(meta["observation_dim"]),
         action_dim=int(meta["action_dim"]), twist_dim=int(sim.motion.twist_dim), source=source,
     )
