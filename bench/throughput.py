@@ -13,10 +13,11 @@ process and of all its descendants, read just before they are shut down (shared 
 the torch libraries, count once per process). A warm-up (construction, first reset, first
 batch plus ``rows.WARMUP_S``) is excluded from the timing.
 
-The training rows ``train_w1`` and ``train_w2`` (mode ``analytic`` only) run
-``recipes/dspg.py`` with 1 and 2 collector workers for ``--train-epochs`` epochs and read its
-CSV log: robot-steps (frames) per second of training, collection plus updates, over epochs
-2..E. ``--seconds`` and ``--batch`` do not apply to them; the recipe's own config does.
+The training rows (mode ``analytic`` only) run each recipe on its defaults for
+``--train-epochs`` epochs and read its CSV log: ``train_dspg_w1`` and ``train_dspg_w2``
+(``recipes/dspg.py`` with 1 and 2 collector workers), ``train_reinforce_w2`` and
+``train_ppo_w2``; robot-steps (frames) per second of training, collection plus updates, over
+epochs 2..E. ``--seconds`` and ``--batch`` do not apply to them; the recipe's own config does.
 
 With ``--repeats N`` the plan runs N times interleaved; a row reports its median, and the
 targets are also given per repeat, beside the CPU steal of each repeat (time the hypervisor
@@ -24,7 +25,7 @@ took: on a shared host, a slow spell shows there).
 
     python bench/throughput.py                       # every mode, results in bench/results.json
     python bench/throughput.py --modes analytic --seconds 3 --batch 64
-    python bench/throughput.py --modes analytic --rows train_w1,train_w2 --out /tmp/train.json
+    python bench/throughput.py --modes analytic --rows train_dspg_w1,train_dspg_w2 --out /tmp/train.json
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ TARGETS = {
     "rendered_320x240 multisync2_batched/collector_batched": 1.8,
     "rendered_320x240 multisync2_batched/gym_async2": 1.2,
     "rendered_320x240 collector_batched/raw": 0.9,
-    "analytic train_w2/train_w1": 1.7,
+    "analytic train_dspg_w2/train_dspg_w1": 1.7,
+    "analytic train_ppo_w2/multisync2_batched": 0.5,
     "analytic raw_batched/twin_ref": 0.33,
     "analytic collector_batched/raw_batched": 0.6,
     "analytic multisync2_batched/collector_batched": 1.6,
@@ -180,7 +182,8 @@ RATIO_PAIRS = (
     ("raw_batched", "twin_ref"), ("collector_batched", "raw_batched"),
     ("collector_b1", "raw"), ("collector_batched", "raw"),
     ("multisync2_batched", "collector_batched"), ("multisync2_batched", "gym_async2"),
-    ("train_w2", "train_w1"),
+    ("train_dspg_w2", "train_dspg_w1"), ("train_reinforce_w2", "multisync2_batched"),
+    ("train_ppo_w2", "multisync2_batched"),
 )
 
 

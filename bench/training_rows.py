@@ -1,6 +1,8 @@
-"""The training rows of ``bench/throughput.py``: the real training recipe, ``recipes/dspg.py``,
-with 1 and 2 collector workers, timed from its own CSV log over epochs 2..E (epoch 1 holds
-the start-up), with the peak RSS of its process tree sampled while it runs."""
+"""The training rows of ``bench/throughput.py``: the real training recipes on their defaults,
+``recipes/dspg.py`` with 1 and 2 collector workers, ``recipes/reinforce.py`` and
+``recipes/ppo.py`` with 2, timed from their own CSV logs over epochs 2..E (epoch 1 holds the
+start-up), collection and updates together, with the peak RSS of the process tree sampled
+while it runs."""
 
 from __future__ import annotations
 
@@ -35,16 +37,30 @@ def read_scalar_csv(path: str) -> list[tuple[int, float]]:
     return rows
 
 
-def train_row(settings: RowSettings, workers: int) -> tuple[int, float, float]:
-    """Run ``recipes/dspg.py`` for ``settings.train_epochs`` epochs with ``workers`` collector
-    workers; return the frames and seconds of epochs 2..E and the peak RSS of its process tree."""
+#: Frames one worker collects per epoch of REINFORCE and PPO on their defaults (``env.batch_size``
+#: 16 x ``collector.steps_per_batch`` 64), to give their runs a length in epochs; a row whose
+#: log does not hold exactly the epochs asked for fails, so a changed default cannot slip by.
+FRAMES_PER_WORKER_EPOCH = 16 * 64
+
+
+def run_length(learner: str, epochs: int, workers: int) -> list[str]:
+    """The overrides that make ``learner``'s recipe run ``epochs`` epochs."""
+    if learner == "dspg":
+        return [f"optim.epochs={epochs}"]
+    return [f"collector.total_frames={epochs * workers * FRAMES_PER_WORKER_EPOCH}"]
+
+
+def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float]:
+    """Run ``recipes/<learner>.py`` for ``settings.train_epochs`` epochs with ``workers``
+    collector workers; return the frames and seconds of epochs 2..E and the peak RSS of its
+    process tree."""
     epochs = settings.train_epochs
     if settings.mode != "analytic":
         raise ValueError(f"training rows run in mode analytic only, not {settings.mode}")
     if epochs < 2:
         raise ValueError("training rows need at least 2 epochs (epoch 1 is excluded)")
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-        cmd = [sys.executable, os.path.join("recipes", "dspg.py"), f"optim.epochs={epochs}",
+        cmd = [sys.executable, os.path.join("recipes", f"{learner}.py"), *run_length(learner, epochs, workers),
                f"collector.num_workers={workers}", f"checkpoint.dir={tmp}", "checkpoint.every=100000",
                "logger.backend=csv", "env.features=analytic"]
         log_path = os.path.join(tmp, "recipe.log")
@@ -85,12 +101,18 @@ def train_row(settings: RowSettings, workers: int) -> tuple[int, float, float]:
     return frames_e - frames_1, t_e - t_1, rss
 
 
-def row_train_w1(settings: RowSettings, timing: Timing):
-    return train_row(settings, 1)
+#: row name -> (recipe, collector workers)
+TRAINING = {"train_dspg_w1": ("dspg", 1), "train_dspg_w2": ("dspg", 2),
+            "train_reinforce_w2": ("reinforce", 2), "train_ppo_w2": ("ppo", 2)}
 
 
-def row_train_w2(settings: RowSettings, timing: Timing):
-    return train_row(settings, 2)
+def training_row(learner: str, workers: int):
+    """The row function of ``learner``'s recipe with ``workers`` collector workers."""
+
+    def row(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
+        return train_row(settings, learner, workers)
+
+    return row
 
 
-ROWS = {"train_w1": row_train_w1, "train_w2": row_train_w2}
+ROWS = {name: training_row(learner, workers) for name, (learner, workers) in TRAINING.items()}

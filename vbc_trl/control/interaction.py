@@ -27,7 +27,7 @@ def _points_and_depths(name: str, points, depth, what: str) -> tuple[np.ndarray,
     if points.ndim < 2 or points.shape[-1] != 2:
         raise ValueError(f"{name} has shape {points.shape}: expected (..., N, 2) {what}")
     z = np.broadcast_to(np.asarray(depth, dtype=np.float64), points.shape[:-1])
-    if np.any(~np.isfinite(z)) or np.any(z <= 0):
+    if not (np.isfinite(z).all() and (z > 0).all()):
         raise ValueError("depth must be finite and > 0 for every point")
     return points, z
 
@@ -40,12 +40,11 @@ def interaction_matrix(s: np.ndarray, depth, camera: CameraIntrinsics) -> np.nda
     ``u_1, v_1, u_2, v_2, ...`` to match ``(s - s_star).ravel()``.
     """
     s, z = _points_and_depths("s", s, depth, "pixel points")
-    u = s[..., 0] - camera.cx
-    v = s[..., 1] - camera.cy
-    zeros = np.zeros_like(u)
-    row_u = np.stack((-camera.fx / z, zeros, (camera.fx / camera.fy) * v), axis=-1)
-    row_v = np.stack((zeros, -camera.fy / z, -(camera.fy / camera.fx) * u), axis=-1)
-    L = np.stack((row_u, row_v), axis=-2)  # (..., N, 2, 3)
+    L = np.zeros((*s.shape[:-1], 2, 3))  # (..., N, 2, 3): rows du, dv of each point
+    L[..., 0, 0] = -camera.fx / z
+    L[..., 0, 2] = (camera.fx / camera.fy) * (s[..., 1] - camera.cy)
+    L[..., 1, 1] = -camera.fy / z
+    L[..., 1, 2] = -(camera.fy / camera.fx) * (s[..., 0] - camera.cx)
     return L.reshape(*s.shape[:-2], 2 * s.shape[-2], 3)
 
 

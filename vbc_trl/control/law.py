@@ -52,7 +52,7 @@ def servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_star=No
     L_star = interaction_matrix(s_star, depth if depth_star is None else depth_star, camera)
     J = mixed_interaction_matrix(L, L_star, x)
     e = (s - s_star).reshape(*s.shape[:-2], -1, 1)
-    return (np.linalg.pinv(J) @ e)[..., 0]
+    return least_squares(J, e)[..., 0]
 
 
 def normalised(s: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:

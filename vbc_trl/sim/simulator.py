@@ -245,27 +245,44 @@ class ServoSimulator:
         return visible_with_margin(self.motion.points_at(poses), self.scenario.marker_radius,
                                    self.camera, self.config.start_margin_px)
 
-    def check_start(self, pose: np.ndarray, where: str = "") -> None:
-        if not self.visible_with_margin(np.asarray(pose, dtype=np.float64)[None])[0]:
+    def check_starts(self, poses: np.ndarray, where: str = "") -> None:
+        """Raise ``StartNotVisibleError`` naming the first of ``poses`` ``(k, P)`` that does not
+        see every marker with margin."""
+        visible = self.visible_with_margin(np.asarray(poses, dtype=np.float64))
+        if not visible.all():
+            pose = poses[int(np.argmin(visible))]
             raise StartNotVisibleError(
                 f"{where}{describe_start(pose)} does not see all {self._num_markers} markers "
                 f"{self.config.start_margin_px:g} px inside the image: choose a start in view of the target"
             )
 
-    def draw_start(self, robot: int) -> np.ndarray:
-        """The next start of robot ``robot`` that sees every marker with margin."""
-        rng = self.streams.start_generator(robot)
-        if self.scenario.fixed_start:
-            pose = self.scenario.sample_start(rng)
-            self.check_start(pose, where=f"scenario {self.scenario.name!r}: ")
-            return pose
+    def check_start(self, pose: np.ndarray, where: str = "") -> None:
+        self.check_starts(np.asarray(pose, dtype=np.float64)[None], where)
+
+    def draw_starts(self, robots: np.ndarray) -> np.ndarray:
+        """The next start ``(k, P)`` of each robot in ``robots`` that sees every marker with
+        margin. Each robot draws from its own generator until its pose is visible, exactly as
+        one robot alone would; the robots still drawing share one visibility test a round."""
+        robots = np.asarray(robots, dtype=np.int64)
+        poses = np.empty((len(robots), self.pose.shape[1]))
+        if self.scenario.fixed_start:  # one pose, drawn from no stream: checked once
+            poses[:] = self.scenario.sample_start(self.streams.start_generator(0))
+            self.check_starts(poses[:1], where=f"scenario {self.scenario.name!r}: ")
+            return poses
+        drawing = np.arange(len(robots))
         for _ in range(1000):
-            pose = self.scenario.sample_start(rng)
-            if self.visible_with_margin(pose[None])[0]:
-                return pose
+            for k in drawing:
+                poses[k] = self.scenario.sample_start(self.streams.start_generator(robots[k]))
+            drawing = drawing[~self.visible_with_margin(poses[drawing])]
+            if not len(drawing):
+                return poses
         raise StartNotVisibleError(
             f"scenario {self.scenario.name!r}: no visible start in 1000 draws; narrow its start box"
         )
+
+    def draw_start(self, robot: int) -> np.ndarray:
+        """The next start of robot ``robot`` that sees every marker with margin."""
+        return self.draw_starts(np.array([robot]))[0]
 
     # -- loop ------------------------------------------------------------------------------
     def reset(self, mask: np.ndarray | None = None, starts: np.ndarray | None = None) -> Measurement:
@@ -278,12 +295,12 @@ class ServoSimulator:
         error = self.config.dynamics.depth_error
         if error > 0:
             depth_scale = np.empty(len(idx))
+        if starts is not None:
+            self.check_starts(starts[idx])
+            self.pose[idx] = starts[idx]
+        elif len(idx):
+            self.pose[idx] = self.draw_starts(idx)
         for k, r in enumerate(idx):
-            if starts is not None:
-                self.check_start(starts[r])
-                self.pose[r] = starts[r]
-            else:
-                self.pose[r] = self.draw_start(r)
             if depth_scale is not None:
                 depth_scale[k] = 1.0 + self.streams.episode_generator(r).uniform(-error, error)
         self.motion.place(idx, self.pose[idx])
