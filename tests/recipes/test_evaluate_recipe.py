@@ -61,6 +61,21 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (bytes(range(256)), "line 2: byte 0x80 is not UTF-8 text; expected a CSV file with columns x_m,y_m,yaw_deg"),
+        (b"x_m,y_m,yaw_deg\n0,0,1e308\n", "line 2: yaw_deg='1e308' is not allowed: must be a number in [-180, 180]"),
+    ],
+)
+def test_a_binary_or_out_of_range_start_file_is_one_line_naming_it(tmp_path, capsys, data, message):
+    starts = tmp_path / "starts.csv"
+    starts.write_bytes(data)
+    code, _, err = run_main(["--starts", str(starts), *FAST], capsys)
+    assert code == 2
+    assert err.strip() == f"error: {starts} {message}"
+
+
 def test_bad_csv_row_names_its_line_from_the_command_line(tmp_path):
     starts = tmp_path / "starts.csv"
     starts.write_text("x_m,y_m,yaw_deg\n0.0289,0.062,0.07\n0.1,oops,3\n")

@@ -99,4 +99,7 @@ def test_config_from_options_and_its_checks():
         DynamicsConfig(slip_std=-0.1)
     with pytest.raises(ValueError, match="latency_cycles=1.5 is not allowed"):
         DynamicsConfig(latency_cycles=1.5)
+    with pytest.raises(ValueError, match=r"depth_error=1.0 is not allowed: must be < 1"):
+        DynamicsConfig(depth_error=1.0)
+    assert DynamicsConfig(depth_error=0.99).depth_error == 0.99
     assert DynamicsConfig.ideal().max_linear_speed == INF

@@ -138,3 +138,45 @@ def test_bad_config_values_are_refused_naming_them(options, message):
 def test_batch_size_is_checked():
     with pytest.raises(OptionError, match="batch_size=0 is not allowed"):
         ServoSimulator(SimConfig(features="analytic"), batch_size=0)
+
+
+def test_a_depth_noise_below_zero_loses_the_target_instead_of_raising():
+    """Depth noise of 1 m on a ceiling ~1.9 m away: a cycle whose noisy depth of some marker
+    is not > 0 ends lost (the servo law needs every depth > 0); every cycle not lost has
+    positive depths. The first cycle with a depth <= 0 is where it ends."""
+    dynamics = dict(DynamicsConfig.ideal().__dict__, depth_noise_std=1.0)
+    sim = make_sim("paper", "analytic", seed=3, dynamics=dynamics, **SMALL)
+    measurements = [sim.reset()]
+    while not measurements[-1].lost[0] and len(measurements) < 200:
+        measurements.append(sim.step(np.zeros((1, 3))))
+    *before, last = measurements
+    assert last.lost[0] and last.found.all() and (last.depth <= 0).any()
+    assert all((m.depth > 0).all() and not m.lost[0] for m in before)
+
+
+def test_swapped_marker_colours_in_the_rendered_scene_lose_the_target():
+    """Two marker discs repainted in each other's colour: the rendered simulator's image no
+    longer orders its markers as the goal image does, so every marker is lost at once (no
+    relabelled features reach the controller); repainted back, all are found again."""
+    import pybullet
+
+    from vbc_trl.sim.target import MARKER_COLOURS
+
+    sim = make_sim("paper", "rendered", seed=0, **SMALL)
+    scene = sim.scenes[0]
+
+    def paint(body, colour):
+        pybullet.changeVisualShape(scene.marker_bodies[body], -1, rgbaColor=[*colour, 1.0],
+                                   physicsClientId=scene.client)
+
+    try:
+        assert not sim.reset().lost[0]
+        paint(1, MARKER_COLOURS[2])
+        paint(2, MARKER_COLOURS[1])
+        m = sim.step(np.zeros((1, 3)))
+        assert m.lost[0] and not m.found.any()
+        paint(1, MARKER_COLOURS[1])
+        paint(2, MARKER_COLOURS[2])
+        assert sim.reset().found.all()
+    finally:
+        sim.close()

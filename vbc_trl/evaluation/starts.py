@@ -1,9 +1,11 @@
 """Start poses from a CSV file: columns ``x_m,y_m,yaw_deg``, one episode per row (the goal
 stays the scenario's), and which of them see the target.
 
-A malformed file raises ``StartsFileError`` naming the file and line; a start from which
-the target is not visible with margin is not an error here but is split off by
-``split_visible`` so that the evaluation can report it as skipped.
+The file is UTF-8, with or without a byte-order mark. Each column has its allowed range
+(``RANGES``: a finite position, a yaw in ``[-180, 180]`` degrees). A file that cannot be read
+or decoded, or a malformed row, raises ``StartsFileError`` naming the file (and the line); a
+start from which the target is not visible with margin is not an error here but is split off
+by ``split_visible`` so that the evaluation can report it as skipped.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = ("x_m", "y_m", "yaw_deg")
+#: The allowed closed range of each column; every value must also be finite.
+RANGES = {"x_m": (-math.inf, math.inf), "y_m": (-math.inf, math.inf), "yaw_deg": (-180.0, 180.0)}
 
 
 class StartsFileError(ValueError):
@@ -45,15 +49,23 @@ def read_starts_csv(path: str | os.PathLike) -> list[StartRow]:
     path = Path(path)
     where = str(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as err:
         raise StartsFileError(f"cannot read starts file {where}: {err.strerror or err}") from None
-    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise StartsFileError(
+            f"{where} line {line}: byte {data[err.start]:#04x} is not UTF-8 text; expected a CSV "
+            f"file with columns {','.join(COLUMNS)}"
+        ) from None
+    lines = [(n, line.rstrip("\r")) for n, line in enumerate(text.split("\n"), start=1)
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
         raise StartsFileError(f"{where}: no header and no rows; expected columns {','.join(COLUMNS)}")
     header_line, header = lines[0]
-    names = [h.strip() for h in next(csv.reader([header]))]
+    names = _cells(where, header_line, header)
     missing = [c for c in COLUMNS if c not in names]
     if missing:
         raise StartsFileError(
@@ -63,7 +75,7 @@ def read_starts_csv(path: str | os.PathLike) -> list[StartRow]:
     index = {c: names.index(c) for c in COLUMNS}
     rows = []
     for n, line in lines[1:]:
-        cells = [c.strip() for c in next(csv.reader([line]))]
+        cells = _cells(where, n, line)
         if len(cells) != len(names):
             raise StartsFileError(
                 f"{where} line {n}: {len(cells)} field(s), expected {len(names)} ({','.join(names)})"
@@ -75,13 +87,23 @@ def read_starts_csv(path: str | os.PathLike) -> list[StartRow]:
                 value = float(text)
             except ValueError:
                 raise StartsFileError(f"{where} line {n}: {c}={text!r} is not a number") from None
-            if not math.isfinite(value):
-                raise StartsFileError(f"{where} line {n}: {c}={text!r} is not a finite number")
+            low, high = RANGES[c]
+            if not (math.isfinite(value) and low <= value <= high):
+                allowed = "a finite number" if math.isinf(low) else f"a number in [{low:g}, {high:g}]"
+                raise StartsFileError(f"{where} line {n}: {c}={text!r} is not allowed: must be {allowed}")
             values[c] = value
         rows.append(StartRow(line=n, **values))
     if not rows:
         raise StartsFileError(f"{where}: a header but no start rows")
     return rows
+
+
+def _cells(where: str, n: int, line: str) -> list[str]:
+    """The stripped fields of line ``n`` of a CSV file, or ``StartsFileError``."""
+    try:
+        return [c.strip() for c in next(csv.reader([line]))]
+    except csv.Error as err:
+        raise StartsFileError(f"{where} line {n}: not a CSV row ({err})") from None
 
 
 #: ``SimConfig`` fields that decide whether a start sees the target.

@@ -48,6 +48,11 @@ class DynamicsConfig:
                 raise ValueError(
                     f"dynamics.{f.name}={value!r} is not allowed: must be >= 0 (inf for no limit)"
                 )
+        if self.depth_error >= 1:
+            raise ValueError(
+                f"dynamics.depth_error={self.depth_error!r} is not allowed: must be < 1 (the depth "
+                f"scale 1 +- depth_error must stay > 0)"
+            )
         if int(self.latency_cycles) != self.latency_cycles:
             raise ValueError(
                 f"dynamics.latency_cycles={self.latency_cycles!r} is not allowed: must be an integer"

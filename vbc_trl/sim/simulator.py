@@ -127,7 +127,9 @@ class Measurement:
     twist: np.ndarray  # (B, 3) executed body twist of the last cycle
     error_px: np.ndarray  # (B,) mean over markers of |s_i - s*_i|
     cycle: np.ndarray  # (B,)
-    lost: np.ndarray  # (B,) a marker left the image or was not found
+    #: (B,) a marker left the image or was not found, or a depth the controller gets is not
+    #: finite and > 0 (sensor noise), so that the servo law always has what it needs
+    lost: np.ndarray
     success: np.ndarray  # (B,) error under threshold for hold_cycles cycles
     truncated: np.ndarray  # (B,) max_steps reached without success or loss
 
@@ -165,6 +167,7 @@ class ServoSimulator:
         self._twist_dim = self.motion.twist_dim
         self.streams = RobotStreams(robot_seeds(seed, B), CycleNoise.width(self._num_markers, self._twist_dim))
         self.last_rgb: list[np.ndarray | None] = [None] * B
+        self.s_star: np.ndarray | None = None  # the rendered path compares each image's marker order with it
         goal = self.motion.points_at(self.scenario.goal[None])
         self.s_star = self._measure_points(goal, self.scenario.goal[None]).s[0]
         if not np.all(np.isfinite(self.s_star)):
@@ -226,15 +229,20 @@ class ServoSimulator:
     # -- features --------------------------------------------------------------------------
     def _measure_points(self, points: np.ndarray, poses: np.ndarray, robots=None) -> Features:
         """True (undelayed, noise-free) features of the camera-frame target ``points``
-        ``(k, N, 3)``, seen by robots ``robots`` at ``poses`` ``(k, P)``."""
+        ``(k, N, 3)``, seen by robots ``robots`` at ``poses`` ``(k, P)``. A rendered image
+        whose markers are ordered unlike the goal image's loses them all
+        (``extraction.lose_relabelled``)."""
         if self.extractor is None:
             return self.projector.project(points)
+        from .extraction import lose_relabelled
+
         robots = range(len(poses)) if robots is None else robots
         out = []
         for pose, r in zip(poses, robots, strict=True):
             rgb, depth = self.scenes[r].render(pose)
             self.last_rgb[r] = rgb
-            out.append(self.extractor.extract(rgb, depth))
+            f = self.extractor.extract(rgb, depth)
+            out.append(f if self.s_star is None else lose_relabelled(f, self.s_star))
         return Features(
             np.stack([f.s for f in out]), np.stack([f.depth for f in out]),
             np.stack([f.found for f in out]),
@@ -344,7 +352,7 @@ class ServoSimulator:
         cfg = self.config
         error_px = np.linalg.norm(s - self.s_star, axis=-1).mean(-1)
         error = error_px if cfg.success_error == "mean_px" else self.success_error(s)
-        lost = ~found.all(-1)
+        lost = ~found.all(-1) | ~(np.isfinite(depth) & (depth > 0)).all(-1)
         below = np.nan_to_num(error, nan=np.inf) < cfg.success_threshold
         self.hold = np.where(updated, np.where(below, self.hold + 1, 0), self.hold)
         success = ~lost & (self.hold >= cfg.success_hold_cycles)
