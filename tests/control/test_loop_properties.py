@@ -7,7 +7,7 @@ a zero command with every marker reported found. Examples: the ``HYPOTHESIS_PROF
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import event, given
 from hypothesis import strategies as st
 
 from vbc_trl.control.loop import make_loop
@@ -47,7 +47,7 @@ def corrupt_loop():
 @given(
     seed=st.integers(0, 1_000),
     cycle=st.integers(0, 5),
-    markers=st.lists(st.integers(0, 3), min_size=1, max_size=4, unique=True),
+    markers=st.sets(st.integers(0, 3), min_size=1).map(sorted),
     share=st.one_of(st.just(1.0), st.floats(0.0, 1.0)),
     value=st.sampled_from([np.nan, np.inf, -np.inf, 0.0, -0.3]),
     mix=st.floats(0.0, 1.0),
@@ -63,6 +63,7 @@ def test_corrupt_depth_never_freezes_a_robot_that_sees_every_marker(corrupt_loop
         starved = any(n < MIN_AREA for n in fault["usable"].values())
         assert bool(m.lost[0]) == starved  # lost exactly when a marker has no depth left
         if m.lost[0] or m.cycle[0] >= cycle + 3:
+            event("ended lost" if m.lost[0] else "every marker measured to the end")
             break
         assert m.found.all() and m.measured[0] and (m.depth > 0).all()
         command, _ = loop.command(mix)

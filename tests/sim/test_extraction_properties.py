@@ -5,28 +5,46 @@ without the crop. Examples per test: the ``HYPOTHESIS_PROFILE`` (``tests/conftes
 
 import cv2
 import numpy as np
-from hypothesis import given
+from hypothesis import event, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from vbc_trl.sim.extraction import ContourExtractor, ImageError
 from vbc_trl.sim.target import MARKER_COLOURS
 
-W, H = 64, 48
+W, H = 96, 72
 FULL = ContourExtractor(MARKER_COLOURS)
 CROPPED = ContourExtractor(MARKER_COLOURS, crop=True)
 
-#: a disc: (marker colour index, u, v, radius); several may share a colour or overlap
-discs = st.lists(
-    st.tuples(st.integers(0, 3), st.integers(-5, W + 5), st.integers(-5, H + 5), st.integers(0, 9)),
-    max_size=6,
-)
+
+def _disc(colour):
+    """A disc ``(marker colour index, u, v, radius)``, somewhere in or just past the image."""
+    return st.tuples(colour, st.integers(-3, W + 2), st.integers(-3, H + 2), st.integers(0, 8))
+
+
+#: one disc per marker, then up to three that may repeat a colour; any may overlap another
+#: or the border
+discs = st.tuples(*(_disc(st.just(i)) for i in range(4)), st.lists(_disc(st.integers(0, 3)), max_size=3)
+                  ).map(lambda d: [*d[:4], *d[4]])
 depth_values = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True, width=64),
     st.sampled_from([0.0, -0.0, -1.0, np.nan, np.inf, -np.inf, 1e-300, 1e308]),
     st.floats(0.1, 5.0),
 )
+
+
+@st.composite
+def faulty_depth(draw) -> np.ndarray:
+    """A flat ceiling depth with a random share of its pixels replaced by fault values."""
+    depth = np.full((H, W), draw(st.floats(0.2, 5.0)))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    hit = rng.random((H, W)) < draw(st.floats(0.0, 1.0))
+    depth[hit] = rng.choice(draw(st.lists(depth_values, min_size=1, max_size=4)), hit.sum())
+    return depth
+
+
 depth_maps = st.one_of(
+    faulty_depth(),
     hnp.arrays(np.float64, (H, W), elements=depth_values),
     hnp.arrays(np.float32, (H, W), elements=st.floats(width=32, allow_nan=True, allow_infinity=True)),
 )
@@ -43,6 +61,7 @@ def _draw(placements) -> np.ndarray:
 def test_found_markers_have_a_finite_positive_depth_whatever_the_depth_map(placements, depth):
     rgb = _draw(placements)
     f = FULL.extract(rgb, depth)
+    event(f"{f.found.sum()} marker(s) found")
     assert np.all(np.isfinite(f.depth[f.found])) and np.all(f.depth[f.found] > 0)
     assert np.all(np.isfinite(f.s[f.found]))
     assert np.all((f.s[f.found] >= 0) & (f.s[f.found] <= [W - 1, H - 1]))
