@@ -18,7 +18,7 @@ measures, over the same poses:
 
 It also profiles the baseline's parts on one pose and measures which fraction of the image
 the predicted windows (``vbc_trl.sim.render_window.image_window``) cover over analytic episodes from the
-starts of ``envs/paper.yaml`` and ``envs/random.yaml``. Results: ``docs/rendered_path.md``.
+starts of ``vbc_trl/assets/scenarios/paper.yaml`` and ``vbc_trl/assets/scenarios/random.yaml``. Results: ``docs/rendered_path.md``.
 
     python bench/render_study.py --out /tmp/render_study.json
     python bench/render_study.py --sizes 320x240 --variants baseline,roi_markers --repeats 3

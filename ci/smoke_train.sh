@@ -8,17 +8,9 @@
 #
 # Set SMOKE_RENDERED=0 to skip the rendered evaluation.
 set -euo pipefail
-
-if [[ $# -ne 1 ]]; then
-  echo "usage: $0 OUT_DIR" >&2
-  exit 2
-fi
-OUT_DIR=$(mkdir -p "$1" && cd "$1" && pwd)
-ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# shellcheck source=ci/smoke_common.sh
+. "$(dirname "${BASH_SOURCE[0]}")/smoke_common.sh" smoke_train "$@"
 cd "$ROOT"
-SECONDS=0
-step() { printf '\n=== [%3ds] %s\n' "$SECONDS" "$*"; }
-trap 'echo "smoke_train: FAILED after ${SECONDS}s (line $LINENO)" >&2' ERR
 
 EPOCHS=3
 step "train DSPG: $EPOCHS epochs, 2 workers -> $OUT_DIR/dspg"

@@ -2,12 +2,12 @@
 and a recipe's default config with dotted-key overrides."""
 
 import copy
-from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf
 
 from vbc_trl.control.record import EpisodeRecord
+from vbc_trl.recipes import CONFIG_DIR
 
 
 def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
@@ -40,12 +40,9 @@ def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
     return EpisodeRecord(**fields)
 
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
-
-
 def recipe_config(name: str = "dspg") -> dict:
-    """``recipes/config/<name>.yaml`` as the recipe composes it (with ``common.yaml``), as a
-    plain dict with its interpolations resolved."""
+    """``vbc_trl/recipes/config/<name>.yaml`` as the recipe composes it (with
+    ``common.yaml``), as a plain dict with its interpolations resolved."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

@@ -4,7 +4,7 @@ together and waited for by name, and readers of what a run leaves behind."""
 from __future__ import annotations
 
 import csv
-import importlib.util
+import importlib
 import os
 import subprocess
 import sys
@@ -141,11 +141,8 @@ def checkpoints(run_dir: Path) -> dict[int, Path]:
 
 
 def load_recipe(name: str):
-    """The module of ``recipes/<name>.py``, to call its ``main`` in this process."""
-    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The module ``vbc_trl.recipes.<name>``, to call its ``main`` in this process."""
+    return importlib.import_module(f"vbc_trl.recipes.{name}")
 
 
 def run_recipe_main(recipe, argv, capsys) -> tuple[int, str, str]:

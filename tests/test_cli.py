@@ -5,7 +5,7 @@ import argparse
 
 import pytest
 
-from vbc_trl.cli import int_at_least, names_arg, positive_float
+from vbc_trl.cli import command_line, int_at_least, names_arg, positive_float
 
 
 def test_names_arg_splits_on_commas_and_spaces_and_expands_all():
@@ -33,3 +33,18 @@ def test_positive_float_rejects(text):
     with pytest.raises(argparse.ArgumentTypeError, match=f"'{text}' is not allowed: must be a number > 0"):
         positive_float(text)
     assert positive_float("0.25") == 0.25
+
+
+@pytest.mark.parametrize(
+    ("argv0", "head"),
+    [
+        ("/venv/bin/vbc-compare-learners", "vbc-compare-learners"),
+        ("/site-packages/vbc_trl/recipes/compare_learners.py", "python -m vbc_trl.recipes.compare_learners"),
+        ("recipes/compare_learners.py", "python recipes/compare_learners.py"),
+        ("/venv/bin/vbc-evaluate", "python recipes/compare_learners.py"),  # another program
+    ],
+)
+def test_command_line_names_how_the_recipe_was_started(monkeypatch, argv0, head):
+    monkeypatch.setattr("sys.argv", [argv0])
+    assert command_line("compare_learners", ["runs/a b", "--out", "x"]) == f"{head} 'runs/a b' --out x"
+

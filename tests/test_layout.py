@@ -1,5 +1,5 @@
 """The package's layout holds: rooms import only downwards (options and files at the bottom,
-then sim, control, rl, evaluation, and the recipe plumbing on top), no module imports itself
+then sim, control, rl, evaluation, the recipe plumbing, and the recipes on top), no module imports itself
 back through others, every module has its test module, and the public names load on first
 use."""
 
@@ -13,7 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
 RANKS = {"options": 0, "files": 0, "sim": 1, "control": 2, "rl": 3, "evaluation": 4,
-         "config": 5, "cli": 5, "session": 5}
+         "config": 5, "cli": 5, "session": 5, "recipes": 6}
+#: The recipes are tested through their command lines, REINFORCE's and PPO's in one module.
+RECIPE_TESTS = {"reinforce": "value_recipes", "ppo": "value_recipes"}
 
 
 def _module_name(path: Path) -> str:
@@ -105,7 +107,10 @@ def test_the_checks_find_what_they_look_for(tmp_path):
 @pytest.mark.parametrize("module", sorted(m for m, p in MODULES.items() if p.name != "__init__.py"))
 def test_every_module_has_its_test_module(module):
     parts = module.split(".")[1:]
-    test = ROOT / "tests" / Path(*parts[:-1]) / f"test_{parts[-1]}.py"
+    name = parts[-1]
+    if parts[0] == "recipes":
+        name = RECIPE_TESTS.get(name, f"{name}_recipe")
+    test = ROOT / "tests" / Path(*parts[:-1]) / f"test_{name}.py"
     assert test.is_file(), f"{module} has no {test.relative_to(ROOT)}"
 
 

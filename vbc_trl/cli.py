@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import shlex
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from omegaconf import DictConfig
 
@@ -25,6 +27,20 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:
         fail(f"{self.prog}: {message}")
+
+
+def command_line(recipe: str, argv: Sequence[str]) -> str:
+    """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
+    console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``
+    when started so, else the clone's ``python recipes/<recipe>.py ...``."""
+    program = Path(sys.argv[0])
+    if program.name == f"vbc-{recipe.replace('_', '-')}":
+        head = program.name
+    elif program.parts[-3:] == ("vbc_trl", "recipes", f"{recipe}.py"):
+        head = f"python -m vbc_trl.recipes.{recipe}"
+    else:
+        head = f"python recipes/{recipe}.py"
+    return shlex.join([*head.split(), *argv])
 
 
 def names_arg(allowed: Sequence[str], kind: str, *, all_word: bool = False):
@@ -113,7 +129,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
             for combination in sweeps:
                 configs.append(compose(config_name=config_name, overrides=combination))
     except (HydraException, OmegaConfBaseException) as err:
-        fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see recipes/config/{config_name}.yaml)")
+        fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see vbc_trl/recipes/config/{config_name}.yaml)")
     for cfg in configs:
         try:
             validate_config(cfg, config_name)

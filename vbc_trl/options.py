@@ -11,10 +11,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from importlib import resources
 from pathlib import Path
 
+#: The data shipped inside the package (``vbc_trl/assets``: the scenarios and the robot's
+#: URDF), found through ``importlib.resources`` so that a wheel installed anywhere finds it.
+#: PyBullet and the YAML reader take file paths, so the package must be installed as files
+#: (as pip installs a wheel), not imported from a zip archive.
+ASSETS_DIR = Path(str(resources.files("vbc_trl") / "assets"))
 #: Where the scenario files live (``<name>.yaml``).
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "envs"
+SCENARIO_DIR = ASSETS_DIR / "scenarios"
 #: How features are measured: PyBullet camera + OpenCV contours, or the pinhole projection.
 FEATURE_MODES = ("rendered", "analytic")
 #: How the robot moves: a planar base's PyBullet joints or the vectorised numpy twin of their

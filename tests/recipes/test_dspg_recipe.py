@@ -8,6 +8,8 @@ resumed run starts as soon as the run it resumes from has finished.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import pytest
 from omegaconf import OmegaConf
@@ -211,3 +213,16 @@ def test_bad_input_exits_2_with_one_line(runs, case):
         assert key in line, line
     assert result.stdout == ""
     assert snapshot(result.checkpoint_dir) == runs.bad_snapshots[case]
+
+
+@pytest.mark.parametrize("learner", ["dspg", "reinforce", "ppo"])
+def test_the_console_scripts_check_the_config_before_torch_loads(learner):
+    """``vbc-<learner>`` (``vbc_trl.recipes.<learner>:run``) refuses a bad override with one
+    line and exit 2, torch never imported."""
+    code = (f"import sys; sys.argv = ['vbc-{learner}', 'seed=-1']\n"
+            f"from vbc_trl.recipes.{learner} import run\n"
+            "try:\n    run()\nexcept SystemExit as done:\n"
+            "    assert 'torch' not in sys.modules, 'torch loaded'\n    sys.exit(done.code)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == "error: seed=-1 is not allowed: must be an integer >= 0\n"

@@ -7,6 +7,7 @@ import functools
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ import yaml
 from recipe_runs import ROOT, load_recipe, run_recipe_main
 from torchrl.data import Unbounded
 
+from vbc_trl.options import SCENARIO_DIR
+from vbc_trl.recipes import CONFIG_DIR
 from vbc_trl.rl.actors import make_dspg_actor
 from vbc_trl.rl.checkpoint import save_checkpoint
 
@@ -52,6 +55,8 @@ def checkpoint(tmp_path_factory):
         (["--policy", "c-jm@0.5+turbo"], "cannot parse '+turbo'"),
         (["--policy", "a-jm@adaptive:4:0.4"], "needs three numbers"),
         (["--tune-baselines", "/dev/null"], "cannot read the tuned baselines file"),
+        (["--run", "/nonexistent/run"], "--run /nonexistent/run: no such run directory or checkpoint"),
+        (["--features", "pixels"], "argument --features: invalid choice: 'pixels'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
@@ -59,6 +64,32 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert code == 2
     assert err.startswith("error: ") and message in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_folder_or_file_that_is_not_a_run_exits_2(tmp_path, capsys):
+    (tmp_path / "checkpoints").mkdir()
+    code, _, err = run_main(["--run", str(tmp_path), *FAST], capsys)
+    assert code == 2 and err == f"error: --run {tmp_path}: no .hydra/config.yaml, not a training run's directory\n"
+    (tmp_path / "notes.txt").write_text("not a checkpoint\n")
+    code, _, err = run_main(["--run", str(tmp_path / "notes.txt"), *FAST], capsys)
+    assert code == 2 and "is not a readable vbc-trl checkpoint" in err and len(err.splitlines()) == 1
+
+
+def test_help_documents_every_flag_with_trainings_names_and_defaults():
+    """Every flag has a help text; the settings a run gives name their training key and
+    their default, which is training's own evaluation's (``config/common.yaml``)."""
+    evaluate = load_recipe("evaluate")
+    parser = evaluate.make_parser(evaluate.training_defaults())
+    assert all(action.help for action in parser._actions)
+    proc = subprocess.run([sys.executable, "-m", "vbc_trl.recipes.evaluate", "--help"], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0
+    text = " ".join(proc.stdout.split())
+    common = yaml.safe_load((Path(CONFIG_DIR) / "common.yaml").read_text())
+    for key in ("scenario", "features"):
+        assert f"--{key}" in text and f"env.{key}:" in text
+        assert f"else {common['eval'][key]}, training's eval.{key}" in text
+    assert "env.gain:" in text and "env.dynamics:" in text and "--run RUN" in text
 
 
 def test_bad_csv_row_names_its_line_from_the_command_line(tmp_path):
@@ -97,7 +128,7 @@ def test_results_files_hold_methods_comparison_and_command(tmp_path, checkpoint,
 @pytest.mark.parametrize("scenario", ["paper", "visp_tutorial"])
 def test_scenario_whose_start_does_not_see_the_target_exits_2(scenario, tmp_path, capsys):
     """A scenario file whose own start sees no target is an error of the input, not a skip."""
-    spec = yaml.safe_load((ROOT / "envs" / f"{scenario}.yaml").read_text())
+    spec = yaml.safe_load((SCENARIO_DIR / f"{scenario}.yaml").read_text())
     if "translation_m" in spec["start"]:
         spec["start"]["translation_m"] = [3.0, 0.0, 1.0]
     else:

@@ -14,7 +14,17 @@ import sys
 
 import pytest
 from omegaconf import OmegaConf
-from recipe_runs import ROOT, TIMEOUT_S, Runs, checkpoints, read_scalar, sentinel_dir, snapshot
+from recipe_runs import (
+    ROOT,
+    TIMEOUT_S,
+    Runs,
+    checkpoints,
+    load_recipe,
+    read_scalar,
+    run_recipe_main,
+    sentinel_dir,
+    snapshot,
+)
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl.rl.checkpoint import read_checkpoint
@@ -161,3 +171,25 @@ def test_evaluate_takes_the_checkpoint_under_its_learners_name(runs, tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     names = [m["method"] for m in json.loads(out.read_text())["methods"]]
     assert names == [{"ppo": "PPO", "reinforce": "REINFORCE"}[runs.learner], "c-jm@1.3"]
+
+
+def test_evaluate_run_takes_the_runs_settings_unless_given(runs, tmp_path, capsys):
+    """``--run RUN_DIR`` evaluates the run's final checkpoint on its ``env.*`` scenario,
+    features, gain and dynamics; a flag given overrides the run."""
+    run_dir = runs.wait("base").check().run_dir
+    trained = OmegaConf.load(run_dir / ".hydra" / "config.yaml").env
+    evaluate = load_recipe("evaluate")
+    cases = {"run": ([], (trained.scenario, trained.features, trained.gain, "on")),
+             "given": (["--scenario", "random", "--gain", "0.7", "--dynamics", "off"],
+                       ("random", trained.features, 0.7, "off"))}
+    for name, (flags, expected) in cases.items():
+        out = tmp_path / f"{name}.json"
+        code, _, err = run_recipe_main(evaluate, ["--run", run_dir, *flags, "--episodes", "2", "--policy", "",
+                                                  "--json", out], capsys)
+        assert code == 0, err[-2000:]
+        doc = json.loads(out.read_text())
+        args = doc["args"]
+        assert (args["scenario"], args["features"], args["gain"], args["dynamics"]) == expected
+        assert args["checkpoint"] == [str(checkpoints(run_dir)[EPOCHS])]
+        assert [m["method"] for m in doc["methods"]] == [{"ppo": "PPO", "reinforce": "REINFORCE"}[runs.learner]]
+

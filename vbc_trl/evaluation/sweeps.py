@@ -30,6 +30,7 @@ import numpy as np
 
 from ..options import LEARNER_NAMES
 from .statistics import CONFIDENCE, NUM_RESAMPLES
+from .trained_run import final_checkpoint
 
 #: The per-seed summaries aggregated over seeds: ``summarise``'s keys.
 AGGREGATED = ("cycles_mean", "success_rate", "fluctuation_mean", "target_losses")
@@ -75,7 +76,7 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
         run_dirs.update(dict.fromkeys(found))  # a run below two of the paths counts once
     runs = []
     for run_dir in run_dirs:
-        final = sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))[-1]
+        final = final_checkpoint(run_dir)
         info = read_checkpoint(final)
         env = info["env"]["make_env"]
         runs.append(Run(run_dir, final, info["env"].get("learner", "dspg"), int(info["config"]["seed"]),

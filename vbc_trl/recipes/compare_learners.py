@@ -14,11 +14,10 @@ the tables; ``--out DIR`` writes ``results.json``, ``results.md`` and ``curves.p
 
 from __future__ import annotations
 
-import shlex
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, fail, int_at_least
+from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least
 
 
 def parse_args(argv):
@@ -45,7 +44,7 @@ def main(argv=None) -> int:
     from vbc_trl.evaluation.sweeps import compare_learners, find_runs
     from vbc_trl.evaluation.sweeps_report import markdown, write_comparison
 
-    command = "python recipes/compare_learners.py " + shlex.join(argv)
+    command = command_line("compare_learners", argv)
     try:
         runs = find_runs(args.runs)
         scenarios = sorted({r.scenario for r in runs})

@@ -1,6 +1,6 @@
 """DSPG training of the Jacobian-mix policy (paper sections 3.2-3.3, 4.2).
 
-    python recipes/dspg.py                                  # defaults: recipes/config/dspg.yaml
+    python recipes/dspg.py                                  # defaults: config/dspg.yaml
     python recipes/dspg.py optim.epochs=50 collector.num_workers=1 seed=3
     python recipes/dspg.py resume=runs/<run>/checkpoints/epoch_000100.ckpt
 
@@ -10,22 +10,19 @@ the CSV log (``logs/``), checkpoints (``checkpoints/``) and ``learning_curve.png
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vbc_trl.cli import load_recipe_config
+from vbc_trl.recipes import CONFIG_DIR, training_command
 from vbc_trl.session import finish, start_collector, training
-
-CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    # heavy imports here, after the config check of __main__ (as TorchRL's recipes do)
+    # heavy imports here, after the config check of run (as TorchRL's recipes do)
     import torch
     import tqdm
 
@@ -104,6 +101,7 @@ def main(cfg: DictConfig) -> None:
         finish(checkpoints, progress, metrics, run_dir)
 
 
+run = training_command(main, "dspg")
+
 if __name__ == "__main__":
-    load_recipe_config(CONFIG_DIR, "dspg", sys.argv[1:])  # bad input: one line, exit 2
-    main()
+    run()

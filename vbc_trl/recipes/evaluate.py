@@ -1,5 +1,6 @@
 """Evaluate checkpoints and classical controllers on the same starts and noise.
 
+    vbc-evaluate --run runs/<run> --episodes 50 --out results/run    # as the run was trained
     python recipes/evaluate.py --checkpoint runs/<run>/checkpoints/epoch_001000.ckpt --out results/paper
     python recipes/evaluate.py --checkpoint CKPT --scenario random --sweep --oracle --out results/random
     python recipes/evaluate.py --policy c-jm,d-jm,a-jm --episodes 50 --scenario paper --json out.json
@@ -9,6 +10,13 @@ Every method (a checkpoint through the TorchRL env; a classical controller
 ``MIX[@GAIN][+seq:MU]`` through the numpy loop) runs all episodes from the same seed, so
 episode ``i`` has the same start and noise under every method (paired); in ``--workers``
 processes (default 2 for rendered features, 1 for analytic).
+
+The settings have the names of training's config keys: ``--scenario``, ``--features``,
+``--gain`` and ``--dynamics`` are ``env.*``, ``--seed`` is ``seed``, ``--episodes`` is
+``eval.episodes``. ``--run`` takes them from a training run (``env.*`` of its config) and
+evaluates its final checkpoint; a flag given overrides the run. Without ``--run`` they default
+to training's own evaluation (``config/common.yaml``: ``eval.scenario``, ``eval.features``,
+``env.dynamics``), and the gain to the first checkpoint's, else the scenario's.
 
 Prints one row per method (convergence cycles with a bootstrap 95% CI over the converged
 episodes, success, losses, final error, fluctuation, border margin, image and camera paths)
@@ -28,13 +36,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, fail, int_at_least
+from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least
 from vbc_trl.control.controllers import controller_from_name
-from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES
+from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
+from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
+from vbc_trl.recipes import CONFIG_DIR
 
 
 def policy_names(text: str) -> list[str]:
@@ -49,28 +58,54 @@ def policy_names(text: str) -> list[str]:
     return names
 
 
-def parse_args(argv):
+def training_defaults() -> dict:
+    """The settings of an evaluation without ``--run`` or a flag: training's own evaluation
+    (``config/common.yaml``: ``eval.scenario``, ``eval.features``, ``env.dynamics``); the
+    gain ``None`` (the first checkpoint's, else the scenario's)."""
+    from omegaconf import OmegaConf
+
+    common = OmegaConf.load(Path(CONFIG_DIR) / "common.yaml")
+    return {"scenario": str(common.eval.scenario), "features": str(common.eval.features),
+            "gain": None, "dynamics": dynamics_switch(common.env.dynamics)}
+
+
+def make_parser(defaults: dict) -> ArgumentParser:
+    """The flags, each with its help; ``defaults`` are ``training_defaults()``."""
     p = ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", default=None, metavar="RUN",
+                   help="a training run's directory (its final checkpoint is evaluated) or one of its "
+                        "checkpoints: --scenario, --features, --gain and --dynamics default to the "
+                        "run's env.* values")
     p.add_argument("--policy", type=policy_names, default="c-jm,d-jm,a-jm",
                    help="comma-separated classical controllers MIX[@GAIN][+seq:MU]: MIX c-jm, d-jm, "
                         "a-jm or const:<x>; GAIN a number or adaptive:L0:LINF:SLOPE (e.g. "
-                        "c-jm@adaptive:4:0.4:30+seq:4); empty for none")
+                        "c-jm@adaptive:4:0.4:30+seq:4); empty for none (default c-jm,d-jm,a-jm)")
     p.add_argument("--checkpoint", action="append", default=[],
                    help="a trained checkpoint to add to the table (repeatable)")
-    p.add_argument("--episodes", type=int_at_least(1), default=50)
-    p.add_argument("--scenario", default="paper")
+    p.add_argument("--episodes", type=int_at_least(1), default=50,
+                   help="held-out episodes per method, robot i seeded seed + i (default 50)")
+    p.add_argument("--scenario", default=None,
+                   help=f"env.scenario: {', '.join(scenario_names())} or a .yaml path (default: the "
+                        f"run's, else {defaults['scenario']}, training's eval.scenario)")
     p.add_argument("--starts", default=None, metavar="FILE.csv",
                    help="start poses, columns x_m,y_m,yaw_deg, one episode per row (replaces --episodes)")
-    p.add_argument("--features", default="rendered", choices=FEATURE_MODES)
-    p.add_argument("--dynamics", default="on", choices=DYNAMICS_SWITCHES)
-    p.add_argument("--gain", type=float, default=None, help="servo gain phi (default: the checkpoint's, else 0.35)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--features", default=None, choices=FEATURE_MODES,
+                   help=f"env.features: {' or '.join(FEATURE_MODES)} (default: the run's, else "
+                        f"{defaults['features']}, training's eval.features)")
+    p.add_argument("--dynamics", default=None, choices=DYNAMICS_SWITCHES,
+                   help=f"env.dynamics: the scenario's limits, latency, noise and slip, on or off "
+                        f"(default: the run's, else {defaults['dynamics']})")
+    p.add_argument("--gain", type=float, default=None,
+                   help="env.gain: the servo gain lambda, 1/s (default: the run's, else the first "
+                        "checkpoint's, else the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts and the noise (default 0)")
     p.add_argument("--sweep", action="store_true", help="add the frontier's families: constant x = 0, 0.1, "
                    "..., 1, constant gains and adaptive gains (vbc_trl.evaluation.compare.sweep_families)")
     p.add_argument("--oracle", action="store_true", help="add the clairvoyant schedule bound (analytic features)")
     p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
                    help="episodes (the first ones) the oracle searches (default 10)")
-    p.add_argument("--oracle-beam", type=int_at_least(1), default=4, help="beam width of the oracle search")
+    p.add_argument("--oracle-beam", type=int_at_least(1), default=4,
+                   help="beam width of the oracle search (default 4)")
     p.add_argument("--oracle-space", choices=("mix", "mix_gain"), default=None,
                    help="what the oracle schedules: the mix, or the mix and the gain (default: mix_gain "
                         "when a tuning file or a controller with @GAIN is evaluated, else mix)")
@@ -88,8 +123,26 @@ def parse_args(argv):
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write results.{json,csv,md}, episodes.csv, plots and MCAP rollouts here")
     p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
-    p.add_argument("--json", default=None, help="write the summaries to this JSON file")
-    return p.parse_args(argv)
+    p.add_argument("--json", default=None, metavar="FILE.json", help="write the summaries to this JSON file")
+    return p
+
+
+def parse_args(argv):
+    """The flags of ``argv``, the settings left out taken from ``--run``, else from
+    ``training_defaults()``; bad input is one line and exit 2."""
+    defaults = training_defaults()
+    args = make_parser(defaults).parse_args(argv)
+    try:
+        run = read_run(args.run) if args.run else None
+    except ValueError as err:  # not a run, no checkpoint, a config without the settings
+        fail(str(err))
+    given = run.settings if run else defaults
+    for key in RUN_SETTINGS:
+        if getattr(args, key) is None:
+            setattr(args, key, given[key])
+    if run:
+        args.checkpoint = [str(run.checkpoint), *args.checkpoint]
+    return args
 
 
 def main(argv=None) -> int:
@@ -171,9 +224,10 @@ def main(argv=None) -> int:
         fail(str(err))
 
     report = Report(
-        command="python recipes/evaluate.py " + shlex.join(argv),
+        command=command_line("evaluate", argv),
         config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
-                "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain},
+                "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain,
+                "run": args.run, "checkpoints": args.checkpoint},
         results=results, summaries=summaries,
         comparisons=paired_comparisons(results, learned, baselines, args.seed, reference_method(tuning),
                                        extra={BOUND: bound} if bound else None),

@@ -1,7 +1,7 @@
 """PPO training (TorchRL's ``ClipPPOLoss`` with GAE) of a policy that chooses the gain and the
 Jacobian mix each cycle.
 
-    python recipes/ppo.py                                   # defaults: recipes/config/ppo.yaml
+    python recipes/ppo.py                                   # defaults: config/ppo.yaml
     python recipes/ppo.py env.scenario=visp_random collector.total_frames=2_000_000 seed=3
     python recipes/ppo.py -m seed=0,1,2,3,4                 # a seed sweep, one run directory each
 
@@ -13,20 +13,17 @@ CSV log, checkpoints and ``learning_curve.png``.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
-from vbc_trl.cli import load_recipe_config
-
-CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
+from vbc_trl.recipes import CONFIG_DIR, training_command
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="ppo", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    # heavy imports here, after the config check of __main__ (as TorchRL's recipes do)
+    # heavy imports here, after the config check of run (as TorchRL's recipes do)
     import torch
 
     from vbc_trl.config import run_iterations
@@ -70,6 +67,7 @@ def main(cfg: DictConfig) -> None:
                      update=update)
 
 
+run = training_command(main, "ppo")
+
 if __name__ == "__main__":
-    load_recipe_config(CONFIG_DIR, "ppo", sys.argv[1:])  # bad input: one line, exit 2
-    main()
+    run()

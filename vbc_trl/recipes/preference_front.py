@@ -14,11 +14,10 @@ DIR`` writes ``results.json`` and ``results.md`` there.
 from __future__ import annotations
 
 import json
-import shlex
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, fail, weights_arg
+from vbc_trl.cli import ArgumentParser, command_line, fail, weights_arg
 
 
 def parse_args(argv):
@@ -61,7 +60,7 @@ def main(argv=None) -> int:
              "policy (train with env.observation=preference)")
     if trained["scenario"] != ladder["config"]["scenario"]:
         fail(f"{args.checkpoint}: trained on {trained['scenario']}, the ladder is on {ladder['config']['scenario']}")
-    command = "python recipes/preference_front.py " + shlex.join(argv)
+    command = command_line("preference_front", argv)
     with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
     print(markdown(result, command))

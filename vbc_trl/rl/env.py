@@ -31,7 +31,7 @@ Seeding
     Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
     noise), so it replays a batch-1 env seeded ``seed + r``; ``set_seed`` returns ``seed + B``.
 Starting State
-    A start drawn from the scenario (``envs/<name>.yaml``) that sees all markers with margin,
+    A start drawn from the scenario (``vbc_trl.sim.scenarios``) that sees all markers with margin,
     or ``start_pose`` ``(B, 3)`` given in the reset tensordict.
 Episode End
     ``terminated``: a marker lost (failure) or the error under ``success_threshold`` for

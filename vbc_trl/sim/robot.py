@@ -7,7 +7,9 @@ import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-ROBOT_URDF = Path(__file__).resolve().parent.parent.parent / "envs" / "assets" / "holonomic_base.urdf"
+from ..options import ASSETS_DIR
+
+ROBOT_URDF = ASSETS_DIR / "holonomic_base.urdf"
 CAMERA_LINK = "camera"
 
 

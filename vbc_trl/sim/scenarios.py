@@ -1,6 +1,7 @@
 """Scenarios: the target, the goal pose and the distribution of start poses, read from
-``envs/<name>.yaml`` into typed, validated objects, with the simulator settings the scenario
-needs (its ``sim:`` block, ``SimConfig`` fields).
+a YAML file (a name for one shipped in ``vbc_trl/assets/scenarios/``, or a path) into typed,
+validated objects, with the simulator settings the scenario needs (its ``sim:`` block,
+``SimConfig`` fields).
 
 Two kinds, by the file's ``motion``:
 

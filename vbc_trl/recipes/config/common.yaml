@@ -6,7 +6,7 @@ seed: 0
 resume: ""              # a checkpoint path to continue from; empty for a fresh run
 
 env:
-  scenario: random      # training starts (envs/<scenario>.yaml)
+  scenario: random      # training starts (vbc_trl/assets/scenarios/<scenario>.yaml)
   features: analytic    # analytic (fast, default for training) or rendered
   batch_size: 8         # robots stepped together by one env instance (per worker)
   dynamics: on          # the scenario's limits, latency, noise, slip (docs/dynamics.md); off: none

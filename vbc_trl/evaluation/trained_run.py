@@ -1,0 +1,71 @@
+"""The training run an evaluation starts from (``vbc-evaluate --run``): its final checkpoint
+and the env settings it was trained with, so that the evaluation runs the policy on the
+scenario, features, gain and dynamics of its training unless told otherwise.
+
+A run is a directory the training recipes wrote (``.hydra/config.yaml`` and
+``checkpoints/epoch_*.ckpt``: the highest epoch is the final one) or one checkpoint of it (the
+checkpoint holds the same resolved config). Reading a directory loads no torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import options
+
+#: The evaluation settings a run gives, each the value of ``env.<name>`` in its config.
+RUN_SETTINGS = ("scenario", "features", "gain", "dynamics")
+
+
+@dataclass(frozen=True)
+class TrainedRun:
+    """A run's final checkpoint and its ``env.*`` values of ``RUN_SETTINGS``."""
+
+    checkpoint: Path
+    settings: dict
+
+
+def final_checkpoint(run_dir: Path) -> Path | None:
+    """The highest epoch's ``checkpoints/epoch_*.ckpt`` of ``run_dir``, if it has one."""
+    found = sorted((Path(run_dir) / "checkpoints").glob("epoch_*.ckpt"))
+    return found[-1] if found else None
+
+
+def read_run(path: str | Path) -> TrainedRun:
+    """The run at ``path`` (a run directory or a checkpoint file). Raises ``ValueError``
+    naming ``path`` when it is neither, has no config or no checkpoint, or its config lacks
+    one of the settings."""
+    path = Path(path)
+    if path.is_dir():
+        config_file = path / ".hydra" / "config.yaml"
+        if not config_file.is_file():
+            raise ValueError(f"--run {path}: no .hydra/config.yaml, not a training run's directory")
+        checkpoint = final_checkpoint(path)
+        if checkpoint is None:
+            raise ValueError(f"--run {path}: no checkpoints/epoch_*.ckpt in the run")
+        from omegaconf import OmegaConf
+        from omegaconf.errors import OmegaConfBaseException
+
+        try:
+            config = OmegaConf.to_container(OmegaConf.load(config_file), resolve=True)
+        except (OmegaConfBaseException, ValueError) as err:
+            raise ValueError(f"--run {path}: unreadable .hydra/config.yaml ({err})") from None
+    elif path.is_file():
+        from ..rl.checkpoint import read_checkpoint
+
+        checkpoint, config = path, read_checkpoint(path)["config"]
+    else:
+        raise ValueError(f"--run {path}: no such run directory or checkpoint")
+    env = config.get("env") if isinstance(config, dict) else None
+    missing = [k for k in RUN_SETTINGS if not isinstance(env, dict) or k not in env]
+    if missing:
+        raise ValueError(f"--run {path}: the run's config has no {', '.join(f'env.{k}' for k in missing)}")
+    try:
+        settings = {"scenario": str(env["scenario"]),
+                    "features": options.choice("env.features", env["features"], options.FEATURE_MODES),
+                    "gain": options.number("env.gain", env["gain"], low=0.0),
+                    "dynamics": options.dynamics_switch(env["dynamics"])}
+    except options.OptionError as err:
+        raise ValueError(f"--run {path}: {err}") from None
+    return TrainedRun(checkpoint, settings)

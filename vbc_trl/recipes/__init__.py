@@ -1,0 +1,29 @@
+"""The command lines, shipped in the package so that an installed wheel runs them.
+
+The training mains ``dspg``, ``reinforce`` and ``ppo`` are Hydra apps over the configs in
+``config/`` (``common.yaml`` plus one file per learner); ``evaluate``, ``compare_learners``
+and ``preference_front`` read argparse flags. Each runs as ``python -m vbc_trl.recipes.<name>``
+and as the console script ``vbc-<name>`` (underscores as dashes); the clone's
+``recipes/<name>.py`` are thin wrappers over the same functions. Every main checks its input
+before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``).
+"""
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+#: The Hydra config directory of the training mains.
+CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
+
+
+def training_command(main: Callable[[], None], config_name: str) -> Callable[[], None]:
+    """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
+    console script, ``python -m`` and the clone's wrapper): the config and the overrides of
+    ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run."""
+    from vbc_trl.cli import load_recipe_config
+
+    def run() -> None:
+        load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
+        main()
+
+    return run
