@@ -2,12 +2,12 @@
 and a recipe's default config with dotted-key overrides."""
 
 import copy
-from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf
 
 from vbc_trl.control.record import EpisodeRecord
+from vbc_trl.recipes import CONFIG_DIR
 
 
 def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
@@ -41,12 +41,9 @@ def make_record(cycles: int = 3, **overrides) -> EpisodeRecord:
     return EpisodeRecord(**fields)
 
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
-
-
 def recipe_config(name: str = "dspg") -> dict:
-    """``recipes/config/<name>.yaml`` as the recipe composes it (with ``common.yaml``), as a
-    plain dict with its interpolations resolved."""
+    """``vbc_trl/recipes/config/<name>.yaml`` as the recipe composes it (with
+    ``common.yaml``), as a plain dict with its interpolations resolved."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
@@ -68,7 +65,7 @@ def with_overrides(base: dict, **overrides) -> dict:
 
 def policy_checkpoint(path: Path, learner: str = "ppo", *, seed: int = 0, weight_scale: float = 1.0,
                       overrides: dict | None = None, **env) -> Path:
-    """A checkpoint of ``learner``'s actor as its recipe builds it (``recipes/config/<learner>.yaml``
+    """A checkpoint of ``learner``'s actor as its recipe builds it (``vbc_trl/recipes/config/<learner>.yaml``
     with the ``env.<key>`` overrides ``env`` and the dotted-key ``overrides``), seeded ``seed``, its last layer's weights
     drawn from ``N(0, weight_scale / sqrt(fan_in))`` so that the action depends on the state
     (the recipes start it near 0), saved with ``save_checkpoint``."""

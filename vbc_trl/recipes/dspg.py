@@ -1,0 +1,107 @@
+"""DSPG training of the Jacobian-mix policy (paper sections 3.2-3.3, 4.2).
+
+    python recipes/dspg.py                                  # defaults: config/dspg.yaml
+    python recipes/dspg.py optim.epochs=50 collector.num_workers=1 seed=3
+    python recipes/dspg.py resume=runs/<run>/checkpoints/epoch_000100.ckpt
+
+Each run writes ``runs/<scenario>_seed<seed>_<time>/``: the resolved config (``.hydra/``),
+the CSV log (``logs/``), checkpoints (``checkpoints/``) and ``learning_curve.png``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from vbc_trl.recipes import CONFIG_DIR, training_command
+from vbc_trl.session import finish, start_collector, training
+
+
+@hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    # heavy imports here, after the config check of run (as TorchRL's recipes do)
+    import torch
+    import tqdm
+
+    from vbc_trl.evaluation.rollouts import eval_metrics
+    from vbc_trl.rl.actors import set_exploration_std
+    from vbc_trl.rl.episodes import EpisodeAssembler
+    from vbc_trl.rl.learners import make_dspg_loss, make_models
+    from vbc_trl.rl.training import (
+        CheckpointWriter,
+        end_epoch,
+        epoch_metrics,
+        eval_options,
+        exploration_std,
+        gradient_step,
+        make_logger,
+        make_optimizer,
+        make_scheduler,
+        next_episodes,
+        resume,
+    )
+
+    run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    torch.manual_seed(cfg.seed)
+
+    # Models, from a throw-away proof env's specs --------------------------------------------
+    models = make_models(cfg, "dspg")
+    actor = models.actor
+
+    # Loss, optimiser, LR schedule; the progress of the run resumed from, if any -------------
+    loss_module = make_dspg_loss(cfg, actor)
+    optimizer = make_optimizer(cfg, actor.parameters())
+    scheduler = make_scheduler(cfg, optimizer)
+    progress = resume(cfg, actor, optimizer, scheduler)
+    set_exploration_std(actor, exploration_std(cfg, progress.epoch))
+
+    # Collector: worker seeds derive from (seed, epoch), so a resumed run draws new streams ---
+    collector = start_collector(cfg, actor, run_dir, progress.epoch)
+    assembler = EpisodeAssembler()
+
+    # Logger and checkpoints -----------------------------------------------------------------
+    logger = make_logger(cfg, run_dir)
+    checkpoints = CheckpointWriter(
+        run_dir / "checkpoints", actor=actor, optimizer=optimizer, scheduler=scheduler,
+        config=OmegaConf.to_container(cfg, resolve=True), env=models.meta,
+    )
+
+    def update(episodes) -> dict:
+        loss_td = loss_module(episodes)
+        grad_norm = gradient_step(loss_td["loss_objective"], actor.parameters(), optimizer,
+                                  cfg.optim.max_grad_norm)
+        return {**{k: float(v.detach()) for k, v in loss_td.items()}, "grad_norm": grad_norm}
+
+    # Main loop ------------------------------------------------------------------------------
+    epochs = int(cfg.optim.epochs)
+    batches = iter(collector)
+    metrics: dict = {}
+    bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
+                    dynamic_ncols=True)
+    start = time.perf_counter()
+    with training(collector, checkpoints):
+        for epoch in bar:
+            episodes = next_episodes(batches, assembler, int(cfg.collector.episodes_per_epoch), progress)
+            lr = optimizer.param_groups[0]["lr"]
+            stats = update(episodes)
+            scheduler.step()
+            set_exploration_std(actor, exploration_std(cfg, epoch + 1))
+            collector.update_policy_weights_()  # after the std: it is a buffer of the policy
+            metrics = epoch_metrics(cfg, epoch, progress, stats, episodes, lr,
+                                    time.perf_counter() - start)
+            if cfg.eval.every and (epoch + 1) % cfg.eval.every == 0:
+                metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg.seed))
+            end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger,
+                      checkpoints=checkpoints, bar=bar)
+
+        # Final checkpoint -------------------------------------------------------------------
+        finish(checkpoints, progress, metrics, run_dir, logger)
+
+
+run = training_command(main, "dspg")
+
+if __name__ == "__main__":
+    run()

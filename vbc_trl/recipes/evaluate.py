@@ -1,0 +1,251 @@
+"""Evaluate checkpoints and classical controllers on the same starts and noise.
+
+    vbc-evaluate --run runs/<run> --episodes 50 --out results/run    # as the run was trained
+    python recipes/evaluate.py --checkpoint runs/<run>/checkpoints/epoch_001000.ckpt --out results/paper
+    python recipes/evaluate.py --checkpoint CKPT --scenario random --sweep --oracle --out results/random
+    python recipes/evaluate.py --policy c-jm,d-jm,a-jm --episodes 50 --scenario paper --json out.json
+    python recipes/evaluate.py --scenario hard --features analytic --tune-baselines tuned.json --floor --oracle
+
+Every method (a checkpoint through the TorchRL env; a classical controller
+``MIX[@GAIN][+seq:MU]`` through the numpy loop) runs all episodes from the same seed, so
+episode ``i`` has the same start and noise under every method (paired); in ``--workers``
+processes (default 2 for rendered features, 1 for analytic).
+
+The settings have the names of training's config keys: ``--scenario``, ``--features``,
+``--gain`` and ``--dynamics`` are ``env.*``, ``--seed`` is ``seed``, ``--episodes`` is
+``eval.episodes``. ``--run`` takes them from a training run (``env.*`` of its config) and
+evaluates its final checkpoint; a flag given overrides the run. Without ``--run`` they default
+to training's own evaluation (``config/common.yaml``: ``eval.scenario``, ``eval.features``,
+``env.dynamics``), and the gain to the first checkpoint's, else the scenario's.
+
+Prints one row per method (convergence cycles with a bootstrap 95% CI over the converged
+episodes, success, losses, final error, fluctuation, border margin, image and camera paths)
+and the paired differences in cycles: each checkpoint against each baseline or, with
+``--tune-baselines``, every method against the tuned adaptive gain. ``--out DIR`` also writes
+``results.{json,csv,md}``, ``episodes.csv``, the plots (``fig4``, ``mix``, ``pareto`` with
+``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``).
+
+``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
+see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
+``--oracle-episodes`` (a searched piecewise-constant schedule of x, or of x and the gain, per
+start; ``vbc_trl.evaluation.oracle``); ``--floor`` the time-optimal floor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least
+from vbc_trl.control.controllers import controller_from_name
+from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
+from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
+from vbc_trl.recipes import CONFIG_DIR
+
+
+def policy_names(text: str) -> list[str]:
+    """An argparse type: comma-separated classical controller names, each checked
+    (``controller_from_name``)."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for name in names:
+        try:
+            controller_from_name(name)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return names
+
+
+def training_defaults() -> dict:
+    """The settings of an evaluation without ``--run`` or a flag: training's own evaluation
+    (``config/common.yaml``: ``eval.scenario``, ``eval.features``, ``env.dynamics``); the
+    gain ``None`` (the first checkpoint's, else the scenario's)."""
+    from omegaconf import OmegaConf
+
+    common = OmegaConf.load(Path(CONFIG_DIR) / "common.yaml")
+    return {"scenario": str(common.eval.scenario), "features": str(common.eval.features),
+            "gain": None, "dynamics": dynamics_switch(common.env.dynamics)}
+
+
+def make_parser(defaults: dict) -> ArgumentParser:
+    """The flags, each with its help; ``defaults`` are ``training_defaults()``."""
+    p = ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", default=None, metavar="RUN",
+                   help="a training run's directory (its final checkpoint is evaluated) or one of its "
+                        "checkpoints: --scenario, --features, --gain and --dynamics default to the "
+                        "run's env.* values")
+    p.add_argument("--policy", type=policy_names, default="c-jm,d-jm,a-jm",
+                   help="comma-separated classical controllers MIX[@GAIN][+seq:MU]: MIX c-jm, d-jm, "
+                        "a-jm or const:<x>; GAIN a number or adaptive:L0:LINF:SLOPE (e.g. "
+                        "c-jm@adaptive:4:0.4:30+seq:4); empty for none (default c-jm,d-jm,a-jm)")
+    p.add_argument("--checkpoint", action="append", default=[],
+                   help="a trained checkpoint to add to the table (repeatable)")
+    p.add_argument("--episodes", type=int_at_least(1), default=50,
+                   help="held-out episodes per method, robot i seeded seed + i (default 50)")
+    p.add_argument("--scenario", default=None,
+                   help=f"env.scenario: {', '.join(scenario_names())} or a .yaml path (default: the "
+                        f"run's, else {defaults['scenario']}, training's eval.scenario)")
+    p.add_argument("--starts", default=None, metavar="FILE.csv",
+                   help="start poses, columns x_m,y_m,yaw_deg, one episode per row (replaces --episodes)")
+    p.add_argument("--features", default=None, choices=FEATURE_MODES,
+                   help=f"env.features: {' or '.join(FEATURE_MODES)} (default: the run's, else "
+                        f"{defaults['features']}, training's eval.features)")
+    p.add_argument("--dynamics", default=None, choices=DYNAMICS_SWITCHES,
+                   help=f"env.dynamics: the scenario's limits, latency, noise and slip, on or off "
+                        f"(default: the run's, else {defaults['dynamics']})")
+    p.add_argument("--gain", type=float, default=None,
+                   help="env.gain: the servo gain lambda, 1/s (default: the run's, else the first "
+                        "checkpoint's, else the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts and the noise (default 0)")
+    p.add_argument("--sweep", action="store_true", help="add the frontier's families: constant x = 0, 0.1, "
+                   "..., 1, constant gains and adaptive gains (vbc_trl.evaluation.compare.sweep_families)")
+    p.add_argument("--oracle", action="store_true", help="add the clairvoyant schedule bound (analytic features)")
+    p.add_argument("--oracle-episodes", type=int_at_least(1), default=10,
+                   help="episodes (the first ones) the oracle searches (default 10)")
+    p.add_argument("--oracle-beam", type=int_at_least(1), default=4,
+                   help="beam width of the oracle search (default 4)")
+    p.add_argument("--oracle-space", choices=("mix", "mix_gain"), default=None,
+                   help="what the oracle schedules: the mix, or the mix and the gain (default: mix_gain "
+                        "when a tuning file or a controller with @GAIN is evaluated, else mix)")
+    p.add_argument("--oracle-cache", default=None, metavar="DIR",
+                   help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
+    p.add_argument("--tune-baselines", default=None, metavar="FILE.json",
+                   help="add the best constant and adaptive gains tuned on training starts (read from "
+                        "FILE, or tuned and written there first); every method is compared with the "
+                        "tuned adaptive gain")
+    p.add_argument("--tune-episodes", type=int_at_least(1), default=50,
+                   help="training starts of a new tuning (default 50)")
+    p.add_argument("--floor", action="store_true", help="add the time-optimal floor (vbc_trl.evaluation.floor)")
+    p.add_argument("--workers", type=int_at_least(1), default=None,
+                   help="worker processes for the methods (default: 2 rendered, 1 analytic)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write results.{json,csv,md}, episodes.csv, plots and MCAP rollouts here")
+    p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
+    p.add_argument("--json", default=None, metavar="FILE.json", help="write the summaries to this JSON file")
+    return p
+
+
+def parse_args(argv):
+    """The flags of ``argv``, the settings left out taken from ``--run``, else from
+    ``training_defaults()``; bad input is one line and exit 2."""
+    defaults = training_defaults()
+    args = make_parser(defaults).parse_args(argv)
+    try:
+        run = read_run(args.run) if args.run else None
+    except ValueError as err:  # not a run, no checkpoint, a config without the settings
+        fail(str(err))
+    given = run.settings if run else defaults
+    for key in RUN_SETTINGS:
+        if getattr(args, key) is None:
+            setattr(args, key, given[key])
+    if run:
+        args.checkpoint = [str(run.checkpoint), *args.checkpoint]
+    return args
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse_args(argv)
+    from vbc_trl.sim.scenarios import load_scenario
+
+    try:  # the light check first: a bad scenario exits before torch is imported
+        load_scenario(args.scenario)
+    except ValueError as err:
+        fail(str(err))
+    import numpy as np
+    import tqdm
+
+    from vbc_trl.evaluation.compare import (
+        env_overrides,
+        evaluation_starts,
+        floor_summary,
+        load_or_tune,
+        method_specs,
+        paired_comparisons,
+        reference_method,
+        run_oracle,
+    )
+    from vbc_trl.evaluation.metrics import summarise
+    from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
+    from vbc_trl.evaluation.report import BOUND, Report, write_report
+    from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
+
+    try:
+        overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
+        tuning = None
+        if args.tune_baselines:
+            tuning = load_or_tune(args.tune_baselines, scenario=args.scenario, overrides=overrides,
+                                  episodes=args.tune_episodes, seed=args.seed,
+                                  log=lambda line: print(line, file=sys.stderr))
+        specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep,
+                                                        tuning=tuning)
+        if not specs:
+            fail("no policy to evaluate: give --policy and/or --checkpoint")
+        starts, skipped = evaluation_starts(args.starts, args.scenario, args.seed)
+        for row in skipped:
+            print(f"warning: {args.starts} line {row.line}: start (x={row.x_m:g} m, y={row.y_m:g} m, "
+                  f"yaw={row.yaw_deg:g} deg) does not see the target: skipped (not visible)", file=sys.stderr)
+        episodes = len(starts) if starts is not None else args.episodes
+        workers = args.workers or (min(2, os.cpu_count() or 1) if args.features == "rendered" else 1)
+        main_methods = [n for n in specs if n in learned or n in baselines]
+        images = main_methods if args.out and not args.no_mcap else []
+        with tqdm.tqdm(total=work_units(len(specs), len(images), args.scenario, **overrides), unit="cycle",
+                       desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
+            results = evaluate_methods(
+                specs, scenario=args.scenario, features=args.features, episodes=episodes,
+                seed=args.seed, starts=starts, on_cycles=bar.update, image_rollouts=images,
+                workers=workers, **overrides,
+            )
+        summaries = {name: summarise(r.records, seed=args.seed) for name, r in results.items()}
+        oracle, bound_summary, bound = None, None, None
+        if args.oracle:
+            cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
+            cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
+            count = min(args.oracle_episodes, episodes)
+            with tqdm.tqdm(total=count, desc="oracle", unit="start", file=sys.stderr) as bar:
+                oracle, bound = run_oracle(
+                    scenario=args.scenario, seed=args.seed, episodes=episodes,
+                    oracle_episodes=count, beam=args.oracle_beam, cache_dir=cache, starts=starts,
+                    overrides=overrides, records={n: r.records for n, r in results.items()},
+                    specs=specs, learned=learned, analytic=args.features == "analytic",
+                    space=args.oracle_space or ("mix_gain" if tuning or any("@" in n for n in args.policy) else "mix"),
+                    baseline=reference_method(tuning) or "A-JM", progress=bar.update,
+                )
+            bound_summary = summarise(bound, seed=args.seed)
+            bound_summary["method"] = f"{BOUND}: first {oracle['episodes']} episodes, analytic"
+        floor_row, floor = None, None
+        if args.floor:
+            first = next(iter(results.values())).records
+            floor_row, floor = floor_summary(args.scenario, np.stack([r.start_pose for r in first]),
+                                             overrides, args.seed)
+    except ValueError as err:  # bad names, checkpoints, start files, tuning files and option values
+        fail(str(err))
+
+    report = Report(
+        command=command_line("evaluate", argv),
+        config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
+                "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain,
+                "run": args.run, "checkpoints": args.checkpoint},
+        results=results, summaries=summaries,
+        comparisons=paired_comparisons(results, learned, baselines, args.seed, reference_method(tuning),
+                                       extra={BOUND: bound} if bound else None),
+        learned=learned, main_methods=main_methods, sweep=sweep, skipped=skipped, oracle=oracle,
+        bound_summary=bound_summary, floor_summary=floor_row, floor=floor, tuning=tuning,
+    )
+    print(report.text())
+    if args.out:
+        write_report(report, Path(args.out))
+        print(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
+    if args.json:
+        from vbc_trl.files import atomic_output
+
+        with atomic_output(args.json) as tmp:
+            tmp.write_text(json.dumps({"args": vars(args), "methods": list(summaries.values()),
+                                       "comparisons": report.comparisons}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
