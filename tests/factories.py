@@ -2,6 +2,7 @@
 and a recipe's default config with dotted-key overrides."""
 
 import copy
+from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime
 
-from ..control.law import DIRECTIONS
 from ..control.actions import ActionMap
+from ..control.law import DIRECTIONS
 from ..control.mix import action_to_mix
 from ..control.signals import Scheduling, ServoSignals
 from ..sim.camera import CameraIntrinsics
