@@ -6,7 +6,7 @@ onnxruntime) and ``controller.json``; ``vbc_trl.deploy.controller.ServoControlle
 runs them with numpy and onnxruntime only (``vbc_trl.rl.policy_export``)::
 
     vbc-export runs/<run>/checkpoints/epoch_001000.ckpt exported/
-    python -m vbc_trl.export CKPT exported/ --overwrite
+    python -m vbc_trl.recipes.export CKPT exported/ --overwrite
 
 A checkpoint that cannot be read, or an OUT_DIR that exists and is not an empty folder
 (without ``--overwrite``), is one line on stderr and exit code 2, before anything is written.
@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .cli import ArgumentParser, fail
+from ..cli import ArgumentParser, fail
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -42,8 +42,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     out_dir = Path(args.out_dir)
     check_out_dir(out_dir, args.overwrite)
-    from .rl.checkpoint import read_checkpoint
-    from .rl.policy_export import export_checkpoint
+    from ..rl.checkpoint import read_checkpoint
+    from ..rl.policy_export import export_checkpoint
 
     try:
         read_checkpoint(args.checkpoint)

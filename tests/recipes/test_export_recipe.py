@@ -1,9 +1,8 @@
-"""The ``vbc-export`` command (vbc_trl.export): through ``python -m`` it writes the program,
-the ONNX policy and controller.json, and the controller they make runs; the console script
-names its ``main``; a bad checkpoint, a file or a non-empty folder as OUT_DIR is one line and
+"""The ``vbc-export`` command (vbc_trl.recipes.export): through ``python -m`` it writes the program,
+the ONNX policy and controller.json, and the controller they make runs (``tests/test_packaging.py``
+checks the console script); a bad checkpoint, a file or a non-empty folder as OUT_DIR is one line and
 exit code 2, and nothing is written or changed; ``--overwrite`` replaces a folder."""
 
-import importlib
 import os
 import re
 import subprocess
@@ -15,9 +14,9 @@ import pytest
 from factories import policy_checkpoint
 
 from vbc_trl.deploy.controller import ServoController
-from vbc_trl.export import main
+from vbc_trl.recipes.export import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +36,7 @@ def _run(argv, capsys):
 def test_python_m_writes_a_controller_that_runs(checkpoint, tmp_path):
     out = tmp_path / "exported"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    done = subprocess.run([sys.executable, "-m", "vbc_trl.export", str(checkpoint), str(out)],
+    done = subprocess.run([sys.executable, "-m", "vbc_trl.recipes.export", str(checkpoint), str(out)],
                           capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.iterdir()) == ["controller.json", "policy.onnx", "policy.pt2"]
@@ -45,13 +44,6 @@ def test_python_m_writes_a_controller_that_runs(checkpoint, tmp_path):
     controller = ServoController.load(out)
     command = controller.step(np.asarray(controller.spec.s_star) + 5.0, 2.0)
     assert command.twist.shape == (3,) and np.all(np.isfinite(command.twist))
-
-
-def test_the_console_script_names_main():
-    """``[project.scripts]``'s line (read as text: ``tomllib`` is not in Python 3.10)."""
-    scripts = (ROOT / "pyproject.toml").read_text().split("[project.scripts]", 1)[1]
-    module, _, name = re.search(r'^vbc-export = "([^"]+)"$', scripts, re.M).group(1).partition(":")
-    assert getattr(importlib.import_module(module), name) is main
 
 
 def test_overwrite_replaces_a_folder_with_files(checkpoint, tmp_path, capsys):
