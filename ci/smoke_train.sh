@@ -37,12 +37,12 @@ done
 
 step "evaluate (analytic, 5 episodes)"
 python recipes/evaluate.py --checkpoint "$CKPT" --episodes 5 --features analytic \
-  --json "$OUT_DIR/eval_analytic.json" --out "$OUT_DIR/eval" | tee "$OUT_DIR/eval_analytic.log"
+  --json "$OUT_DIR/eval_analytic.json" --overwrite --out "$OUT_DIR/eval" | tee "$OUT_DIR/eval_analytic.log"
 
 if [[ "${SMOKE_RENDERED:-1}" != 0 ]]; then
   step "evaluate (rendered, 2 episodes, checkpoint only)"
   python recipes/evaluate.py --checkpoint "$CKPT" --policy "" --episodes 2 --features rendered \
-    --json "$OUT_DIR/eval_rendered.json" --out "$OUT_DIR/eval_rendered" --no-mcap \
+    --json "$OUT_DIR/eval_rendered.json" --overwrite --out "$OUT_DIR/eval_rendered" --no-mcap \
     | tee "$OUT_DIR/eval_rendered.log"
 fi
 

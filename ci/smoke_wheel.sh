@@ -65,7 +65,7 @@ RUN_DIR=$(dirname "$(dirname "$CKPT")")
 
 step "evaluate the run with vbc-evaluate --run"
 vbc-evaluate --run "$RUN_DIR" --policy c-jm --episodes 3 --json "$OUT_DIR/eval.json" \
-  --out "$OUT_DIR/eval" | tee "$OUT_DIR/eval.log"
+  --overwrite --out "$OUT_DIR/eval" | tee "$OUT_DIR/eval.log"
 python - "$OUT_DIR/eval.json" "$CKPT" <<'PY'
 import json
 import sys

@@ -64,6 +64,6 @@ for scenario in $scenarios; do
     done
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \
-        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario"
+        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario" --overwrite
 done
 echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/ (results.md, results.json, curves.png) from the runs in $runs"

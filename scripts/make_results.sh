@@ -12,6 +12,8 @@
 #    Jacobians at the loop's gain, ViSP's tutorial gains, the constant and adaptive gains tuned
 #    on training starts (docs/results/ladder/<scenario>/tuned.json, tuned anew), the oracle over
 #    (x, lambda) schedules on the first 10 episodes, the floor, and the frontier.
+# Each folder is replaced whole (--overwrite: the new set is written beside it and swapped in),
+# its tuned.json tuned anew with it.
 # Environment overrides: PYTHON (default: python, the active venv's), EPISODES (50), FEATURES
 # (rendered, part 1), SEED (0), ORACLE_EPISODES (10), OUT (docs/results).
 set -euo pipefail
@@ -39,7 +41,7 @@ for scenario in paper random; do
         --features "${FEATURES:-rendered}" \
         --seed "${SEED:-0}" \
         --oracle --oracle-episodes "${ORACLE_EPISODES:-10}" \
-        --out "$out/$scenario"
+        --out "$out/$scenario" --overwrite
     echo
     echo "== $scenario: analytic features, with the constant-x sweep (Pareto frontier) =="
     "$python" recipes/evaluate.py \
@@ -49,14 +51,12 @@ for scenario in paper random; do
         --features analytic \
         --seed "${SEED:-0}" \
         --sweep --no-mcap \
-        --out "$out/$scenario-sweep"
+        --out "$out/$scenario-sweep" --overwrite
     echo
 done
 ladder=c-jm,d-jm,a-jm,c-jm@0.5,c-jm@adaptive:4:0.4:30,c-jm@adaptive:4:0.4:30+seq:4
 for scenario in paper hard visp_random; do
     echo "== ladder: $scenario, analytic =="
-    mkdir -p "$out/ladder/$scenario"
-    rm -f "$out/ladder/$scenario/tuned.json"
     "$python" recipes/evaluate.py \
         --scenario "$scenario" \
         --episodes "${EPISODES:-50}" \
@@ -67,7 +67,7 @@ for scenario in paper hard visp_random; do
         --floor --sweep \
         --oracle --oracle-episodes "${ORACLE_EPISODES:-10}" \
         --no-mcap \
-        --out "$out/ladder/$scenario"
+        --out "$out/ladder/$scenario" --overwrite
     echo
 done
 echo "wrote $out/{paper,random}/, $out/{paper,random}-sweep/ and $out/ladder/{paper,hard,visp_random}/ (results.md, results.json, results.csv, episodes.csv, fig4, mix, pareto, rollout_*.mcap)"

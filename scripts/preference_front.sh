@@ -38,6 +38,6 @@ for scenario in $scenarios; do
     checkpoint=$(find "$runs/$scenario" -path "*/checkpoints/epoch_*.ckpt" | sort | tail -n 1)
     echo "== $scenario: its front =="
     "$python" recipes/preference_front.py "$checkpoint" --ladder "docs/results/ladder/$scenario/results.json" \
-        --weights "$weights" --out "$out/$scenario/preference"
+        --weights "$weights" --out "$out/$scenario/preference" --overwrite
 done
 echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/preference/ from the runs in $runs"

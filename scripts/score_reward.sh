@@ -30,6 +30,6 @@ for scenario in $scenarios; do
         checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \
-        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/score_reward"
+        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/score_reward" --overwrite
 done
 echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/score_reward/ from the runs in $runs"

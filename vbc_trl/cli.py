@@ -29,6 +29,22 @@ class ArgumentParser(argparse.ArgumentParser):
         fail(f"{self.prog}: {message}")
 
 
+def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Path:
+    """The result folder ``path`` of ``flag``, checked before anything runs: exit 2 if it is a
+    file, or a folder with files in it and not ``overwrite``. What a killed write left beside
+    it is recovered first (``vbc_trl.files.recover_folder``), so the check sees the set that
+    is really there."""
+    from .files import recover_folder
+
+    out = Path(path)
+    recover_folder(out)
+    if out.exists() and not out.is_dir():
+        fail(f"{flag} {str(out)!r} is a file: give a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        fail(f"{flag} {str(out)!r} exists and is not empty: pass --overwrite to replace it")
+    return out
+
+
 def command_line(recipe: str, argv: Sequence[str]) -> str:
     """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
     console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``

@@ -1,7 +1,9 @@
 """The report of an evaluation: text and Markdown tables, and the result set written to a
 folder (``results.{json,csv,md}``, ``episodes.csv``, the figures and the MCAP rollouts).
 
-Every file is written atomically (``vbc_trl.files.atomic_output``)."""
+Every file is written atomically (``vbc_trl.files.atomic_output``); the set as a whole is
+made so by writing it into the fresh folder of ``vbc_trl.files.atomic_folder``, as
+``recipes/evaluate.py --out`` does."""
 
 from __future__ import annotations
 
@@ -245,7 +247,9 @@ class Report:
 
 def write_report(report: Report, out: Path) -> list[str]:
     """Write the result set of ``report`` into the folder ``out``: the tables, the figures and
-    an MCAP file for each method with an image rollout; returns the file names."""
+    an MCAP file for each method with an image rollout; returns the file names. Files of
+    ``out`` it does not write are left as they are: give it a fresh folder (``atomic_folder``)
+    for a set that holds nothing else."""
     from .mcap import export_rollout
     from .plots import plot_fig4, plot_mix, plot_pareto
 

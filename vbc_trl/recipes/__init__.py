@@ -6,11 +6,24 @@ and ``preference_front`` read argparse flags. Each runs as ``python -m vbc_trl.r
 and as the console script ``vbc-<name>`` (underscores as dashes); the clone's
 ``recipes/<name>.py`` are thin wrappers over the same functions. Every main checks its input
 before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``).
+
+The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
+``vbc_unique_dir``, registered here before any config is composed: it creates the folder
+exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same second with the
+same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
+copies the cache into each job of a multirun, so a sweep's jobs share one sweep folder.
 """
 
 import sys
 from collections.abc import Callable
 from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from vbc_trl.files import make_unique_dir
+
+OmegaConf.register_new_resolver("vbc_unique_dir", lambda path: str(make_unique_dir(path)),
+                                use_cache=True, replace=True)
 
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")

@@ -9,7 +9,9 @@ scored on the training starts. Each learner's seeds are aggregated by the interq
 with bootstrap intervals over seeds, and its best seed by training score is compared (paired)
 with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. Prints
 the tables; ``--out DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg``
-(cycles during training against frames and wall time, mean and band over seeds).
+(cycles during training against frames and wall time, mean and band over seeds), as a whole
+set swapped in (``vbc_trl.files.atomic_folder``; the folders inside DIR, other sets, are kept);
+a DIR that holds files is refused unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least
+from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, int_at_least
 
 
 def parse_args(argv):
@@ -30,13 +32,16 @@ def parse_args(argv):
     p.add_argument("--oracle-episodes", type=int_at_least(1), default=10)
     p.add_argument("--oracle-cache", default=None, metavar="DIR",
                    help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
-    p.add_argument("--out", default=None, metavar="DIR")
+    p.add_argument("--out", default=None, metavar="DIR", help="write the result set here (made if missing)")
+    p.add_argument("--overwrite", action="store_true", help="with --out: replace the set of a folder that holds files")
     return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    if args.out:
+        check_out_dir(args.out, args.overwrite)
     import tqdm
 
     from vbc_trl.evaluation.compare import load_or_tune
@@ -62,7 +67,9 @@ def main(argv=None) -> int:
         fail(str(err))
     print(markdown(result, command))
     if args.out:
-        written = write_comparison(result, command, Path(args.out))
+        from vbc_trl.files import write_folder
+
+        written = write_folder(args.out, lambda folder: write_comparison(result, command, folder))
         print(f"wrote {', '.join(str(p) for p in written)}")
     return 0
 

@@ -23,7 +23,11 @@ episodes, success, losses, final error, fluctuation, border margin, image and ca
 and the paired differences in cycles: each checkpoint against each baseline or, with
 ``--tune-baselines``, every method against the tuned adaptive gain. ``--out DIR`` also writes
 ``results.{json,csv,md}``, ``episodes.csv``, the plots (``fig4``, ``mix``, ``pareto`` with
-``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``).
+``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``):
+a whole set, written beside DIR and swapped in (``vbc_trl.files.atomic_folder``), so DIR holds
+the previous set or the new one, never a mix. A DIR that holds files is refused (one line, exit
+2) unless ``--overwrite``; a ``--tune-baselines`` file inside DIR is part of the set, tuned
+anew into it. ``--json FILE`` is one file, replaced whole (atomically).
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
 see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
@@ -34,12 +38,13 @@ start; ``vbc_trl.evaluation.oracle``); ``--floor`` the time-optimal floor.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least
+from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, int_at_least
 from vbc_trl.control.controllers import controller_from_name
 from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
 from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
@@ -122,8 +127,12 @@ def make_parser(defaults: dict) -> ArgumentParser:
                    help="worker processes for the methods (default: 2 rendered, 1 analytic)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write results.{json,csv,md}, episodes.csv, plots and MCAP rollouts here")
+    p.add_argument("--overwrite", action="store_true",
+                   help="with --out: replace the result set of a folder that holds files (the new set is "
+                        "written beside it and swapped in whole)")
     p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
-    p.add_argument("--json", default=None, metavar="FILE.json", help="write the summaries to this JSON file")
+    p.add_argument("--json", default=None, metavar="FILE.json",
+                   help="write the summaries to this JSON file (replaced whole if it exists)")
     return p
 
 
@@ -148,12 +157,48 @@ def parse_args(argv):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    if args.out:
+        check_out_dir(args.out, args.overwrite)
     from vbc_trl.sim.scenarios import load_scenario
 
     try:  # the light check first: a bad scenario exits before torch is imported
         load_scenario(args.scenario)
     except ValueError as err:
         fail(str(err))
+    from vbc_trl.evaluation.report import write_report
+    from vbc_trl.files import atomic_folder, atomic_output
+
+    with atomic_folder(args.out) if args.out else contextlib.nullcontext() as staging:
+        report = evaluate(args, argv, staging)
+        print(report.text())
+        if staging is not None:
+            write_report(report, staging)
+    if args.out:
+        print(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
+    if args.json:
+        with atomic_output(args.json) as tmp:
+            tmp.write_text(json.dumps({"args": vars(args), "methods": list(report.summaries.values()),
+                                       "comparisons": report.comparisons}, indent=2))
+    return 0
+
+
+def file_of_the_set(path: str, out: str | None, staging: Path | None) -> Path:
+    """Where a file the evaluation makes goes: ``path`` itself, or, when it lies inside
+    ``--out``, its place in the set being written. The new set holds nothing of the set it
+    replaces, so a tuning file kept beside the results (``scripts/make_results.sh``) is tuned
+    anew into it and swapped in with the results it describes."""
+    if staging is None:
+        return Path(path)
+    try:
+        inside = Path(path).resolve().relative_to(Path(out).resolve())
+    except ValueError:
+        return Path(path)
+    return staging / inside
+
+
+def evaluate(args, argv: list[str], staging: Path | None):
+    """Run every method of ``args`` and return the ``Report``; ``staging`` is the folder the
+    result set of ``--out`` is being written to (``None`` without ``--out``)."""
     import numpy as np
     import tqdm
 
@@ -169,16 +214,16 @@ def main(argv=None) -> int:
     )
     from vbc_trl.evaluation.metrics import summarise
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
-    from vbc_trl.evaluation.report import BOUND, Report, write_report
+    from vbc_trl.evaluation.report import BOUND, Report
     from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
 
     try:
         overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
         tuning = None
         if args.tune_baselines:
-            tuning = load_or_tune(args.tune_baselines, scenario=args.scenario, overrides=overrides,
-                                  episodes=args.tune_episodes, seed=args.seed,
-                                  log=lambda line: print(line, file=sys.stderr))
+            tuning = load_or_tune(file_of_the_set(args.tune_baselines, args.out, staging),
+                                  scenario=args.scenario, overrides=overrides, episodes=args.tune_episodes,
+                                  seed=args.seed, log=lambda line: print(line, file=sys.stderr))
         specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep,
                                                         tuning=tuning)
         if not specs:
@@ -223,7 +268,7 @@ def main(argv=None) -> int:
     except ValueError as err:  # bad names, checkpoints, start files, tuning files and option values
         fail(str(err))
 
-    report = Report(
+    return Report(
         command=command_line("evaluate", argv),
         config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
                 "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain,
@@ -234,17 +279,6 @@ def main(argv=None) -> int:
         learned=learned, main_methods=main_methods, sweep=sweep, skipped=skipped, oracle=oracle,
         bound_summary=bound_summary, floor_summary=floor_row, floor=floor, tuning=tuning,
     )
-    print(report.text())
-    if args.out:
-        write_report(report, Path(args.out))
-        print(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
-    if args.json:
-        from vbc_trl.files import atomic_output
-
-        with atomic_output(args.json) as tmp:
-            tmp.write_text(json.dumps({"args": vars(args), "methods": list(summaries.values()),
-                                       "comparisons": report.comparisons}, indent=2))
-    return 0
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..cli import ArgumentParser, fail
+from ..cli import ArgumentParser, check_out_dir, fail
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -30,18 +30,10 @@ def parse_args(argv: Sequence[str] | None):
     return p.parse_args(argv)
 
 
-def check_out_dir(out_dir: Path, overwrite: bool) -> None:
-    """Exit 2 if ``out_dir`` is a file, or a folder with files in it and not ``overwrite``."""
-    if out_dir.exists() and not out_dir.is_dir():
-        fail(f"OUT_DIR {str(out_dir)!r} is a file: give a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
-        fail(f"OUT_DIR {str(out_dir)!r} exists and is not empty: pass --overwrite to replace it")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     out_dir = Path(args.out_dir)
-    check_out_dir(out_dir, args.overwrite)
+    check_out_dir(out_dir, args.overwrite, flag="OUT_DIR")
     from ..rl.checkpoint import read_checkpoint
     from ..rl.policy_export import export_checkpoint
 

@@ -8,7 +8,8 @@ The checkpoint must have been trained with ``env.observation=preference`` (the w
 fluctuation term drawn per episode, ``loss.w_fluctuation_max``), on the ladder's scenario. At
 each weight of ``--weights`` it runs the ladder's held-out starts (scenario, features,
 dynamics, episodes and seed from the ladder's ``results.json``). Prints the table; ``--out
-DIR`` writes ``results.json`` and ``results.md`` there.
+DIR`` writes ``results.json`` and ``results.md`` there, as a whole set swapped in
+(``vbc_trl.files.atomic_folder``); a DIR that holds files is refused unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, command_line, fail, weights_arg
+from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, weights_arg
 
 
 def parse_args(argv):
@@ -27,7 +28,8 @@ def parse_args(argv):
                    help="a ladder's results.json (recipes/evaluate.py --tune-baselines ... --sweep --out)")
     p.add_argument("--weights", type=weights_arg, default=[0.0, 1.0, 2.0, 5.0, 10.0],
                    help="the fluctuation weights to evaluate at (default 0,1,2,5,10)")
-    p.add_argument("--out", default=None, metavar="DIR")
+    p.add_argument("--out", default=None, metavar="DIR", help="write the result set here (made if missing)")
+    p.add_argument("--overwrite", action="store_true", help="with --out: replace the set of a folder that holds files")
     return p.parse_args(argv)
 
 
@@ -45,6 +47,8 @@ def read_ladder(path: str) -> dict:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    if args.out:
+        check_out_dir(args.out, args.overwrite)
     ladder = read_ladder(args.ladder)
     import tqdm
 
@@ -65,7 +69,10 @@ def main(argv=None) -> int:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
     print(markdown(result, command))
     if args.out:
-        print(f"wrote {', '.join(str(p) for p in write_front(result, command, args.out))}")
+        from vbc_trl.files import write_folder
+
+        written = write_folder(args.out, lambda folder: write_front(result, command, folder))
+        print(f"wrote {', '.join(str(p) for p in written)}")
     return 0
 
 

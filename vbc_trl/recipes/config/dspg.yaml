@@ -25,7 +25,8 @@ optim:
 
 hydra:
   run:
-    dir: ${checkpoint.dir}/${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}
+    # made exclusively: a run started in the same second gets the name with -2 (vbc_trl.recipes)
+    dir: ${vbc_unique_dir:${checkpoint.dir}/${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}}
   sweep:
-    dir: ${checkpoint.dir}/dspg_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}
+    dir: ${vbc_unique_dir:${checkpoint.dir}/dspg_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}}
     subdir: seed${seed}_${hydra.job.num}
