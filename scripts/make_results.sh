@@ -13,7 +13,7 @@
 #    on training starts (docs/results/ladder/<scenario>/tuned.json, tuned anew), the oracle over
 #    (x, lambda) schedules on the first 10 episodes, the floor, and the frontier.
 # Each folder is replaced whole (--overwrite: the new set is written beside it and swapped in),
-# its tuned.json tuned anew with it.
+# the ladder's tuned.json tuned anew into it (--retune).
 # Environment overrides: PYTHON (default: python, the active venv's), EPISODES (50), FEATURES
 # (rendered, part 1), SEED (0), ORACLE_EPISODES (10), OUT (docs/results).
 set -euo pipefail
@@ -63,7 +63,7 @@ for scenario in paper hard visp_random; do
         --features analytic \
         --seed "${SEED:-0}" \
         --policy "$ladder" \
-        --tune-baselines "$out/ladder/$scenario/tuned.json" \
+        --tune-baselines "$out/ladder/$scenario/tuned.json" --retune \
         --floor --sweep \
         --oracle --oracle-episodes "${ORACLE_EPISODES:-10}" \
         --no-mcap \

@@ -57,6 +57,7 @@ def checkpoint(tmp_path_factory):
         (["--tune-baselines", "/dev/null"], "cannot read the tuned baselines file"),
         (["--run", "/nonexistent/run"], "--run /nonexistent/run: no such run directory or checkpoint"),
         (["--features", "pixels"], "argument --features: invalid choice: 'pixels'"),
+        (["--retune"], "--retune needs --tune-baselines FILE.json"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):

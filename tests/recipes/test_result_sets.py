@@ -127,25 +127,29 @@ def test_overwrite_replaces_the_set_whole_and_keeps_the_sets_inside(tmp_path, ca
     assert siblings(out) == []
 
 
-def test_a_tuning_file_inside_the_folder_is_tuned_anew_into_the_new_set(tmp_path, capsys, monkeypatch):
-    """``scripts/make_results.sh`` keeps ``tuned.json`` beside the ladder's results: it is made
-    into the set being written, so the old set keeps its own until the swap."""
+def test_a_tuning_file_inside_the_folder_belongs_to_the_set(tmp_path, capsys, monkeypatch):
+    """``scripts/make_results.sh`` keeps ``tuned.json`` beside the ladder's results: it is tuned
+    into the set being written when missing or with ``--retune``, else read from the set it
+    replaces and carried into the new one; the old set keeps its own until the swap."""
     from vbc_trl.evaluation import tuning
 
     for name, value in (("GAIN_GRID", 2), ("CEM_ROUNDS", 1), ("CEM_POPULATION", 2), ("CEM_ELITE", 1)):
         monkeypatch.setattr(tuning, name, value)
     out = tmp_path / "ladder"
-    out.mkdir()
-    (out / "tuned.json").write_text("the previous tuning, not read\n")
+    _old_set(out)
     argv = ["--scenario", "hard", "--policy", "c-jm", "--episodes", "2", "--tune-baselines", out / "tuned.json",
             "--tune-episodes", "2", "--out", out, "--overwrite", "--features", "analytic", "--oracle-cache", "none",
             "--no-mcap"]
-    code, _, err = run_recipe_main(load_recipe("evaluate"), argv, capsys)
-    assert code == 0 and "tuning the baselines of hard" in err
-    tuned = json.loads((out / "tuned.json").read_text())
-    doc = json.loads((out / "results.json").read_text())
-    assert doc["tuning"] == tuned and tuned["scenario"] == "hard"
-    assert siblings(out) == []
+    recipe = load_recipe("evaluate")
+    texts = []
+    for extra, tuned_now in (([], True), ([], False), (["--retune", "--seed", "1"], True)):
+        code, _, err = run_recipe_main(recipe, [*argv, *extra], capsys)
+        assert code == 0 and ("tuning the baselines of hard" in err) == tuned_now
+        texts.append((out / "tuned.json").read_text())
+        assert json.loads((out / "results.json").read_text())["tuning"] == json.loads(texts[-1])
+        assert not (out / "rollout_OLD.mcap").exists() and siblings(out) == []
+    assert texts[1] == texts[0]  # carried over, byte for byte
+    assert json.loads(texts[2])["scenario"] == "hard"
 
 
 # ------------------------------------------------------------------------------------------

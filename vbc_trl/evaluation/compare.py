@@ -181,14 +181,14 @@ def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int,
 
 
 def load_or_tune(path: str | Path, *, scenario: str, overrides: Mapping, episodes: int, seed: int,
-                 log: Callable[[str], None] | None = None) -> dict:
+                 log: Callable[[str], None] | None = None, retune: bool = False) -> dict:
     """The tuned baselines of ``path``, tuned on the training starts and written there first
-    when the file does not exist. Raises ``ValueError`` for an unreadable file or one tuned
-    for another scenario."""
+    when the file does not exist (or, with ``retune``, in any case: the file is replaced
+    whole). Raises ``ValueError`` for an unreadable file or one tuned for another scenario."""
     from .tuning import read_tuning, tune_baselines, write_tuning
 
     path = Path(path)
-    if not path.exists():
+    if retune or not path.exists():
         if log is not None:
             log(f"tuning the baselines of {scenario} on {episodes} training starts -> {path}")
         tuned = tune_baselines(scenario=scenario, episodes=episodes, seed=seed,

@@ -26,8 +26,9 @@ and the paired differences in cycles: each checkpoint against each baseline or, 
 ``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``):
 a whole set, written beside DIR and swapped in (``vbc_trl.files.atomic_folder``), so DIR holds
 the previous set or the new one, never a mix. A DIR that holds files is refused (one line, exit
-2) unless ``--overwrite``; a ``--tune-baselines`` file inside DIR is part of the set, tuned
-anew into it. ``--json FILE`` is one file, replaced whole (atomically).
+2) unless ``--overwrite``; a ``--tune-baselines`` file inside DIR is part of the set (read from
+the set it replaces, or, with ``--retune`` or missing, tuned into the new one). ``--json FILE``
+is one file, replaced whole (atomically).
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
 see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
@@ -41,6 +42,7 @@ import argparse
 import contextlib
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -120,6 +122,8 @@ def make_parser(defaults: dict) -> ArgumentParser:
                    help="add the best constant and adaptive gains tuned on training starts (read from "
                         "FILE, or tuned and written there first); every method is compared with the "
                         "tuned adaptive gain")
+    p.add_argument("--retune", action="store_true",
+                   help="with --tune-baselines: tune anew even if FILE exists, and replace it")
     p.add_argument("--tune-episodes", type=int_at_least(1), default=50,
                    help="training starts of a new tuning (default 50)")
     p.add_argument("--floor", action="store_true", help="add the time-optimal floor (vbc_trl.evaluation.floor)")
@@ -141,6 +145,8 @@ def parse_args(argv):
     ``training_defaults()``; bad input is one line and exit 2."""
     defaults = training_defaults()
     args = make_parser(defaults).parse_args(argv)
+    if args.retune and not args.tune_baselines:
+        fail("--retune needs --tune-baselines FILE.json: the tuning file to make anew")
     try:
         run = read_run(args.run) if args.run else None
     except ValueError as err:  # not a run, no checkpoint, a config without the settings
@@ -182,18 +188,23 @@ def main(argv=None) -> int:
     return 0
 
 
-def file_of_the_set(path: str, out: str | None, staging: Path | None) -> Path:
-    """Where a file the evaluation makes goes: ``path`` itself, or, when it lies inside
-    ``--out``, its place in the set being written. The new set holds nothing of the set it
-    replaces, so a tuning file kept beside the results (``scripts/make_results.sh``) is tuned
-    anew into it and swapped in with the results it describes."""
+def file_of_the_set(path: str, out: str | None, staging: Path | None, *, carry: bool) -> Path:
+    """Where a file the evaluation reads or makes goes: ``path`` itself, or, when it lies
+    inside ``--out``, its place in the set being written, copied there from the set it
+    replaces when ``carry`` and it exists. A tuning file kept beside the results
+    (``scripts/make_results.sh``) is so part of the set, swapped in with the results it
+    describes, and the set it replaces keeps its own until then."""
     if staging is None:
         return Path(path)
     try:
         inside = Path(path).resolve().relative_to(Path(out).resolve())
     except ValueError:
         return Path(path)
-    return staging / inside
+    staged = staging / inside
+    if carry and Path(path).is_file():
+        staged.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, staged)
+    return staged
 
 
 def evaluate(args, argv: list[str], staging: Path | None):
@@ -221,9 +232,10 @@ def evaluate(args, argv: list[str], staging: Path | None):
         overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
         tuning = None
         if args.tune_baselines:
-            tuning = load_or_tune(file_of_the_set(args.tune_baselines, args.out, staging),
+            tuning = load_or_tune(file_of_the_set(args.tune_baselines, args.out, staging, carry=not args.retune),
                                   scenario=args.scenario, overrides=overrides, episodes=args.tune_episodes,
-                                  seed=args.seed, log=lambda line: print(line, file=sys.stderr))
+                                  seed=args.seed, log=lambda line: print(line, file=sys.stderr),
+                                  retune=args.retune)
         specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep,
                                                         tuning=tuning)
         if not specs:
