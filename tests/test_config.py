@@ -7,6 +7,7 @@ import sys
 
 import pytest
 from factories import CONFIG_DIR, recipe_config, with_overrides
+from recipe_runs import ROOT
 
 from vbc_trl.config import validate_config
 from vbc_trl.options import OptionError
@@ -182,7 +183,7 @@ def test_a_missing_logger_package_stops_the_recipe_before_it_builds_anything(tmp
     code = ("import runpy, sys; sys.modules['mlflow'] = None; "
             f"sys.argv = ['ppo.py', 'logger.backend=mlflow', 'checkpoint.dir={tmp_path / 'runs'}']; "
             "import atexit; atexit.register(lambda: print('torch' in sys.modules)); "
-            f"runpy.run_path({str(CONFIG_DIR.parent / 'ppo.py')!r}, run_name='__main__')")
+            f"runpy.run_path({str(ROOT / 'recipes' / 'ppo.py')!r}, run_name='__main__')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.strip().splitlines() == [
