@@ -64,7 +64,8 @@ def test_the_lists_agree_with_what_uses_them():
 
 def test_every_logger_package_has_the_extra_its_error_names():
     """``logger_backend`` tells the user to ``pip install "vbc-trl[<backend>]"``: that extra
-    exists, installs the backend's package, and ``dev`` installs it too."""
+    exists and installs the backend's package (``tests/test_packaging.py`` checks that ``dev``
+    holds every extra)."""
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     extras = tomllib.loads((Path(options.__file__).parents[1] / "pyproject.toml").read_text())["project"][
         "optional-dependencies"]
@@ -72,4 +73,3 @@ def test_every_logger_package_has_the_extra_its_error_names():
     for backend, package in options.LOGGER_PACKAGES.items():
         names = {re.split(r"[<>=\[ ]", requirement)[0] for requirement in extras[backend]}
         assert names == {package}, backend
-        assert set(extras[backend]) <= set(extras["dev"]), backend
