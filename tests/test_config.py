@@ -4,6 +4,7 @@ import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from factories import CONFIG_DIR, recipe_config, with_overrides
@@ -182,7 +183,7 @@ def test_a_missing_logger_package_stops_the_recipe_before_it_builds_anything(tmp
     code = ("import runpy, sys; sys.modules['mlflow'] = None; "
             f"sys.argv = ['ppo.py', 'logger.backend=mlflow', 'checkpoint.dir={tmp_path / 'runs'}']; "
             "import atexit; atexit.register(lambda: print('torch' in sys.modules)); "
-            f"runpy.run_path({str(CONFIG_DIR.parent / 'ppo.py')!r}, run_name='__main__')")
+            f"runpy.run_path({str(Path(CONFIG_DIR).parent / 'ppo.py')!r}, run_name='__main__')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.strip().splitlines() == [
@@ -190,3 +191,100 @@ def test_a_missing_logger_package_stops_the_recipe_before_it_builds_anything(tmp
         '(pip install "vbc-trl[mlflow]")']
     assert out.stdout.strip() == "False"
     assert not (tmp_path / "runs").exists()
+
+
+# ------------------------------------------------------------------------------------------
+# A collector batch must fit in the memory the machine has
+
+
+def _meminfo(tmp_path, available_kb: int):
+    path = tmp_path / "meminfo"
+    path.write_text(f"MemTotal:       99999999 kB\nMemFree:          123 kB\nMemAvailable:   {available_kb} kB\n")
+    return path
+
+
+def test_available_memory_reads_meminfo(tmp_path):
+    from vbc_trl.config import available_memory
+
+    assert available_memory(_meminfo(tmp_path, 2048)) == 2048 * 1024
+    assert available_memory(tmp_path / "none") is None
+    (tmp_path / "short").write_text("MemTotal: 5 kB\n")
+    assert available_memory(tmp_path / "short") is None
+
+
+def test_a_batch_beyond_the_available_memory_is_refused_naming_its_keys(base_cfg, tmp_path, monkeypatch):
+    """The default batch (2 workers x 8 robots x 96 steps) needs some MiB: refused with 1 MiB
+    available, accepted with 1 GiB, and not checked where the memory is not known."""
+    import vbc_trl.config as config
+
+    monkeypatch.setattr(config, "MEMINFO", _meminfo(tmp_path, 1024))
+    with pytest.raises(OptionError) as info:
+        validate_config(base_cfg)
+    message = str(info.value)
+    assert message.startswith("env.batch_size=8 x collector.num_workers=2 x collector.steps_per_batch=96 "
+                              "is not allowed: one collector batch needs about "), message
+    assert message.endswith("and this machine has 0.0 GiB available"), message
+    monkeypatch.setattr(config, "MEMINFO", _meminfo(tmp_path, 2**20))
+    validate_config(base_cfg)
+    monkeypatch.setattr(config, "MEMINFO", tmp_path / "no_meminfo")
+    validate_config(_cfg(base_cfg, **{"collector.steps_per_batch": 10**12}))
+
+
+def test_a_ray_batch_counts_the_gathered_frames_only(base_cfg):
+    """Ray's workers hold their simulators on their own machines: the same batch needs
+    ``ROBOT_BYTES`` per robot less here."""
+    from vbc_trl.config import ROBOT_BYTES, batch_memory
+
+    local = batch_memory(base_cfg)
+    ray = batch_memory(_cfg(base_cfg, **{"collector.backend": "ray"}))
+    assert local - ray == 2 * 8 * ROBOT_BYTES
+    doubled = batch_memory(_cfg(base_cfg, **{"collector.steps_per_batch": 192}))
+    assert doubled - local == ray  # the frames' part doubles with the steps, the robots' does not
+
+
+@pytest.mark.parametrize(("learner", "overrides"), [
+    ("dspg", {}),
+    ("ppo", {"env.observation": "preference", "loss.w_fluctuation_max": 5.0}),
+    ("ppo", {"env.scenario": "visp_random"}),
+    ("reinforce", {"env.action": "gain", "env.scenario": "paper"}),
+])
+def test_frame_bytes_bound_a_real_collector_batch(learner, overrides, tmp_path):
+    """Every entry of a real collector batch (observation, next observation, features,
+    action and its distribution, reward, done flags, the collector's own keys) per frame
+    stays under ``FRAME_BYTES``, and the bound is at most 4 times what is measured."""
+    from vbc_trl.config import FRAME_BYTES
+    from vbc_trl.rl.learners import make_models
+    from vbc_trl.rl.training import make_training_collector
+
+    cfg = with_overrides(recipe_config(learner), **{"collector.num_workers": 1, "env.batch_size": 2,
+                                                    "collector.steps_per_batch": 4, **overrides})
+    collector = make_training_collector(cfg, make_models(cfg, learner).actor, tmp_path)
+    try:
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    per_frame = sum(v.numel() * v.element_size() for v in batch.values(True, True)) / batch.numel()
+    assert FRAME_BYTES / 4 < per_frame <= FRAME_BYTES
+
+
+@pytest.mark.parametrize("scenario", ["random", "hard", "visp_random"])
+def test_robot_bytes_bound_what_the_simulator_holds_per_robot(scenario):
+    """The numpy memory ``tracemalloc`` sees the simulator hold, per robot added, stays
+    under ``ROBOT_BYTES`` and above half of it."""
+    import gc
+    import tracemalloc
+
+    from vbc_trl.config import ROBOT_BYTES
+    from vbc_trl.sim.simulator import make_sim
+
+    held = {}
+    for robots in (1, 401):
+        gc.collect()
+        tracemalloc.start()
+        sim = make_sim(scenario, "analytic", 0, batch_size=robots)
+        sim.reset()
+        held[robots] = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        sim.close()
+    per_robot = (held[401] - held[1]) / 400
+    assert ROBOT_BYTES / 2 < per_robot <= ROBOT_BYTES

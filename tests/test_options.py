@@ -22,6 +22,14 @@ def test_integer_refuses(value):
         options.integer("k", value, minimum=1)
 
 
+def test_integer_upper_bound_is_inclusive_and_named():
+    assert options.integer("k", 10, minimum=1, maximum=10) == 10
+    with pytest.raises(OptionError, match=r"^k=11 is not allowed: must be an integer in \[1, 10\]$"):
+        options.integer("k", 11, minimum=1, maximum=10)
+    with pytest.raises(OptionError, match=r"^k=11 is not allowed: must be an integer <= 10$"):
+        options.integer("k", 11, maximum=10)
+
+
 def test_number_bounds_open_and_closed():
     assert options.number("g", 0.0, low=0.0) == 0.0
     with pytest.raises(OptionError, match=r"g=0.0 is not allowed: must be a number > 0"):

@@ -106,8 +106,30 @@ def weights_arg(text: str) -> list[float]:
 
 
 def _describe_hydra_error(err: Exception) -> str:
+    """The first line of Hydra's message (its override grammar's, its composition's)."""
     message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return message
+
+
+def _refusal(err: Exception, learner: str) -> str:
+    """One line for a config Hydra could not compose: ``key=value is not allowed: must be
+    ...`` when OmegaConf refused a value against the schema (Hydra wraps its
+    ``ValidationError``, whose ``full_key`` names the key), else Hydra's first line (which
+    names an unknown key in full)."""
+    from omegaconf.errors import ValidationError
+
+    from .schema import allowed_type
+
+    cause: BaseException | None = err
+    while cause is not None and not (isinstance(cause, ValidationError) and cause.full_key):
+        cause = cause.__cause__ or cause.__context__
+    if cause is None:
+        return f"bad override: {_describe_hydra_error(err)} (allowed keys: see vbc_trl/recipes/config/{learner}.yaml)"
+    allowed = allowed_type(learner, cause.full_key)
+    reason = f"must be {allowed}" if allowed else _describe_hydra_error(cause)
+    if allowed == "an integer" and isinstance(cause.value, float) and cause.value.is_integer():
+        reason += f" (write {int(cause.value):_})"
+    return f"{cause.full_key}={cause.value!r} is not allowed: {reason}"
 
 
 def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
@@ -129,7 +151,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
             for combination in sweeps:
                 configs.append(compose(config_name=config_name, overrides=combination))
     except (HydraException, OmegaConfBaseException) as err:
-        fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see vbc_trl/recipes/config/{config_name}.yaml)")
+        fail(_refusal(err, config_name))
     for cfg in configs:
         try:
             validate_config(cfg, config_name)

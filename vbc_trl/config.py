@@ -1,10 +1,13 @@
-"""The training recipes' config check. Light on purpose (the standard library and
-``vbc_trl.options`` only; no numpy, torch, TorchRL, PyBullet or OpenCV): a recipe runs it
-before its heavy imports, so a bad value exits at once.
+"""The training recipes' config check. Light on purpose (the standard library,
+``vbc_trl.options`` and the schema's dataclasses only; no numpy, torch, TorchRL, PyBullet or
+OpenCV): a recipe runs it before its heavy imports, so a bad value exits at once.
 
-``validate_config(cfg, learner)`` checks the keys every recipe shares (``env``,
+``validate_config(cfg, learner)`` checks what the schema's types cannot say
+(``vbc_trl.schema``: Hydra has checked the types while composing): that no key lies beyond
+the schema, the bounds and option lists of the keys every recipe shares (``env``,
 ``collector``, the reward's ``loss`` keys, ``policy``, ``checkpoint``, ``logger``, ``eval``,
-``resume``) and those of the learner (``options.LEARNERS``)."""
+``resume``) and of the learner's (``options.LEARNERS``), and that a collector batch fits in
+the memory the machine has (``batch_memory``)."""
 
 from __future__ import annotations
 
@@ -13,15 +16,35 @@ from pathlib import Path
 
 from . import options
 from .options import OptionError
+from .schema import unknown_keys
+
+#: Robots one env instance steps at most: each robot's random streams are built one by one
+#: (about 0.3 ms a robot on a planar scenario, 3 ms on ``visp_random``), so that a larger
+#: batch would start in minutes; more workers scale further.
+MAX_ROBOTS_PER_ENV = 10_000
+#: Bytes of one frame of a collector batch (the observation and the next one, features,
+#: pose, twist, action, reward, done flags, ...), rounded up over the scenario kinds,
+#: observations and actions; ``tests/test_config.py`` measures real batches against it.
+FRAME_BYTES = 1_024
+#: Bytes the simulator holds per robot (its three random streams, a block of noise rows,
+#: poses and dynamics state), rounded up over the shipped scenarios; measured the same way.
+ROBOT_BYTES = 20_000
+#: Where Linux tells the memory that can be had without swapping (``MemAvailable``).
+MEMINFO = Path("/proc/meminfo")
 
 
 def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     """Check every value the recipe of ``learner`` uses; raise ``OptionError`` naming the
     first bad key."""
     options.choice("learner", learner, options.LEARNERS)
+    unknown = next(unknown_keys(cfg, learner), None)
+    if unknown:
+        key, value, allowed = unknown
+        raise OptionError(f"{key}={value!r} is not allowed: no such key (allowed here: {', '.join(allowed)})")
     options.integer("seed", cfg["seed"], minimum=0)
     _check_env(cfg["env"])
     _check_collector(cfg["collector"])
+    _check_batch_memory(cfg)
     loss = cfg["loss"]
     options.gamma(loss["gamma"], "loss.gamma")
     options.number("loss.reward_scale", loss["reward_scale"])
@@ -47,7 +70,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
 def _check_env(env: Mapping) -> None:
     options.choice("env.scenario", env["scenario"], options.scenario_names())
     options.choice("env.features", env["features"], options.FEATURE_MODES)
-    options.integer("env.batch_size", env["batch_size"], minimum=1)
+    options.integer("env.batch_size", env["batch_size"], minimum=1, maximum=MAX_ROBOTS_PER_ENV)
     options.dynamics_switch(env["dynamics"], "env.dynamics")
     options.number("env.gain", env["gain"], low=0.0)
     options.integer("env.max_steps", env["max_steps"], minimum=1)
@@ -154,6 +177,40 @@ def _check_resume(resume: str, learner: str, cfg: Mapping) -> None:
     epochs = int(wanted) if learner == "dspg" else run_iterations(cfg)
     if int(info["progress"]["epoch"]) >= epochs:
         raise OptionError(f"resume={resume!r} is not allowed: its run already finished all {epochs} epochs")
+
+
+def batch_memory(cfg: Mapping) -> int:
+    """Bytes one collector batch takes on this machine, roughly: its frames twice (the
+    workers' buffers and the batch gathered from them) and, with local workers, every
+    worker's simulator."""
+    col = cfg["collector"]
+    robots = int(col["num_workers"]) * int(cfg["env"]["batch_size"]) if col["backend"] == "local" else 0
+    return 2 * frames_per_batch(cfg) * FRAME_BYTES + robots * ROBOT_BYTES
+
+
+def available_memory(meminfo: Path = MEMINFO) -> int | None:
+    """The bytes of memory available without swapping (``MemAvailable``), or ``None`` where
+    ``meminfo`` does not tell it (not Linux)."""
+    try:
+        lines = meminfo.read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        name, _, value = line.partition(":")
+        if name == "MemAvailable":
+            return int(value.split()[0]) * 1024  # kB
+    return None
+
+
+def _check_batch_memory(cfg: Mapping) -> None:
+    available, needed = available_memory(MEMINFO), batch_memory(cfg)
+    if available is not None and needed > available:
+        col = cfg["collector"]
+        raise OptionError(
+            f"env.batch_size={cfg['env']['batch_size']} x collector.num_workers={col['num_workers']} x "
+            f"collector.steps_per_batch={col['steps_per_batch']} is not allowed: one collector batch needs "
+            f"about {needed / 2**30:,.1f} GiB, and this machine has {available / 2**30:,.1f} GiB available"
+        )
 
 
 def frames_per_batch(cfg: Mapping) -> int:

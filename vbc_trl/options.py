@@ -81,15 +81,20 @@ def choice(key: str, value, allowed: Sequence):
     return value
 
 
-def integer(key: str, value, minimum: int | None = None) -> int:
-    """``value`` as an int, if it is a whole number ``>= minimum``."""
+def integer(key: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
+    """``value`` as an int, if it is a whole number in ``minimum .. maximum`` (``None``:
+    unbounded)."""
     try:
         number = float(value)
         whole = int(number)
     except (TypeError, ValueError, OverflowError):
         whole, number = None, math.nan
-    if whole is None or whole != number or (minimum is not None and whole < minimum):
-        bound = f" >= {minimum}" if minimum is not None else ""
+    if (whole is None or whole != number or (minimum is not None and whole < minimum)
+            or (maximum is not None and whole > maximum)):
+        if maximum is None:
+            bound = f" >= {minimum}" if minimum is not None else ""
+        else:
+            bound = f" in [{minimum}, {maximum}]" if minimum is not None else f" <= {maximum}"
         raise OptionError(f"{key}={value!r} is not allowed: must be an integer{bound}")
     return whole
 

@@ -5,15 +5,20 @@ The training mains ``dspg``, ``reinforce`` and ``ppo`` are Hydra apps over the c
 and ``preference_front`` read argparse flags. Each runs as ``python -m vbc_trl.recipes.<name>``
 and as the console script ``vbc-<name>`` (underscores as dashes); the clone's
 ``recipes/<name>.py`` are thin wrappers over the same functions. Every main checks its input
-before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``).
+before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``). Importing this
+package registers the configs' typed schemas (``vbc_trl.schema``) in Hydra's ``ConfigStore``,
+where the YAML files' defaults lists find them.
 """
 
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from vbc_trl import schema
+
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
+schema.register()
 
 
 def training_command(main: Callable[[], None], config_name: str) -> Callable[[], None]:

@@ -1,7 +1,8 @@
 # What every training recipe shares (recipes/dspg.py, reinforce.py, ppo.py), grouped by
 # component; each recipe's file adds its policy, loss and optimiser and sets its own defaults
-# over these. An empty value switches a component off. Every key is checked at start-up
-# (vbc_trl.config.validate_config).
+# over these. An empty value switches a component off. Every key is typed by the learner's
+# schema (vbc_trl/schema.py: a key it lacks or a value of another type is refused) and its
+# bounds are checked at start-up (vbc_trl.config.validate_config).
 seed: 0
 resume: ""              # a checkpoint path to continue from; empty for a fresh run
 

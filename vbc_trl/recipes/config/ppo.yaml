@@ -1,6 +1,7 @@
 # PPO training (TorchRL's ClipPPOLoss with GAE) of the gain and the Jacobian mix on `hard`:
 # the settings of common.yaml, and these.
 defaults:
+  - base_ppo          # the typed schema (vbc_trl.schema); the values are below and in common.yaml
   - common
   - _self_
 
@@ -24,9 +25,9 @@ collector:
 loss:
   gamma: 0.99
   gae_lambda: 0.95
+  critic_coeff: 0.5
   clip_epsilon: 0.2
   entropy_coeff: 0.0
-  critic_coeff: 0.5
   ppo_epochs: 4         # passes over each batch
   mini_batch_size: 512  # frames per gradient step
 
