@@ -4,7 +4,6 @@ import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 from factories import CONFIG_DIR, recipe_config, with_overrides
