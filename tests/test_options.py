@@ -22,6 +22,14 @@ def test_integer_refuses(value):
         options.integer("k", value, minimum=1)
 
 
+def test_integer_upper_bound_is_inclusive_and_named():
+    assert options.integer("k", 10, minimum=1, maximum=10) == 10
+    with pytest.raises(OptionError, match=r"^k=11 is not allowed: must be an integer in \[1, 10\]$"):
+        options.integer("k", 11, minimum=1, maximum=10)
+    with pytest.raises(OptionError, match=r"^k=11 is not allowed: must be an integer <= 10$"):
+        options.integer("k", 11, maximum=10)
+
+
 def test_number_bounds_open_and_closed():
     assert options.number("g", 0.0, low=0.0) == 0.0
     with pytest.raises(OptionError, match=r"g=0.0 is not allowed: must be a number > 0"):
@@ -64,7 +72,8 @@ def test_the_lists_agree_with_what_uses_them():
 
 def test_every_logger_package_has_the_extra_its_error_names():
     """``logger_backend`` tells the user to ``pip install "vbc-trl[<backend>]"``: that extra
-    exists, installs the backend's package, and ``dev`` installs it too."""
+    exists and installs the backend's package (``tests/test_packaging.py`` checks that ``dev``
+    holds every extra)."""
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     extras = tomllib.loads((Path(options.__file__).parents[1] / "pyproject.toml").read_text())["project"][
         "optional-dependencies"]
@@ -72,4 +81,3 @@ def test_every_logger_package_has_the_extra_its_error_names():
     for backend, package in options.LOGGER_PACKAGES.items():
         names = {re.split(r"[<>=\[ ]", requirement)[0] for requirement in extras[backend]}
         assert names == {package}, backend
-        assert set(extras[backend]) <= set(extras["dev"]), backend
