@@ -34,6 +34,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.number("policy.std", cfg["policy"]["std"], low=0.0, low_open=True)
     _LEARNER_CHECKS[learner](cfg)
     options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
+    options.integer("checkpoint.keep_last", cfg["checkpoint"]["keep_last"], minimum=0)
     _check_logger(cfg["logger"])
     ev = cfg["eval"]
     options.integer("eval.every", ev["every"], minimum=0)

@@ -15,8 +15,9 @@ from .cli import fail
 
 def start_collector(cfg: Mapping, actor, run_dir: Path, epoch: int):
     """The recipe's collector (``vbc_trl.rl.training.make_training_collector``), its worker
-    seeds derived from ``(seed, epoch)`` so that a resumed run draws new streams, the workers
-    holding the trainer's weights. An unreachable Ray address is one line and exit 2; a
+    seeds derived from ``(seed, epoch)`` (a resumed run with one worker then takes up the
+    checkpoint's collection state, ``vbc_trl.rl.continuation``), the workers holding the
+    trainer's weights. An unreachable Ray address is one line and exit 2; a
     worker that dies at start one line and exit 1."""
     from .rl.errors import CollectorWorkerError, RayAddressError
     from .rl.training import derive_seed, make_training_collector
@@ -31,6 +32,19 @@ def start_collector(cfg: Mapping, actor, run_dir: Path, epoch: int):
     collector.set_seed(derive_seed(cfg["seed"], epoch))
     collector.update_policy_weights_()
     return collector
+
+
+@contextmanager
+def reading_checkpoint() -> Iterator[None]:
+    """Around loading a resumed run's states: a checkpoint whose states do not fit the live
+    objects (``vbc_trl.checkpoint_archive.CheckpointDamaged``, naming the file) is one line
+    and exit 2."""
+    from .checkpoint_archive import CheckpointDamaged
+
+    try:
+        yield
+    except CheckpointDamaged as err:
+        fail(str(err))
 
 
 @contextmanager
@@ -109,6 +123,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
 
     from .config import run_iterations
     from .evaluation.rollouts import eval_metrics
+    from .rl.continuation import continue_collection
     from .rl.episodes import EpisodeTally
     from .rl.training import (
         CheckpointWriter,
@@ -120,13 +135,16 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     )
 
     actor, critic = models.actor, models.critic
-    progress = resume(cfg, actor, optimizer, scheduler, critic=critic)
+    with reading_checkpoint():
+        progress = resume(cfg, actor, optimizer, scheduler, critic=critic)
     collector = start_collector(cfg, actor, run_dir, progress.epoch)
     tally = EpisodeTally()
+    with reading_checkpoint():
+        collection = continue_collection(cfg, collector, tally)
     logger = make_logger(cfg, run_dir)
     checkpoints = CheckpointWriter(run_dir / "checkpoints", actor=actor, critic=critic, optimizer=optimizer,
                                    scheduler=scheduler, config=OmegaConf.to_container(cfg, resolve=True),
-                                   env=models.meta)
+                                   env=models.meta, **collection)
     epochs = run_iterations(cfg)
     batches = iter(collector)
     metrics: dict = {}

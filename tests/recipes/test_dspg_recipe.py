@@ -52,7 +52,7 @@ def runs(tmp_path_factory):
     r = Runs(root, RECIPE)
     # critical path first: "base" is resumed from once it is done
     r.start("base", [*TINY, "seed=0", "checkpoint.every=2"])
-    r.resume_when_done("base", "resumed", [*TINY, "seed=0", "checkpoint.every=1"])
+    r.resume_when_done("base", "resumed", ["checkpoint.every=1"])
     r.bad_snapshots = {}
     for name, (overrides, _) in BAD_INPUT.items():
         ckpt_dir = sentinel_dir(root / f"bad_{name}")

@@ -77,7 +77,7 @@ def runs(request, tmp_path_factory):
     r = Runs(root, ROOT / "recipes" / f"{learner}.py")
     r.learner, r.tiny = learner, tiny
     r.start("base", [*tiny, "seed=0", "checkpoint.every=2"])
-    r.resume_when_done("base", "resumed", [*tiny, "seed=0", "checkpoint.every=1"])
+    r.resume_when_done("base", "resumed", ["checkpoint.every=1"])
     r.start("same_seed", [*tiny, "seed=0", "checkpoint.every=2"])
     r.start("sweep", ["-m", *tiny, "seed=0,1", "checkpoint.every=4"])
     dspg_checkpoint = _dspg_checkpoint(root)

@@ -417,3 +417,47 @@ def test_tally_agrees_with_the_assembled_episodes():
         compared += 1
     collector.shutdown()
     assert compared >= 5 and empty >= 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_an_assembler_saved_and_loaded_mid_stream_continues_exactly(tmp_path, seed):
+    """Through a real ``torchrl.checkpoint`` archive: an assembler saved after some batches
+    (pending episodes, complete ones not popped yet) and loaded into a fresh one gives, on
+    the rest of the stream, exactly the episodes the original gives."""
+    from torchrl.checkpoint import Checkpoint
+
+    batches = _random_batches(seed)
+    original, cut = EpisodeAssembler(), 5 + seed
+    for batch in batches[:cut]:
+        original.add(batch)
+    original.pop(1)
+    assert original.num_pending_frames and original.num_complete
+    Checkpoint(format="archive", assembler=original).save(tmp_path / "a.ckpt")
+    loaded = EpisodeAssembler()
+    Checkpoint(format="archive", assembler=loaded).load(tmp_path / "a.ckpt")
+    for batch in batches[cut:]:
+        original.add(batch)
+        loaded.add(batch)
+        assert (loaded.num_complete, loaded.num_pending_frames) == (original.num_complete,
+                                                                    original.num_pending_frames)
+        if original.num_complete:
+            n = original.num_complete
+            _assert_identical(loaded.pop(n), original.pop(n))
+
+
+def test_a_tally_saved_and_loaded_carries_its_running_returns(tmp_path):
+    from torchrl.checkpoint import Checkpoint
+
+    batches = _random_batches(1, invalid=False)
+    for batch in batches:
+        batch["next", "success"] = batch["next", "done"]
+        batch["next", "cycle"] = batch["frame"][..., None]
+    original = EpisodeTally()
+    for batch in batches[:4]:
+        original.add(batch)
+    assert original.state_dict()["ids"]  # episodes running across the cut
+    Checkpoint(format="archive", tally=original).save(tmp_path / "t.ckpt")
+    loaded = EpisodeTally()
+    Checkpoint(format="archive", tally=loaded).load(tmp_path / "t.ckpt")
+    for batch in batches[4:]:
+        assert loaded.add(batch) == pytest.approx(original.add(batch), rel=0, abs=0, nan_ok=True)

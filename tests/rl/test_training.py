@@ -130,8 +130,8 @@ def test_exploration_std_single_epoch(base_cfg):
     assert exploration_std(cfg, 1) == pytest.approx(0.2)
 
 
-def _writer(tmp_path, eval_every: int) -> CheckpointWriter:
-    cfg = with_overrides(recipe_config("dspg"), **{"eval.every": eval_every})
+def _writer(tmp_path, eval_every: int, keep_last: int = 0) -> CheckpointWriter:
+    cfg = with_overrides(recipe_config("dspg"), **{"eval.every": eval_every, "checkpoint.keep_last": keep_last})
     actor = torch.nn.Linear(4, 1)
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.1)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 1.0)
@@ -170,6 +170,21 @@ def test_the_best_checkpoint_of_a_run_without_evaluation_has_the_highest_return(
     assert writer.ranking == BEST_BY["train"]
     assert writer.best[1] == paths[max((e for e in returns if not math.isnan(returns[e])), key=returns.get)]
     assert writer.last() == paths[4]
+
+
+def test_rotation_keeps_the_last_k_and_the_best_and_clears_killed_writes(tmp_path):
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    stage, archive = folder / ".epoch_000009.ckpt.stage-1f2e", folder / ".epoch_000009.ckpt.archive-1f2e"
+    stage.mkdir()
+    archive.write_bytes(b"half an archive")
+    returns = {1: -5.0, 2: -1.0, 3: -4.0, 4: -3.0, 5: -6.0, 6: -7.0}
+    writer = _writer(tmp_path, eval_every=0, keep_last=2)
+    assert not stage.exists() and not archive.exists()
+    paths = _save_all(writer, {e: {"train/return": r} for e, r in returns.items()})
+    best = max(returns, key=returns.get)
+    assert sorted(folder.iterdir()) == sorted(paths[e] for e in {best, 5, 6})
+    assert writer.best[1] == paths[best] and writer.last() == paths[6]
 
 
 def test_no_best_checkpoint_before_one_ranks(tmp_path):

@@ -19,10 +19,13 @@ CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 def training_command(main: Callable[[], None], config_name: str) -> Callable[[], None]:
     """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
     console script, ``python -m`` and the clone's wrapper): the config and the overrides of
-    ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run."""
+    ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run. With
+    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.resume.continued_argv``)."""
     from vbc_trl.cli import load_recipe_config
+    from vbc_trl.resume import continued_argv
 
     def run() -> None:
+        sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
         load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
         main()
 

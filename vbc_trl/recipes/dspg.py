@@ -17,7 +17,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vbc_trl.recipes import CONFIG_DIR, training_command
-from vbc_trl.session import finish, start_collector, training
+from vbc_trl.session import finish, reading_checkpoint, start_collector, training
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")
@@ -28,6 +28,7 @@ def main(cfg: DictConfig) -> None:
 
     from vbc_trl.evaluation.rollouts import eval_metrics
     from vbc_trl.rl.actors import set_exploration_std
+    from vbc_trl.rl.continuation import continue_collection
     from vbc_trl.rl.episodes import EpisodeAssembler
     from vbc_trl.rl.learners import make_dspg_loss, make_models
     from vbc_trl.rl.training import (
@@ -55,18 +56,21 @@ def main(cfg: DictConfig) -> None:
     loss_module = make_dspg_loss(cfg, actor)
     optimizer = make_optimizer(cfg, actor.parameters())
     scheduler = make_scheduler(cfg, optimizer)
-    progress = resume(cfg, actor, optimizer, scheduler)
+    with reading_checkpoint():
+        progress = resume(cfg, actor, optimizer, scheduler)
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
-    # Collector: worker seeds derive from (seed, epoch), so a resumed run draws new streams ---
+    # Collector and pending episodes: taken up from the checkpoint when it holds them -------
     collector = start_collector(cfg, actor, run_dir, progress.epoch)
     assembler = EpisodeAssembler()
+    with reading_checkpoint():
+        collection = continue_collection(cfg, collector, assembler)
 
     # Logger and checkpoints -----------------------------------------------------------------
     logger = make_logger(cfg, run_dir)
     checkpoints = CheckpointWriter(
         run_dir / "checkpoints", actor=actor, optimizer=optimizer, scheduler=scheduler,
-        config=OmegaConf.to_container(cfg, resolve=True), env=models.meta,
+        config=OmegaConf.to_container(cfg, resolve=True), env=models.meta, **collection,
     )
 
     def update(episodes) -> dict:

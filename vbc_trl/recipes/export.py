@@ -45,11 +45,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..rl.checkpoint import read_checkpoint
     from ..rl.policy_export import export_checkpoint
 
-    try:
+    try:  # a damaged checkpoint, or one whose policy does not fit its env part
         read_checkpoint(args.checkpoint)
+        export_checkpoint(args.checkpoint, out_dir)
     except ValueError as err:
         fail(str(err))
-    export_checkpoint(args.checkpoint, out_dir)
     print(f"wrote {out_dir}/: policy.pt2, policy.onnx, controller.json")
     return 0
 

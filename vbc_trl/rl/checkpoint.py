@@ -5,8 +5,15 @@ value network's, for learners that have one), the trainer's global RNG state, an
 parts: ``progress`` (epoch, frames, and the
 learning curve so far as ``history``, one ``{epoch, return, success_rate}`` per epoch), ``config``
 (the resolved recipe config), ``env`` (what ``make_env`` and ``make_actor_of_kind`` need to
-rebuild policy and env, and the ``learner`` that trained it) and ``metrics`` (the last epoch's). TorchRL writes it to a staging
-name and renames it, so a crash never leaves a half-written checkpoint behind.
+rebuild policy and env, and the ``learner`` that trained it) and ``metrics`` (the last epoch's). A resumable
+checkpoint also holds ``collection``: what the collector and the episode bookkeeping carry
+into the next epoch (``vbc_trl.rl.continuation``).
+
+TorchRL writes the archive under a temporary name; ``vbc_trl.checkpoint_archive.sign`` adds the
+SHA-256 of every member, and only then is it renamed into place, so a crash never leaves a
+half-written checkpoint behind. Every read verifies the archive first
+(``checkpoint_archive.verify``): a damaged checkpoint is a ``ValueError`` naming the file and
+what is wrong, before any component is used.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ import torch
 from torchrl.checkpoint import Checkpoint, CheckpointError, GlobalRNGState
 from torchrl.data import Unbounded
 
+from .. import checkpoint_archive
+from ..files import atomic_output
 from .actors import make_actor_of_kind
 
 _JSON_PARTS = ("progress", "config", "env", "metrics")
@@ -42,45 +51,78 @@ def save_checkpoint(
     env: dict,
     metrics: dict,
     critic=None,
+    **parts,
 ) -> Path:
-    """Write a checkpoint atomically; returns its path."""
+    """Write a signed checkpoint atomically; returns its path. ``parts`` adds live objects
+    with ``state_dict``/``load_state_dict`` (the collection state of a resumable run)."""
     ckpt = _checkpoint(
         actor, optimizer, scheduler, critic=critic, progress=progress, config=config, env=env,
-        metrics=metrics,
+        metrics=metrics, **parts,
     )
-    return ckpt.save(path)
-
-
-def read_checkpoint(path: str | Path) -> dict:
-    """The JSON parts of a checkpoint (``progress``, ``config``, ``env``, ``metrics``),
-    without touching any live object. Raises ``ValueError`` naming the path if it is not a
-    readable checkpoint."""
     path = Path(path)
-    if not path.is_file() and not path.is_dir():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
+    with atomic_output(path) as tmp:
+        ckpt.save(tmp)
+        checkpoint_archive.sign(tmp)
+    return path.absolute()
+
+
+def read_checkpoint(path: str | Path, components=checkpoint_archive.REQUIRED_COMPONENTS) -> dict:
+    """The JSON parts of a verified checkpoint (``progress``, ``config``, ``env``,
+    ``metrics``), without touching any live object. Raises ``ValueError`` naming the path and
+    what is wrong if it is not a sound checkpoint holding ``components``, or if its progress
+    lacks what a reader needs (``checkpoint_archive.check_parts``)."""
+    checkpoint_archive.verify(path, components)
     try:
-        return {name: Checkpoint.read_component(path, name) for name in _JSON_PARTS}
+        info = {name: Checkpoint.read_component(path, name) for name in _JSON_PARTS}
     except (CheckpointError, OSError, KeyError, ValueError) as err:
         raise ValueError(f"checkpoint {str(path)!r} is not a readable vbc-trl checkpoint: {err}") from None
+    checkpoint_archive.check_parts(path, info)
+    return info
+
+
+def _load(path: str | Path, ckpt: Checkpoint, components=None) -> None:
+    """``ckpt.load`` with a state that does not fit its live object (a network of another
+    shape, a missing entry) as ``CheckpointDamaged`` (a ``ValueError``) naming the file."""
+    try:
+        ckpt.load(path, components=components)
+    except CheckpointError as err:
+        cause = err.__cause__ if err.__cause__ is not None else err
+        detail = " ".join(str(cause).split())[:300]
+        raise checkpoint_archive.CheckpointDamaged(
+            f"checkpoint {str(path)!r}: its states do not load into the network, optimiser and collector its "
+            f"parts describe: {detail}"
+        ) from None
 
 
 def restore_checkpoint(path: str | Path, *, actor, optimizer=None, scheduler=None, rng=True,
-                       critic=None) -> dict:
-    """Load states into the given live objects (and the global RNG when ``rng``); returns
-    the JSON parts as ``read_checkpoint`` does."""
-    info = read_checkpoint(path)
-    parts = {name: {} for name in _JSON_PARTS}
-    _checkpoint(actor, optimizer, scheduler, rng=rng, critic=critic, **parts).load(path)
+                       critic=None, **parts) -> dict:
+    """Load states into the given live objects (and the global RNG when ``rng``; ``parts``:
+    more live objects, as ``save_checkpoint`` takes them), each one checked to be in the
+    verified checkpoint first; returns the JSON parts as ``read_checkpoint`` does."""
+    live = {"policy": actor, "value": critic, "optimizer": optimizer, "scheduler": scheduler,
+            "rng": True if rng else None, **parts}
+    info = read_checkpoint(path, [name for name, value in live.items() if value is not None])
+    checkpoint_archive.check_parts(path, info, ("progress", "resume"))
+    json_parts = {name: {} for name in _JSON_PARTS}
+    _load(path, _checkpoint(actor, optimizer, scheduler, rng=rng, critic=critic, **json_parts, **parts))
     return info
+
+
+def restore_collection(path: str | Path, collection) -> None:
+    """Load the ``collection`` component of a verified checkpoint into ``collection``
+    (``vbc_trl.rl.continuation.Collection``), and the global RNG as it was saved with it."""
+    read_checkpoint(path, [*checkpoint_archive.REQUIRED_COMPONENTS, "collection", "rng"])
+    _load(path, _checkpoint(collection=collection), components=["collection", "rng"])
 
 
 def actor_from_checkpoint(path: str | Path) -> tuple[torch.nn.Module, dict]:
     """Rebuild the trained policy from a checkpoint alone; returns it with the ``env`` part,
     whose ``make_env`` entry holds the arguments of the env it was trained on."""
     info = read_checkpoint(path)
+    checkpoint_archive.check_parts(path, info, ("progress", "env"))
     env = info["env"]
     actor = make_actor_of_kind(
         Unbounded(shape=(env["observation_dim"],)), Unbounded(shape=(env["action_dim"],)), env
     )
-    _checkpoint(actor, rng=False).load(path, components=["policy"])
+    _load(path, _checkpoint(actor, rng=False), components=["policy"])
     return actor, env

@@ -137,6 +137,31 @@ class EpisodeAssembler:
         self._pending_rows = rows[regroup[num_done:]]
         self._pending_ids = ids[regroup[num_done:]]
 
+    def state_dict(self) -> dict:
+        """What the assembler holds (pending and complete episodes' frames, and their
+        bookkeeping), as tensors and JSON values, so that a resumed run continues it exactly."""
+        return {
+            "keys": [list(key) if isinstance(key, tuple) else key for key in self._keys],
+            "rows": {str(i): _cat(chunks) for i, chunks in enumerate(self._chunks)},
+            "device": None if self._device is None else str(self._device),
+            "num_rows": self._num_rows,
+            "pending_rows": torch.from_numpy(self._pending_rows.copy()),
+            "pending_ids": torch.from_numpy(self._pending_ids.copy()),
+            "complete_rows": torch.from_numpy(self._complete_rows.copy()),
+            "complete_lengths": list(self._complete_lengths),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Take up the frames and bookkeeping of ``state_dict``."""
+        self._keys = [tuple(key) if isinstance(key, list) else key for key in state["keys"]]
+        self._chunks = [[state["rows"][str(i)].clone()] for i in range(len(self._keys))]
+        self._device = None if state["device"] is None else torch.device(state["device"])
+        self._num_rows = int(state["num_rows"])
+        self._pending_rows = state["pending_rows"].numpy().astype(np.int64)
+        self._pending_ids = state["pending_ids"].numpy().astype(np.int64)
+        self._complete_rows = state["complete_rows"].numpy().astype(np.int64)
+        self._complete_lengths = [int(n) for n in state["complete_lengths"]]
+
     def _store(self, batch: TensorDictBase, valid: np.ndarray | None) -> None:
         """Append copies of the batch's frames (all of them, or the ``valid`` ones) as rows."""
         entries = dict(batch.items(include_nested=True, leaves_only=True))
@@ -251,6 +276,13 @@ class EpisodeTally:
 
     def __init__(self) -> None:
         self._running: dict[int, float] = {}
+
+    def state_dict(self) -> dict:
+        """The running returns, by trajectory id, so that a resumed run carries them on."""
+        return {"ids": list(self._running), "returns": list(self._running.values())}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._running = {int(i): float(r) for i, r in zip(state["ids"], state["returns"], strict=True)}
 
     def add(self, batch: TensorDictBase) -> dict:
         """``{episodes, return_mean, success_rate, length_mean}`` of the episodes that ended

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +20,7 @@ from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
 from .. import options
+from ..checkpoint_archive import remove_leftovers
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
@@ -160,15 +163,25 @@ def checkpoint_score(metrics: Mapping, ranking: tuple) -> tuple[float, ...] | No
 
 
 class CheckpointWriter:
-    """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts, and keeps
-    the best of those it wrote (``BEST_BY``: by the evaluation when ``config`` evaluates; the
-    earliest of equals)."""
+    """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts, keeps the
+    best of those it wrote (``BEST_BY``: by the evaluation when ``config`` evaluates; the
+    earliest of equals), and removes the others but the last ``checkpoint.keep_last`` (0:
+    none removed). At start it removes the leftovers of killed writes from its folder
+    (``checkpoint_archive.remove_leftovers``; the folder is the run's own). ``parts``: live
+    objects saved with each checkpoint (the run's ``collection`` state).
+
+    ``torchrl.checkpoint.CheckpointRotation`` is not used: it names and writes the archives
+    itself, and these are named by epoch and signed (``checkpoint_archive.sign``) before they
+    take their name."""
 
     def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict,
-                 critic=None) -> None:
+                 critic=None, **parts) -> None:
         self.directory = Path(directory)
-        self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler, "critic": critic}
+        if self.directory.is_dir():
+            remove_leftovers(self.directory)
+        self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler, "critic": critic, **parts}
         self.config, self.env = config, env
+        self.keep_last = int(config["checkpoint"].get("keep_last", 0))
         self.ranking = BEST_BY["eval" if int(config["eval"]["every"]) else "train"]
         #: ``(score, path, metrics)`` of the best checkpoint written; ``None`` before one ranks.
         self.best: tuple[tuple, Path, dict] | None = None
@@ -181,7 +194,22 @@ class CheckpointWriter:
         score = checkpoint_score(metrics, self.ranking)
         if score is not None and (self.best is None or score > self.best[0]):
             self.best = (score, path, dict(metrics))
+        self.prune()
         return path
+
+    def prune(self) -> list[Path]:
+        """Remove the checkpoints but the last ``keep_last`` and the best; the paths removed.
+        Each is renamed aside first, so none is ever seen half-removed."""
+        if not self.keep_last:
+            return []
+        kept = sorted(self.directory.glob("epoch_*.ckpt"))
+        best = self.best[1] if self.best else None
+        removed = [p for p in kept[:-self.keep_last] if p != best]
+        for path in removed:
+            aside = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+            os.replace(path, aside)
+            aside.unlink()
+        return removed
 
     def last(self) -> Path | None:
         kept = sorted(self.directory.glob("epoch_*.ckpt"))

@@ -38,6 +38,7 @@ loss:                   # the reward (eq. 17) and its discount
 checkpoint:
   dir: runs             # each run gets a directory under it (hydra.run.dir)
   every: 100            # epochs between checkpoints (and one at the end)
+  keep_last: 5          # checkpoints kept: the last 5 and the best (BEST_BY); 0 keeps all
 
 logger:                 # TorchRL's loggers; none of them reaches the network unless told to
   backend: csv          # csv or tensorboard (<run>/logs), wandb (<run>/wandb), mlflow, or empty

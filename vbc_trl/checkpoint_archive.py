@@ -1,0 +1,180 @@
+"""A checkpoint archive as files: its integrity record, the check of every member against it,
+its JSON parts, and the leftovers of writes that were killed. The standard library only, so
+the command lines read and check a checkpoint before torch is imported.
+
+A checkpoint (``vbc_trl.rl.checkpoint``) is the ZIP archive ``torchrl.checkpoint`` writes:
+``manifest.json`` lists the components, each a folder of files (``value.json`` for a JSON
+part; ``state.json`` and a tensor folder for a state dict). ``sign`` adds the member
+``INTEGRITY_MEMBER``: the SHA-256 and size of every other member. ZIP's own CRC-32 catches a
+flipped byte; the hashes also catch an archive rebuilt around a changed, truncated or missing
+file, which the CRC of the rebuilt archive would not. ``verify`` checks all of it before any
+component is used, and names the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import zipfile
+from collections.abc import Iterable
+from pathlib import Path
+
+#: The archive member holding ``{"sha256": {member: hex digest}, "size": {member: bytes}}``.
+INTEGRITY_MEMBER = "vbc_integrity.json"
+MANIFEST_MEMBER = "manifest.json"
+
+#: The parts of every checkpoint: the policy and the four JSON parts.
+REQUIRED_COMPONENTS = ("policy", "progress", "config", "env", "metrics")
+#: What resuming a run needs on top of them (and ``value`` for a learner with a critic).
+RESUME_COMPONENTS = ("optimizer", "scheduler", "rng")
+
+#: Name patterns of what ``torchrl.checkpoint`` and ``vbc_trl.files.atomic_output`` leave
+#: behind when a write is killed: ``.<name>.stage-<hex>/``, ``.<name>.archive-<hex>``,
+#: ``.<name>.<hex>.tmp``.
+LEFTOVER_PATTERNS = (".*.stage-*", ".*.archive-*", ".*.backup-*", ".*.tmp")
+
+
+class CheckpointDamaged(ValueError):
+    """A checkpoint that must not be used; the message names the file and what is wrong."""
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sign(path: str | Path) -> None:
+    """Add the integrity record of every member to the archive at ``path`` (a file no reader
+    sees yet: the writer renames it into place afterwards)."""
+    with zipfile.ZipFile(path, "a") as archive:
+        members = [name for name in archive.namelist() if name != INTEGRITY_MEMBER]
+        record = {"sha256": {}, "size": {}}
+        for name in members:
+            data = archive.read(name)
+            record["sha256"][name] = _digest(data)
+            record["size"][name] = len(data)
+        archive.writestr(INTEGRITY_MEMBER, json.dumps(record, indent=1, sort_keys=True))
+
+
+def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS) -> dict:
+    """Check the archive at ``path`` member by member against its integrity record, and that
+    its manifest lists ``components``; returns the manifest. Raises ``CheckpointDamaged``."""
+    path = Path(path)
+    where = f"checkpoint {str(path)!r}"
+    if not path.exists():
+        raise CheckpointDamaged(f"{where} does not exist")
+    if not path.is_file() or not zipfile.is_zipfile(path):
+        raise CheckpointDamaged(f"{where} is not a readable vbc-trl checkpoint (not a ZIP archive)")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            if INTEGRITY_MEMBER not in names:
+                raise CheckpointDamaged(f"{where} has no integrity record ({INTEGRITY_MEMBER}): it was not "
+                                        "written by vbc-trl, or was rebuilt since")
+            record = json.loads(_read(archive, INTEGRITY_MEMBER, where))
+            listed = set(record["sha256"])
+            for name in sorted(names - listed - {INTEGRITY_MEMBER}):
+                raise CheckpointDamaged(f"{where}: member {name} is not in the integrity record (added since)")
+            for name in sorted(listed):
+                if name not in names:
+                    raise CheckpointDamaged(f"{where}: member {name} is missing (removed since it was written)")
+                data = _read(archive, name, where)
+                if len(data) != record["size"][name]:
+                    raise CheckpointDamaged(f"{where}: member {name} has {len(data)} bytes, "
+                                            f"{record['size'][name]} were written (truncated or altered)")
+                if _digest(data) != record["sha256"][name]:
+                    raise CheckpointDamaged(f"{where}: member {name} does not match its SHA-256 (altered since)")
+            manifest = json.loads(_read(archive, MANIFEST_MEMBER, where))
+    except zipfile.BadZipFile as err:
+        raise CheckpointDamaged(f"{where} is a damaged archive: {err}") from None
+    except (KeyError, TypeError, ValueError) as err:
+        if isinstance(err, CheckpointDamaged):
+            raise
+        raise CheckpointDamaged(f"{where}: its integrity record or manifest is malformed ({err})") from None
+    held = manifest.get("components", {})
+    for name in components:
+        if name not in held:
+            raise CheckpointDamaged(f"{where} has no {name} component (it holds {', '.join(sorted(held))})")
+    for name, record in held.items():
+        for file in record.get("files", []):
+            if f"{record['path']}/{file}" not in names:
+                raise CheckpointDamaged(f"{where}: member {record['path']}/{file} of the {name} component "
+                                        "is missing")
+    return manifest
+
+
+def _read(archive: zipfile.ZipFile, name: str, where: str) -> bytes:
+    try:
+        return archive.read(name)
+    except zipfile.BadZipFile as err:  # a CRC-32 mismatch names the member
+        raise CheckpointDamaged(f"{where}: member {name} is damaged ({err})") from None
+    except KeyError:
+        raise CheckpointDamaged(f"{where}: member {name} is missing") from None
+
+
+#: What a reader needs of the JSON parts: per check, the part and its entries, each with the
+#: kind of value it must hold (``env``: a reader that rebuilds the policy; ``resume``: one
+#: that continues the run).
+_PART_ENTRIES = {
+    "progress": ("progress", {"epoch": "a whole number >= 0"}),
+    "resume": ("progress", {"frames": "a whole number >= 0"}),
+    "env": ("env", {"observation_dim": "a whole number >= 1", "action_dim": "a whole number >= 1",
+                    "hidden": "a list of whole numbers >= 1", "make_env": "a mapping"}),
+}
+
+
+def _fits(value: object, kind: str) -> bool:
+    def whole(v, low):
+        return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+    if kind == "a mapping":
+        return isinstance(value, dict)
+    if kind.startswith("a list"):
+        return isinstance(value, list) and bool(value) and all(whole(v, 1) for v in value)
+    return whole(value, int(kind.rsplit(" ", 1)[1]))
+
+
+def check_parts(path: str | Path, parts: dict, names: Iterable[str] = ("progress",)) -> None:
+    """Check that the JSON parts ``names`` of the checkpoint at ``path`` hold what a reader
+    needs (``_PART_ENTRIES``), and that ``env.hidden`` is the network the run's config trained;
+    raises ``CheckpointDamaged`` naming the entry."""
+    for check in names:
+        part, entries = _PART_ENTRIES[check]
+        value = parts.get(part)
+        if not isinstance(value, dict):
+            raise CheckpointDamaged(f"checkpoint {str(path)!r}: its {part} part is not a mapping")
+        for key, kind in entries.items():
+            if key not in value:
+                raise CheckpointDamaged(f"checkpoint {str(path)!r}: {part}.{key} is missing")
+            if not _fits(value[key], kind):
+                raise CheckpointDamaged(f"checkpoint {str(path)!r}: {part}.{key}={value[key]!r} is not allowed: "
+                                        f"must be {kind}")
+    trained = parts.get("config", {}).get("policy", {}).get("hidden")
+    if "env" in names and trained is not None and parts["env"]["hidden"] != trained:
+        raise CheckpointDamaged(f"checkpoint {str(path)!r}: env.hidden={parts['env']['hidden']!r} is not the "
+                                f"network its run trained (config policy.hidden={trained!r})")
+
+
+def read_json_part(path: str | Path, name: str) -> object:
+    """The JSON part ``name`` (``config``, ``progress``, ...) of the verified checkpoint at
+    ``path``, read from the archive without torch."""
+    manifest = verify(path, (name,))
+    record = manifest["components"][name]
+    with zipfile.ZipFile(path) as archive:
+        return json.loads(archive.read(f"{record['path']}/value.json"))
+
+
+def remove_leftovers(directory: str | Path) -> list[Path]:
+    """Remove from a run's checkpoint folder what killed writes left there (the names of
+    ``LEFTOVER_PATTERNS``); the paths removed. The folder belongs to one run, so nothing
+    another run writes is touched."""
+    directory = Path(directory)
+    removed = []
+    for pattern in LEFTOVER_PATTERNS:
+        for path in sorted(directory.glob(pattern)):
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

@@ -1,0 +1,158 @@
+"""A resumed run is the run it continues: its config is the one its checkpoint stored.
+
+``resume=CKPT`` on a training recipe's command line means the checkpoint's config, with only
+the overrides of ``RESUME_OVERRIDES`` taken from the command line: those that cannot change
+the model, the optimiser or the data a run collects. Any other override is refused in one
+line naming it and the allowed ones (exit code 2), and so is a checkpoint that fails its
+integrity check or lacks what resuming needs. The run length stays the checkpoint's too
+(``optim.epochs``, ``collector.total_frames``): it fixes the LR schedule.
+
+Hydra composes the recipe's config itself, so ``continued_argv`` rewrites the command line
+into the overrides that turn the YAML defaults into the stored config (then the allowed
+ones), and checks that Hydra composes exactly that config from them. The run directory, its
+``.hydra/config.yaml`` and the logger's hyperparameters then all show the run as it is. Reads
+the checkpoint's archive directly (``vbc_trl.checkpoint_archive``), so torch is not imported.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+
+from .checkpoint_archive import (
+    REQUIRED_COMPONENTS,
+    RESUME_COMPONENTS,
+    CheckpointDamaged,
+    check_parts,
+    read_json_part,
+    verify,
+)
+from .cli import fail
+
+#: The keys a resumed run may take from its command line (``group.*``: every key of the
+#: group): where checkpoints and logs go, how often checkpoints are written and kept.
+RESUME_OVERRIDES = ("resume", "checkpoint.*", "logger.*")
+
+
+def resumable(key: str) -> bool:
+    """Whether a resumed run may take ``key`` from the command line (``RESUME_OVERRIDES``)."""
+    return any(key == allowed or (allowed.endswith(".*") and key.startswith(allowed[:-1]))
+               for allowed in RESUME_OVERRIDES)
+
+
+def components_to_resume(learner: str, config: Mapping) -> tuple[str, ...]:
+    """The checkpoint components resuming a run of ``learner`` with ``config`` loads: the
+    critic's for a learner with one, the collection state for one local worker on analytic
+    features (``vbc_trl.rl.continuation.captures_collection``)."""
+    col = config["collector"]
+    captured = (int(col["num_workers"]) == 1 and col["backend"] == "local"
+                and config["env"]["features"] == "analytic")
+    return (*REQUIRED_COMPONENTS, *RESUME_COMPONENTS, *(("value",) if learner != "dspg" else ()),
+            *(("collection",) if captured else ()))
+
+
+def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> list[str]:
+    """``argv`` as it is without ``resume=``; with it, Hydra's flags, the overrides that give
+    the checkpoint's config, and the allowed overrides of ``argv``."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    flags = [a for a in argv if a.startswith(("hydra.", "--", "-"))]
+    try:
+        parsed = OverridesParser.create().parse_overrides([a for a in argv if a not in flags])
+    except HydraException:
+        return list(argv)  # the config check reports the malformed override
+    resume = next((o.value() for o in parsed if o.key_or_group == "resume"), "")
+    if not resume:
+        return list(argv)
+    if {"-m", "--multirun"} & set(flags):
+        fail(f"resume={resume!r} is not allowed with -m/--multirun: a sweep does not continue one run")
+    try:
+        env = read_json_part(resume, "env")
+        stored = read_json_part(resume, "config")
+    except CheckpointDamaged as err:
+        fail(f"resume={resume!r} is not allowed: {err}")
+    trained = env.get("learner", "dspg")
+    if trained != config_name:
+        fail(f"resume={resume!r} is not allowed: it is a {trained} checkpoint, and this is the {config_name} "
+             f"recipe (recipes/{trained}.py resumes it)")
+    refused = [o.input_line for o in parsed if not resumable(o.key_or_group)]
+    if refused:
+        fail(f"{refused[0]} is not allowed with resume={resume!r}: a resumed run keeps its checkpoint's "
+             f"config; the command line may set only {', '.join(RESUME_OVERRIDES)}")
+    try:
+        verify(resume, components_to_resume(trained, stored))
+        parts = {"config": stored, "env": env, "progress": read_json_part(resume, "progress")}
+        check_parts(resume, parts, ("progress", "resume", "env"))
+    except CheckpointDamaged as err:
+        fail(f"resume={resume!r} is not allowed: {err}")
+    own = [o.input_line for o in parsed]
+    overrides = stored_overrides(config_dir, config_name, stored, {o.key_or_group for o in parsed}) + own
+    _check_round_trip(config_dir, config_name, overrides, stored, resume)
+    return [*flags, *overrides]
+
+
+def _compose(config_dir: str, config_name: str, overrides: Sequence[str]) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=list(overrides))
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def leaves(config: Mapping, prefix: str = "") -> dict:
+    """``{dotted.key: value}`` of every value of a nested config that is not a mapping."""
+    out = {}
+    for key, value in config.items():
+        if isinstance(value, Mapping) and value:
+            out.update(leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def stored_overrides(config_dir: str, config_name: str, stored: Mapping, skip) -> list[str]:
+    """The Hydra overrides that turn ``config_name``'s defaults into the ``stored`` config,
+    but for the keys in ``skip`` (set on the command line)."""
+    defaults = leaves(_compose(config_dir, config_name, []))
+    out = []
+    for key, value in leaves(stored).items():
+        if key in skip or key.startswith("hydra."):
+            continue
+        if key not in defaults:
+            fail(f"the checkpoint's config has {key}, which the {config_name} recipe does not know")
+        if defaults[key] != value:
+            out.append(f"{key}={hydra_value(value)}")
+    return out
+
+
+def hydra_value(value: object) -> str:
+    """``value`` (a JSON value of a config) written in Hydra's override grammar."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    if isinstance(value, str):  # Hydra: backslashes are literal but before a quote, doubled there
+        return "'" + re.sub(r"(\\*)('|$)", lambda m: m[1] * 2 + ("\\'" if m[2] else ""), value) + "'"
+    if isinstance(value, list):
+        return "[" + ",".join(hydra_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ",".join(f"{k}:{hydra_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"a config value of type {type(value).__name__} has no Hydra override")
+
+
+def _check_round_trip(config_dir: str, config_name: str, overrides: Sequence[str], stored: Mapping,
+                      resume: str) -> None:
+    """Hydra must compose the stored config from ``overrides``, the resumable keys aside."""
+    composed = leaves(_compose(config_dir, config_name, overrides))
+    for key, value in leaves(stored).items():
+        if not resumable(key) and json.dumps(composed.get(key)) != json.dumps(value):
+            fail(f"resume={resume!r}: the checkpoint's {key}={value!r} cannot be given back to Hydra "
+                 f"(it composes {composed.get(key)!r})")
