@@ -209,6 +209,8 @@ class CheckpointConfig:
     """the directory each run's directory goes under"""
     every: int = MISSING
     """epochs between checkpoints (and one at the end)"""
+    keep_last: int = MISSING
+    """checkpoints kept: the last ``keep_last`` and the best; 0 keeps all"""
 
 
 @dataclass
