@@ -50,15 +50,19 @@ class Runs:
                          HYDRA_FULL_ERROR="0")
         self._env.pop("PYTHONWARNINGS", None)
 
-    def start(self, name: str, overrides: list[str], checkpoint_dir: Path | None = None) -> None:
+    def start(self, name: str, overrides: list[str], checkpoint_dir: Path | None = None, *,
+              own_group: bool = False) -> subprocess.Popen:
+        """Start run ``name``; with ``own_group`` it leads a process group of its own (as a
+        terminal's foreground job, which a Ctrl-C reaches whole)."""
         checkpoint_dir = checkpoint_dir or self.root / name
         out, err = self.root / f"{name}.stdout", self.root / f"{name}.stderr"
         cmd = [sys.executable, str(self.recipe), *overrides, f"checkpoint.dir={checkpoint_dir}"]
         with out.open("w") as fo, err.open("w") as fe:
             proc = subprocess.Popen(cmd, cwd=ROOT, env=self._env, stdout=fo, stderr=fe,
-                                    stdin=subprocess.DEVNULL)
+                                    stdin=subprocess.DEVNULL, process_group=0 if own_group else None)
         with self._lock:
             self._procs[name] = (proc, out, err, checkpoint_dir)
+        return proc
 
     def wait(self, name: str) -> Result:
         with self._lock:

@@ -1,23 +1,29 @@
 """The recipes' session: the collector seeded from (seed, epoch), a dead worker as one line and
-exit 1 with the collector shut down, and the final checkpoint with its learning curve and the
-run's summary."""
+exit 1 with the collector shut down, a signal as the checkpoint of the last complete epoch and
+exit 128 + its number, the run's state file, and the final checkpoint with its learning curve
+and the run's summary."""
+
+import json
+import os
+import signal
 
 import pytest
 import torch
 from factories import recipe_config, with_overrides
 
+from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.rl.errors import CollectorWorkerError
 from vbc_trl.rl.learners import make_models
 from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_training_collector
-from vbc_trl.session import finish, start_collector, training
+from vbc_trl.session import finish, record_state, start_collector, training
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
 
 
-def _writer(tmp_path, models) -> CheckpointWriter:
+def _writer(tmp_path, models, writer_class=CheckpointWriter) -> CheckpointWriter:
     optimizer = torch.optim.SGD(models.actor.parameters(), lr=0.1)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 1.0)
-    return CheckpointWriter(tmp_path / "checkpoints", actor=models.actor, optimizer=optimizer,
+    return writer_class(tmp_path / "checkpoints", actor=models.actor, optimizer=optimizer,
                             scheduler=scheduler, config=recipe_config("dspg"), env=models.meta)
 
 
@@ -26,7 +32,7 @@ def test_start_collector_seeds_from_the_run_seed_and_epoch(tmp_path):
     cfg = with_overrides(recipe_config("dspg"), **TINY, seed=7)
     actor = make_models(cfg, "dspg").actor
     torch.manual_seed(0)
-    started = start_collector(cfg, actor, tmp_path, epoch=3)
+    started = start_collector(cfg, actor, tmp_path, Progress(epoch=3))
     first = next(iter(started))
     started.shutdown()
     torch.manual_seed(0)
@@ -52,17 +58,19 @@ def test_a_dead_worker_is_one_line_naming_the_last_checkpoint(tmp_path, capsys):
     writer = _writer(tmp_path, models)
     saved = writer.save(Progress(epoch=2), {"epoch": 2})
     collector = _Collector()
-    with pytest.raises(SystemExit) as exit_, training(collector, writer):
+    with pytest.raises(SystemExit) as exit_, training(collector, writer, Progress(epoch=2), tmp_path):
         raise CollectorWorkerError("collector worker 1 (pid 123) died", worker=1, pid=123)
     assert exit_.value.code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: collector worker 1 (pid 123) died; last checkpoint: {saved}"]
     assert collector.shut_down
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert (state["state"], state["error"]) == ("failed", err[0].removeprefix("error: "))
 
 
-def test_the_collector_is_shut_down_when_the_loop_ends():
+def test_the_collector_is_shut_down_when_the_loop_ends(tmp_path):
     collector = _Collector()
-    with training(collector, None):
+    with training(collector, None, Progress(), tmp_path):
         pass
     assert collector.shut_down
 
@@ -90,3 +98,84 @@ def test_finish_writes_the_final_checkpoint_the_learning_curve_and_the_summary(t
         f"best checkpoint: {saved[max(returns, key=returns.get)]} (epoch 2: train/return -1.5)",
         f"logger: csv, {tmp_path / 'logs'}",
     ]
+
+
+def test_the_state_file_keeps_the_start_and_is_replaced_whole(tmp_path):
+    started = record_state(tmp_path, "running", pid=4321, started="2026-01-01T00:00:00Z", command="vbc-dspg")
+    ended = record_state(tmp_path, "interrupted", signal="SIGTERM", checkpoint="c.ckpt")
+    assert json.loads((tmp_path / "state.json").read_text()) == ended
+    assert {k: ended[k] for k in ("pid", "started", "command")} == {k: started[k] for k in ("pid", "started", "command")}
+    assert (ended["state"], ended["signal"]) == ("interrupted", "SIGTERM")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.json"]  # no temporary left
+
+
+def _epoch(progress, epoch: int) -> None:
+    progress.finish_epoch({"epoch": epoch, "frames": 10 * epoch, "train/return": -float(epoch),
+                           "train/success_rate": 0.0})
+
+
+class _SignalledWriter(CheckpointWriter):
+    """A real writer that receives SIGTERM in the middle of each save."""
+
+    def save(self, progress, metrics):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return super().save(progress, metrics)
+
+
+@pytest.mark.parametrize("writer_class", [CheckpointWriter, _SignalledWriter], ids=["signal", "signal_in_save"])
+def test_a_signal_ends_the_loop_with_the_checkpoint_of_the_last_complete_epoch(tmp_path, capsys, writer_class):
+    """SIGTERM during epoch 2 (of a run resumed at epoch 1): epoch 2 completes, epoch 3 never
+    starts, ``epoch_000002.ckpt`` holds epoch 2's progress and metrics, exit 143; a second
+    SIGTERM during that save changes nothing."""
+    models = make_models(recipe_config("dspg"), "dspg")
+    writer = _writer(tmp_path, models, writer_class)
+    progress, collector, started = Progress(epoch=1), _Collector(), []
+    with pytest.raises(SystemExit) as exit_, training(collector, writer, progress, tmp_path) as loop:
+        for epoch in loop.epochs(range(1, 5)):
+            started.append(epoch)
+            os.kill(os.getpid(), signal.SIGTERM)
+            _epoch(progress, epoch + 1)
+    assert exit_.value.code == 128 + signal.SIGTERM and started == [1]
+    path = tmp_path / "checkpoints" / "epoch_000002.ckpt"
+    saved = read_checkpoint(path)
+    assert (saved["progress"]["epoch"], saved["metrics"]["train/return"]) == (2, -2.0)
+    assert capsys.readouterr().err.strip().splitlines() == [f"interrupted by SIGTERM: checkpoint {path} (epoch 2)"]
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert (state["state"], state["signal"], state["checkpoint"]) == ("interrupted", "SIGTERM", str(path))
+    assert collector.shut_down
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handlers are given back
+
+
+def test_a_second_signal_stops_at_once_pointing_to_the_last_checkpoint(tmp_path, capsys):
+    models = make_models(recipe_config("dspg"), "dspg")
+    writer = _writer(tmp_path, models)
+    earlier = writer.save(Progress(epoch=1), {"epoch": 1})
+    progress, collector = Progress(epoch=1), _Collector()
+    with pytest.raises(SystemExit) as exit_, training(collector, writer, progress, tmp_path) as loop:
+        for _ in loop.epochs(range(1, 5)):
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+    assert exit_.value.code == 128 + signal.SIGINT
+    assert capsys.readouterr().err.strip().splitlines() == [f"interrupted by SIGINT: last checkpoint {earlier}"]
+    assert sorted((tmp_path / "checkpoints").glob("*.ckpt")) == [earlier]
+    assert json.loads((tmp_path / "state.json").read_text())["state"] == "interrupted"
+
+
+def test_a_local_collector_rebuilt_after_a_dead_worker_numbers_new_trajectories(tmp_path, capsys):
+    """A worker killed with SIGKILL: the collector is rebuilt (``max_restarts=1``) and every
+    trajectory id after the restart is above every id before it."""
+    cfg = with_overrides(recipe_config("reinforce"), **{**TINY, "collector.num_workers": 2},
+                         **{"collector.max_restarts": 1})
+    actor = make_models(cfg, "reinforce").actor
+    collector = start_collector(cfg, actor, tmp_path, Progress(epoch=4))
+    try:
+        before = next(collector).get(("collector", "traj_ids"))
+        victim = collector.collector.worker_pids[1]
+        os.kill(victim, signal.SIGKILL)
+        after = torch.cat([next(collector).get(("collector", "traj_ids")) for _ in range(3)])
+        assert collector.restarts == 1
+    finally:
+        collector.shutdown()
+    assert after[after >= 0].min() > before.max()
+    err = capsys.readouterr().err
+    assert f"warning: collector worker 1 (pid {victim}) died: killed by SIGKILL; restarting the collector (1/1)" in err

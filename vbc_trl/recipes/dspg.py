@@ -59,7 +59,7 @@ def main(cfg: DictConfig) -> None:
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
     # Collector: worker seeds derive from (seed, epoch), so a resumed run draws new streams ---
-    collector = start_collector(cfg, actor, run_dir, progress.epoch)
+    collector = start_collector(cfg, actor, run_dir, progress)
     assembler = EpisodeAssembler()
 
     # Logger and checkpoints -----------------------------------------------------------------
@@ -77,14 +77,13 @@ def main(cfg: DictConfig) -> None:
 
     # Main loop ------------------------------------------------------------------------------
     epochs = int(cfg.optim.epochs)
-    batches = iter(collector)
     metrics: dict = {}
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
                     dynamic_ncols=True)
     start = time.perf_counter()
-    with training(collector, checkpoints):
-        for epoch in bar:
-            episodes = next_episodes(batches, assembler, int(cfg.collector.episodes_per_epoch), progress)
+    with training(collector, checkpoints, progress, run_dir) as loop:
+        for epoch in loop.epochs(bar):
+            episodes = next_episodes(collector, assembler, int(cfg.collector.episodes_per_epoch), progress)
             lr = optimizer.param_groups[0]["lr"]
             stats = update(episodes)
             scheduler.step()

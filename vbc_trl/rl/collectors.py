@@ -1,5 +1,7 @@
 """Collector construction: one process (``Collector``), several (``MultiSyncCollector``), or
 Ray actors (``backend="ray"``, :mod:`vbc_trl.rl.ray_cluster`), possibly on other machines.
+A local worker process that dies raises :class:`vbc_trl.rl.errors.CollectorWorkerError`
+naming its index and PID, as a dead Ray actor does.
 
 Env factories must be picklable (``functools.partial(make_env, ...)``): with two or more
 workers each one builds its own env, and so its own PyBullet clients, inside its process.
@@ -11,14 +13,54 @@ push waits until every worker has them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import signal
+from collections.abc import Callable, Iterator
 
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 
 from .. import options
-from .errors import RayAddressError
+from .errors import CollectorWorkerError, RayAddressError
+
+
+class WorkerCheckedCollector(MultiSyncCollector):
+    """``MultiSyncCollector`` whose dead worker is a :class:`CollectorWorkerError` naming its
+    index, PID and exit status (TorchRL raises a bare ``RuntimeError`` and closes the other
+    workers, after which their PIDs can no longer be read: they are kept from the start)."""
+
+    def _run_processes(self) -> None:
+        super()._run_processes()
+        self.worker_pids = [proc.pid for proc in self.procs]
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        try:
+            yield from super().iterator()
+        except RuntimeError:
+            dead = self._dead_worker()
+            if dead is None:
+                raise
+            raise dead from None
+
+    def _dead_worker(self) -> CollectorWorkerError | None:
+        """The first worker that exited on its own (TorchRL closes the live ones)."""
+        for index, proc in enumerate(self.procs):
+            if not proc._closed and proc.exitcode is not None:
+                return CollectorWorkerError(
+                    f"collector worker {index} (pid {self.worker_pids[index]}) died: {exit_status(proc.exitcode)}",
+                    worker=index, pid=self.worker_pids[index])
+        return None
+
+
+def exit_status(code: int) -> str:
+    """A process's exit code as words: ``killed by SIGKILL`` for ``-9``, ``exit code 1``."""
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
 
 
 def make_collector(
@@ -41,7 +83,9 @@ def make_collector(
     the cluster at ``ray_address`` (``host:port``), or on a local one started on loopback when
     it is empty (Ray's temp dir is linked as ``log_dir/ray``). A dead worker raises
     :class:`vbc_trl.rl.errors.CollectorWorkerError`, or is replaced up to ``max_restarts``
-    times; an unreachable address raises :class:`vbc_trl.rl.errors.RayAddressError`."""
+    times; an unreachable address raises :class:`vbc_trl.rl.errors.RayAddressError`. A dead
+    local worker (two or more) raises ``CollectorWorkerError``; replacing it is the trainer's
+    part (:class:`vbc_trl.session.RestartingCollector`)."""
     num_workers = options.integer("collector.num_workers", num_workers, minimum=1)
     options.choice("collector.backend", backend, options.COLLECTOR_BACKENDS)
     if backend == "ray":
@@ -64,7 +108,7 @@ def make_collector(
         )
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
-    return MultiSyncCollector(
+    return WorkerCheckedCollector(
         [env_factory] * num_workers,
         policy,
         frames_per_batch=frames_per_batch,

@@ -115,18 +115,21 @@ def make_logger(cfg: Mapping, run_dir: Path) -> Logger | None:
 
 @dataclass
 class Progress:
-    """Where a run stands: epochs done, frames collected, and the learning curve so far (one
-    ``{epoch, return, success_rate}`` per epoch)."""
+    """Where a run stands: epochs done, frames collected, the learning curve so far (one
+    ``{epoch, return, success_rate}`` per epoch) and the metrics of the last epoch done (what
+    a checkpoint of it is saved with)."""
 
     epoch: int = 0
     frames: int = 0
     history: list[dict] = field(default_factory=list)
+    metrics: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"epoch": self.epoch, "frames": self.frames, "history": list(self.history)}
 
     def finish_epoch(self, metrics: Mapping) -> None:
         self.epoch = int(metrics["epoch"])
+        self.metrics = dict(metrics)
         self.history.append({"epoch": self.epoch, "return": metrics["train/return"],
                              "success_rate": metrics["train/success_rate"]})
 

@@ -23,7 +23,7 @@ collector:
   num_workers: 2        # local: 1: Collector in this process; >= 2: MultiSyncCollector. ray: actors
   ray_address: ""       # ray: host:port of a running cluster's head; empty: a local one on loopback
   cpus_per_worker: 1    # ray: CPUs reserved for each worker actor (never a GPU)
-  max_restarts: 0       # ray: replace a dead worker up to this many times; 0: stop the run (exit 1)
+  max_restarts: 0       # replace a dead worker up to this many times (local: the whole collector); 0: stop the run (exit 1)
   steps_per_batch: 96   # env steps per worker per collector batch
 
 loss:                   # the reward (eq. 17) and its discount
