@@ -59,29 +59,43 @@ def _ended(runs: Runs, name: str, proc) -> tuple:
     return runs.wait(name)
 
 
-def _alive(processes: list[psutil.Process]) -> list[int]:
-    alive = []
-    for p in processes:
-        try:
-            if p.status() != psutil.STATUS_ZOMBIE:
-                alive.append(p.pid)
-        except psutil.NoSuchProcess:
-            pass
-    return alive
+def _alive(processes: list[psutil.Process], grace_s: float = 10.0) -> list[int]:
+    """Those of ``processes`` still running after ``grace_s`` (multiprocessing's resource
+    tracker, for one, exits only once it sees the run's end)."""
+    deadline = time.monotonic() + grace_s
+    while True:
+        alive = []
+        for p in processes:
+            try:
+                if p.status() != psutil.STATUS_ZOMBIE:
+                    alive.append(p.pid)
+            except psutil.NoSuchProcess:
+                pass
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.2)
 
 
 def _state(run_dir: Path) -> dict:
     return json.loads((run_dir / "state.json").read_text())
 
 
-@pytest.mark.parametrize(("signum", "to_group"), [(signal.SIGTERM, False), (signal.SIGINT, True)],
-                         ids=["sigterm", "ctrl_c"])
-def test_a_signal_saves_the_last_complete_epoch_and_exits_with_its_code(runs, tmp_path, signum, to_group):
-    proc = runs.start("run", [*TINY, ENDLESS], own_group=to_group)
+@pytest.mark.parametrize(("signum", "to_group", "backend"), [(signal.SIGTERM, False, "local"),
+                                                          (signal.SIGINT, True, "local"),
+                                                          (signal.SIGINT, True, "ray")],
+                         ids=["sigterm", "ctrl_c", "ctrl_c_ray"])
+def test_a_signal_saves_the_last_complete_epoch_and_exits_with_its_code(runs, tmp_path, signum, to_group,
+                                                                        backend):
+    """With ``collector.backend=ray`` the run's private Ray cluster (its GCS, raylet and
+    worker actors) is stopped too."""
+    proc = runs.start("run", [*TINY, ENDLESS, f"collector.backend={backend}"], own_group=to_group)
     run_dir = _wait_for_checkpoint(proc, tmp_path / "run")
     assert _state(run_dir)["state"] == "running" and _state(run_dir)["pid"] == proc.pid
     spawned = psutil.Process(proc.pid).children(recursive=True)
-    assert len(_workers(proc.pid)) == 2
+    if backend == "local":
+        assert len(_workers(proc.pid)) == 2
+    else:
+        assert any(p.name() == "raylet" for p in spawned)
     if to_group:
         os.killpg(proc.pid, signum)
     else:

@@ -27,8 +27,14 @@ from .errors import CollectorWorkerError, RayAddressError
 
 class WorkerCheckedCollector(MultiSyncCollector):
     """``MultiSyncCollector`` whose dead worker is a :class:`CollectorWorkerError` naming its
-    index, PID and exit status (TorchRL raises a bare ``RuntimeError`` and closes the other
-    workers, after which their PIDs can no longer be read: they are kept from the start)."""
+    index, PID and exit status.
+
+    TorchRL raises a bare ``RuntimeError`` for it, after terminating the other workers (or a
+    ``ValueError`` when one of them takes more than its 0.1 s to exit), and their PIDs can no
+    longer be read then: they are kept from the start. The workers still running are
+    stopped here, so that the shutdown that follows finds none."""
+
+    STOP_S = 5.0  # a terminated worker's time to exit before it is killed
 
     def _run_processes(self) -> None:
         super()._run_processes()
@@ -37,20 +43,37 @@ class WorkerCheckedCollector(MultiSyncCollector):
     def iterator(self) -> Iterator[TensorDictBase]:
         try:
             yield from super().iterator()
-        except RuntimeError:
+        except (RuntimeError, ValueError):
             dead = self._dead_worker()
             if dead is None:
                 raise
+            self._stop_workers()
             raise dead from None
 
+    def _exited(self) -> list[tuple[int, int]]:
+        return [(index, proc.exitcode) for index, proc in enumerate(self.procs)
+                if not proc._closed and proc.exitcode is not None]
+
     def _dead_worker(self) -> CollectorWorkerError | None:
-        """The first worker that exited on its own (TorchRL closes the live ones)."""
-        for index, proc in enumerate(self.procs):
-            if not proc._closed and proc.exitcode is not None:
-                return CollectorWorkerError(
-                    f"collector worker {index} (pid {self.worker_pids[index]}) died: {exit_status(proc.exitcode)}",
-                    worker=index, pid=self.worker_pids[index])
-        return None
+        """The worker that died on its own: one not ended by TorchRL's SIGTERM if there is
+        one, else the first that exited."""
+        exited = self._exited()
+        if not exited:
+            return None
+        index, code = next(((i, c) for i, c in exited if c != -signal.SIGTERM), exited[0])
+        pid = self.worker_pids[index]
+        return CollectorWorkerError(f"collector worker {index} (pid {pid}) died: {exit_status(code)}",
+                                    worker=index, pid=pid)
+
+    def _stop_workers(self) -> None:
+        running = [proc for proc in self.procs if not proc._closed and proc.exitcode is None]
+        for proc in running:
+            proc.terminate()
+        for proc in running:
+            proc.join(self.STOP_S)
+            if proc.exitcode is None:
+                proc.kill()
+                proc.join()
 
 
 def exit_status(code: int) -> str:
