@@ -29,6 +29,22 @@ class ArgumentParser(argparse.ArgumentParser):
         fail(f"{self.prog}: {message}")
 
 
+def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Path:
+    """The result folder ``path`` of ``flag``, checked before anything runs: exit 2 if it is a
+    file, or a folder with files in it and not ``overwrite``. What a killed write left beside
+    it is recovered first (``vbc_trl.files.recover_folder``), so the check sees the set that
+    is really there."""
+    from .files import recover_folder
+
+    out = Path(path)
+    recover_folder(out)
+    if out.exists() and not out.is_dir():
+        fail(f"{flag} {str(out)!r} is a file: give a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        fail(f"{flag} {str(out)!r} exists and is not empty: pass --overwrite to replace it")
+    return out
+
+
 def command_line(recipe: str, argv: Sequence[str]) -> str:
     """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
     console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``
@@ -106,8 +122,30 @@ def weights_arg(text: str) -> list[float]:
 
 
 def _describe_hydra_error(err: Exception) -> str:
+    """The first line of Hydra's message (its override grammar's, its composition's)."""
     message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return message
+
+
+def _refusal(err: Exception, learner: str) -> str:
+    """One line for a config Hydra could not compose: ``key=value is not allowed: must be
+    ...`` when OmegaConf refused a value against the schema (Hydra wraps its
+    ``ValidationError``, whose ``full_key`` names the key), else Hydra's first line (which
+    names an unknown key in full)."""
+    from omegaconf.errors import ValidationError
+
+    from .schema import allowed_type
+
+    cause: BaseException | None = err
+    while cause is not None and not (isinstance(cause, ValidationError) and cause.full_key):
+        cause = cause.__cause__ or cause.__context__
+    if cause is None:
+        return f"bad override: {_describe_hydra_error(err)} (allowed keys: see vbc_trl/recipes/config/{learner}.yaml)"
+    allowed = allowed_type(learner, cause.full_key)
+    reason = f"must be {allowed}" if allowed else _describe_hydra_error(cause)
+    if allowed == "an integer" and isinstance(cause.value, float) and cause.value.is_integer():
+        reason += f" (write {int(cause.value):_})"
+    return f"{cause.full_key}={cause.value!r} is not allowed: {reason}"
 
 
 def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
@@ -129,7 +167,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
             for combination in sweeps:
                 configs.append(compose(config_name=config_name, overrides=combination))
     except (HydraException, OmegaConfBaseException) as err:
-        fail(f"bad override: {_describe_hydra_error(err)} (allowed keys: see vbc_trl/recipes/config/{config_name}.yaml)")
+        fail(_refusal(err, config_name))
     for cfg in configs:
         try:
             validate_config(cfg, config_name)

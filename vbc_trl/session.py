@@ -59,8 +59,10 @@ def _signals_ignored(*signums: int) -> Iterator[None]:
 
 
 class RestartingCollector:
-    """The recipe's collector, seeded from ``(seed, epoch)`` so that a resumed run draws new
-    streams, holding the trainer's weights; iterating it gives the collector's batches.
+    """The recipe's collector (``collector``), seeded from ``(seed, epoch)`` (a resumed run
+    with one worker then takes up the checkpoint's collection state,
+    ``vbc_trl.rl.continuation``), holding the trainer's weights; iterating it gives the
+    collector's batches.
 
     Its local worker processes start with SIGINT ignored: a Ctrl-C reaches the whole process
     group, and the trainer, not each worker, decides how the run ends. A dead local worker
@@ -151,6 +153,19 @@ def start_collector(cfg: Mapping, actor, run_dir: Path, progress) -> RestartingC
         record_state(run_dir, "failed", error=str(err))
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
+
+
+@contextmanager
+def reading_checkpoint() -> Iterator[None]:
+    """Around loading a resumed run's states: a checkpoint whose states do not fit the live
+    objects (``vbc_trl.checkpoint_archive.CheckpointDamaged``, naming the file) is one line
+    and exit 2."""
+    from .checkpoint_archive import CheckpointDamaged
+
+    try:
+        yield
+    except CheckpointDamaged as err:
+        fail(str(err))
 
 
 class StopRequested(Exception):
@@ -291,6 +306,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
 
     from .config import run_iterations
     from .evaluation.rollouts import eval_metrics
+    from .rl.continuation import continue_collection
     from .rl.episodes import EpisodeTally
     from .rl.training import (
         CheckpointWriter,
@@ -302,13 +318,16 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     )
 
     actor, critic = models.actor, models.critic
-    progress = resume(cfg, actor, optimizer, scheduler, critic=critic)
+    with reading_checkpoint():
+        progress = resume(cfg, actor, optimizer, scheduler, critic=critic)
     collector = start_collector(cfg, actor, run_dir, progress)
     tally = EpisodeTally()
+    with reading_checkpoint():
+        collection = continue_collection(cfg, collector.collector, tally)
     logger = make_logger(cfg, run_dir)
     checkpoints = CheckpointWriter(run_dir / "checkpoints", actor=actor, critic=critic, optimizer=optimizer,
                                    scheduler=scheduler, config=OmegaConf.to_container(cfg, resolve=True),
-                                   env=models.meta)
+                                   env=models.meta, **collection)
     epochs = run_iterations(cfg)
     metrics: dict = {}
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs, dynamic_ncols=True,

@@ -5,24 +5,44 @@ The training mains ``dspg``, ``reinforce`` and ``ppo`` are Hydra apps over the c
 and ``preference_front`` read argparse flags. Each runs as ``python -m vbc_trl.recipes.<name>``
 and as the console script ``vbc-<name>`` (underscores as dashes); the clone's
 ``recipes/<name>.py`` are thin wrappers over the same functions. Every main checks its input
-before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``).
+before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``). Importing this
+package registers the configs' typed schemas (``vbc_trl.schema``) in Hydra's ``ConfigStore``,
+where the YAML files' defaults lists find them.
+
+The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
+``vbc_unique_dir``, registered here before any config is composed: it creates the folder
+exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same second with the
+same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
+copies the cache into each job of a multirun, so a sweep's jobs share one sweep folder.
 """
 
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
+from vbc_trl import schema
+from vbc_trl.files import make_unique_dir
+
+OmegaConf.register_new_resolver("vbc_unique_dir", lambda path: str(make_unique_dir(path)),
+                                use_cache=True, replace=True)
+
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
+schema.register()
 
 
 def training_command(main: Callable[[], None], config_name: str) -> Callable[[], None]:
     """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
     console script, ``python -m`` and the clone's wrapper): the config and the overrides of
-    ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run."""
+    ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run. With
+    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.resume.continued_argv``)."""
     from vbc_trl.cli import load_recipe_config
+    from vbc_trl.resume import continued_argv
 
     def run() -> None:
+        sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
         load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
         main()
 

@@ -1,5 +1,6 @@
 # DSPG training (paper sections 3.2-3.3, 4.2): the settings of common.yaml, and these.
 defaults:
+  - base_dspg          # the typed schema (vbc_trl.schema); the values are below and in common.yaml
   - common
   - _self_
 
@@ -25,7 +26,8 @@ optim:
 
 hydra:
   run:
-    dir: ${checkpoint.dir}/${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}
+    # made exclusively: a run started in the same second gets the name with -2 (vbc_trl.recipes)
+    dir: ${vbc_unique_dir:${checkpoint.dir}/${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}}
   sweep:
-    dir: ${checkpoint.dir}/dspg_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}
+    dir: ${vbc_unique_dir:${checkpoint.dir}/dspg_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}}
     subdir: seed${seed}_${hydra.job.num}

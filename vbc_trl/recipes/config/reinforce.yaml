@@ -1,6 +1,7 @@
 # REINFORCE with a learned value baseline (TorchRL's ReinforceLoss) of the gain and the
 # Jacobian mix on `hard`: the settings of common.yaml, and these.
 defaults:
+  - base_reinforce          # the typed schema (vbc_trl.schema); the values are below and in common.yaml
   - common
   - _self_
 
@@ -40,7 +41,8 @@ eval:
 
 hydra:
   run:
-    dir: ${checkpoint.dir}/reinforce_${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}
+    # made exclusively: a run started in the same second gets the name with -2 (vbc_trl.recipes)
+    dir: ${vbc_unique_dir:${checkpoint.dir}/reinforce_${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}}
   sweep:
-    dir: ${checkpoint.dir}/reinforce_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}
+    dir: ${vbc_unique_dir:${checkpoint.dir}/reinforce_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}}
     subdir: seed${seed}_${hydra.job.num}
