@@ -61,10 +61,10 @@ def main(cfg: DictConfig) -> None:
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
     # Collector and pending episodes: taken up from the checkpoint when it holds them -------
-    collector = start_collector(cfg, actor, run_dir, progress.epoch)
+    collector = start_collector(cfg, actor, run_dir, progress)
     assembler = EpisodeAssembler()
     with reading_checkpoint():
-        collection = continue_collection(cfg, collector, assembler)
+        collection = continue_collection(cfg, collector.collector, assembler)
 
     # Logger and checkpoints -----------------------------------------------------------------
     logger = make_logger(cfg, run_dir)
@@ -81,14 +81,13 @@ def main(cfg: DictConfig) -> None:
 
     # Main loop ------------------------------------------------------------------------------
     epochs = int(cfg.optim.epochs)
-    batches = iter(collector)
     metrics: dict = {}
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
                     dynamic_ncols=True)
     start = time.perf_counter()
-    with training(collector, checkpoints):
-        for epoch in bar:
-            episodes = next_episodes(batches, assembler, int(cfg.collector.episodes_per_epoch), progress)
+    with training(collector, checkpoints, progress, run_dir) as loop:
+        for epoch in loop.epochs(bar):
+            episodes = next_episodes(collector, assembler, int(cfg.collector.episodes_per_epoch), progress)
             lr = optimizer.param_groups[0]["lr"]
             stats = update(episodes)
             scheduler.step()
