@@ -130,6 +130,7 @@ def test_a_signal_ends_the_loop_with_the_checkpoint_of_the_last_complete_epoch(t
     models = make_models(recipe_config("dspg"), "dspg")
     writer = _writer(tmp_path, models, writer_class)
     progress, collector, started = Progress(epoch=1), _Collector(), []
+    handler = signal.getsignal(signal.SIGTERM)  # what an earlier test (ray.init) may have left
     with pytest.raises(SystemExit) as exit_, training(collector, writer, progress, tmp_path) as loop:
         for epoch in loop.epochs(range(1, 5)):
             started.append(epoch)
@@ -143,7 +144,7 @@ def test_a_signal_ends_the_loop_with_the_checkpoint_of_the_last_complete_epoch(t
     state = json.loads((tmp_path / "state.json").read_text())
     assert (state["state"], state["signal"], state["checkpoint"]) == ("interrupted", "SIGTERM", str(path))
     assert collector.shut_down
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handlers are given back
+    assert signal.getsignal(signal.SIGTERM) == handler  # the handlers are given back
 
 
 def test_a_second_signal_stops_at_once_pointing_to_the_last_checkpoint(tmp_path, capsys):
