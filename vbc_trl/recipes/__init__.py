@@ -14,8 +14,15 @@ The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
 exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same second with the
 same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
 copies the cache into each job of a multirun, so a sweep's jobs share one sweep folder.
+
+A training command sets TorchRL's ``WEIGHT_SYNC_TIMEOUT`` (unless the environment does) to
+``WEIGHT_SYNC_TIMEOUT_S`` before torch loads: a worker that dies while the trainer waits for
+its acknowledgement of the weights would otherwise hold the run for TorchRL's 60 s; with it,
+the wait ends, the next batch names the dead worker, and the run stops within 30 s. A live
+worker acknowledges within milliseconds of its next batch.
 """
 
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +34,10 @@ from vbc_trl.files import make_unique_dir
 
 OmegaConf.register_new_resolver("vbc_unique_dir", lambda path: str(make_unique_dir(path)),
                                 use_cache=True, replace=True)
+
+#: Seconds the trainer waits for a worker to acknowledge new weights (TorchRL's
+#: ``WEIGHT_SYNC_TIMEOUT``).
+WEIGHT_SYNC_TIMEOUT_S = 10
 
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
@@ -42,6 +53,7 @@ def training_command(main: Callable[[], None], config_name: str) -> Callable[[],
     from vbc_trl.resume import continued_argv
 
     def run() -> None:
+        os.environ.setdefault("WEIGHT_SYNC_TIMEOUT", str(WEIGHT_SYNC_TIMEOUT_S))
         sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
         load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
         main()

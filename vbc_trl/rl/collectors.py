@@ -50,6 +50,14 @@ class WorkerCheckedCollector(MultiSyncCollector):
             self._stop_workers()
             raise dead from None
 
+    def update_policy_weights_(self, *args, **kwargs) -> None:
+        """TorchRL's weight sync, skipped while a worker is dead: it would wait for the dead
+        worker's acknowledgement (``WEIGHT_SYNC_TIMEOUT``, 60 s) before going on; the next
+        batch reports the worker instead."""
+        if self._exited():
+            return
+        super().update_policy_weights_(*args, **kwargs)
+
     def _exited(self) -> list[tuple[int, int]]:
         return [(index, proc.exitcode) for index, proc in enumerate(self.procs)
                 if not proc._closed and proc.exitcode is not None]
