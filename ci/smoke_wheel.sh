@@ -22,7 +22,9 @@ step "build the wheel and install it in a fresh venv ($VENV)"
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip wheel -q --no-deps -w "$OUT_DIR/dist" "$SRC"
 WHEEL=$(ls "$OUT_DIR"/dist/vbc_trl-*.whl)
-"$VENV/bin/python" -m pip install -q "$WHEEL"
+# --no-compile: the byte code is written at first import instead (compiling torch at install
+# takes minutes)
+"$VENV/bin/python" -m pip install -q --no-compile "$WHEEL"
 rm -rf "$SRC"
 
 # From a folder outside the clone, with nothing of the clone on the path.
