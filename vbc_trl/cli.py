@@ -45,6 +45,15 @@ def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Pat
     return out
 
 
+def write_result_set(out: str | Path, write) -> None:
+    """The result set ``write(folder)`` writes, written whole into ``out`` (checked before by
+    ``check_out_dir``; ``vbc_trl.files.write_folder``), and a line naming its files."""
+    from .files import write_folder
+
+    written = write_folder(out, write)
+    print(f"wrote {', '.join(str(p) for p in written)}")
+
+
 def command_line(recipe: str, argv: Sequence[str]) -> str:
     """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
     console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``

@@ -19,7 +19,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, int_at_least
+from vbc_trl.cli import (
+    ArgumentParser,
+    check_out_dir,
+    command_line,
+    fail,
+    int_at_least,
+    write_result_set,
+)
 
 
 def parse_args(argv):
@@ -67,10 +74,7 @@ def main(argv=None) -> int:
         fail(str(err))
     print(markdown(result, command))
     if args.out:
-        from vbc_trl.files import write_folder
-
-        written = write_folder(args.out, lambda folder: write_comparison(result, command, folder))
-        print(f"wrote {', '.join(str(p) for p in written)}")
+        write_result_set(args.out, lambda folder: write_comparison(result, command, folder))
     return 0
 
 

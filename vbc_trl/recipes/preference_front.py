@@ -18,7 +18,14 @@ import json
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, weights_arg
+from vbc_trl.cli import (
+    ArgumentParser,
+    check_out_dir,
+    command_line,
+    fail,
+    weights_arg,
+    write_result_set,
+)
 
 
 def parse_args(argv):
@@ -69,10 +76,7 @@ def main(argv=None) -> int:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
     print(markdown(result, command))
     if args.out:
-        from vbc_trl.files import write_folder
-
-        written = write_folder(args.out, lambda folder: write_front(result, command, folder))
-        print(f"wrote {', '.join(str(p) for p in written)}")
+        write_result_set(args.out, lambda folder: write_front(result, command, folder))
     return 0
 
 
