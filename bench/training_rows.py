@@ -37,17 +37,22 @@ def read_scalar_csv(path: str) -> list[tuple[int, float]]:
     return rows
 
 
-#: Frames one worker collects per epoch of REINFORCE and PPO on their defaults (``env.batch_size``
-#: 16 x ``collector.steps_per_batch`` 64), to give their runs a length in epochs; a row whose
-#: log does not hold exactly the epochs asked for fails, so a changed default cannot slip by.
-FRAMES_PER_WORKER_EPOCH = 16 * 64
+def frames_per_worker_epoch(learner: str) -> int:
+    """Frames one worker collects per epoch of REINFORCE or PPO on the recipe's defaults
+    (``env.batch_size`` x ``collector.steps_per_batch`` of its config), to give their runs a
+    length in epochs; a row whose log does not hold exactly the epochs asked for fails."""
+    from vbc_trl.cli import load_recipe_config
+    from vbc_trl.recipes import CONFIG_DIR
+
+    cfg = load_recipe_config(CONFIG_DIR, learner, [])
+    return int(cfg.env.batch_size) * int(cfg.collector.steps_per_batch)
 
 
 def run_length(learner: str, epochs: int, workers: int) -> list[str]:
     """The overrides that make ``learner``'s recipe run ``epochs`` epochs."""
     if learner == "dspg":
         return [f"optim.epochs={epochs}"]
-    return [f"collector.total_frames={epochs * workers * FRAMES_PER_WORKER_EPOCH}"]
+    return [f"collector.total_frames={epochs * workers * frames_per_worker_epoch(learner)}"]
 
 
 def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float]:

@@ -10,7 +10,10 @@
 # collector.total_frames=FRAMES; DSPG, whose epochs hold whole episodes, runs FRAMES over
 # DSPG_FRAMES_PER_EPOCH epochs, as measured on each scenario: 16 episodes of about 300 cycles
 # on hard, of about 75 on visp_random); each evaluates itself every tenth of its run for the
-# curves.
+# curves. The collector sizes are the ones the published comparison ran with, set here so
+# that it does not move with the recipes' defaults: DSPG 8 robots per worker and 96 steps per
+# batch, REINFORCE and PPO 16 robots and 64 steps (2,048 frames an epoch), PPO's minibatches
+# 512 frames.
 # The learners of PRICED are trained a second time with loss.step_cost=STEP_COST (a cost per
 # cycle, so that the return counts cycles): another arm of the comparison. Then
 # recipes/compare_learners.py on all the scenario's runs, with the tuned baselines of
@@ -44,11 +47,13 @@ train() {  # train SCENARIO LEARNER FOLDER [OVERRIDE...]: the learner's seed swe
         [[ $scenario == visp_random ]] && dspg_frames=1200 || dspg_frames=4800
         dspg_frames=${DSPG_FRAMES_PER_EPOCH:-$dspg_frames}
         epochs=$((frames / dspg_frames))
-        length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs)
+        length=(optim.epochs=$epochs eval.every=$((epochs / 10)) checkpoint.every=$epochs
+                env.batch_size=8 collector.steps_per_batch=96)
     else
-        per_epoch=$((2 * 16 * 64))  # the recipes' workers x robots x steps per batch
+        per_epoch=$((2 * 16 * 64))  # 2 workers x 16 robots x 64 steps per batch
         length=(collector.total_frames=$frames eval.every=$((frames / per_epoch / 10))
-                checkpoint.every=1000000)
+                checkpoint.every=1000000 env.batch_size=16 collector.steps_per_batch=64)
+        [[ $learner == ppo ]] && length+=(loss.mini_batch_size=512)
     fi
     echo "== $scenario: $folder, seeds $seeds =="
     "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \

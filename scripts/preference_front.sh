@@ -6,9 +6,10 @@
 #
 # For each scenario: recipes/ppo.py on the task of scripts/compare_learners.sh with
 # env.observation=preference and the fluctuation weight drawn per episode from [0, W_MAX]
-# (FRAMES frames, seed SEED), then recipes/preference_front.py on its final checkpoint at the
-# weights WEIGHTS, on the held-out starts of docs/results/ladder/<scenario>/results.json, into
-# OUT/<scenario>/preference/.
+# (FRAMES frames, seed SEED; 16 robots per worker, 64 steps per batch and minibatches of 512
+# frames, the sizes of that comparison), then recipes/preference_front.py on its final
+# checkpoint at the weights WEIGHTS, on the held-out starts of
+# docs/results/ladder/<scenario>/results.json, into OUT/<scenario>/preference/.
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEED (0),
 # FRAMES (500000), FAILURE (-100), STEP_COST (1.0), W_MAX (20), WEIGHTS (0,2,5,10,20),
@@ -33,8 +34,8 @@ for scenario in $scenarios; do
     "$python" recipes/ppo.py "seed=$seed" "env.scenario=$scenario" "eval.scenario=$scenario" \
         env.action=mix_gain env.observation=preference "loss.failure_reward=$failure" \
         "loss.step_cost=$step_cost" loss.w_fluctuation=0 "loss.w_fluctuation_max=$w_max" \
-        "collector.total_frames=$frames" eval.every=0 checkpoint.every=1000000 logger.backend=csv \
-        "checkpoint.dir=$runs/$scenario"
+        "collector.total_frames=$frames" env.batch_size=16 collector.steps_per_batch=64 loss.mini_batch_size=512 \
+        eval.every=0 checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
     checkpoint=$(find "$runs/$scenario" -path "*/checkpoints/epoch_*.ckpt" | sort | tail -n 1)
     echo "== $scenario: its front =="
     "$python" recipes/preference_front.py "$checkpoint" --ladder "docs/results/ladder/$scenario/results.json" \

@@ -3,13 +3,14 @@
 # a cycle costs 1 (loss.step_cost=1) and a target loss about what the score charges for one
 # (loss.failure_reward=-800; the score counts twice the step limit, 800 cycles on hard and
 # 1000 on visp_random), on eq. 17's shaping; exploration std 0.3 at the start; FRAMES frames
-# per run; 5 seeds per scenario; then recipes/compare_learners.py into
+# per run, ROBOTS robots per worker and STEPS steps per collector batch (the recipe's
+# defaults); 5 seeds per scenario; then recipes/compare_learners.py into
 # OUT/<scenario>/score_reward/.
 #
 #   scripts/score_reward.sh
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
-# FRAMES (1000000), STD (0.3), RUNS (runs/score_reward/<time>), OUT (docs/learners).
+# FRAMES (1000000), STD (0.3), ROBOTS (256), STEPS (16), RUNS (runs/score_reward/<time>), OUT (docs/learners).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -19,6 +20,9 @@ scenarios=${SCENARIOS:-hard visp_random}
 seeds=${SEEDS:-0,1,2,3,4}
 frames=${FRAMES:-1000000}
 std=${STD:-0.3}
+robots=${ROBOTS:-256}
+steps=${STEPS:-16}
+per_epoch=$((2 * robots * steps))  # 2 workers
 runs=${RUNS:-runs/score_reward/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}
 
@@ -26,7 +30,8 @@ for scenario in $scenarios; do
     echo "== $scenario: PPO on the tuning score, seeds $seeds =="
     "$python" recipes/ppo.py -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
         env.action=mix_gain env.observation=full loss.step_cost=1 loss.failure_reward=-800 "policy.std=$std" \
-        "collector.total_frames=$frames" "eval.every=$((frames / 2048 / 10))" eval.episodes=10 \
+        "env.batch_size=$robots" "collector.steps_per_batch=$steps" \
+        "collector.total_frames=$frames" "eval.every=$((frames / per_epoch / 10))" eval.episodes=10 \
         checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \

@@ -44,6 +44,11 @@ def main(cfg: DictConfig) -> None:
     optimizer = make_optimizer(cfg, params, lr=cfg.optim.lr)
     scheduler = make_linear_scheduler(cfg, optimizer, run_iterations(cfg))
     keys = ("loss_objective", "loss_critic", "loss_entropy", "clip_fraction", "kl_approx")
+    # the entries the loss reads; only these are shuffled into minibatches
+    tensor_keys = loss_module.tensor_keys
+    loss_inputs = list(dict.fromkeys([*actor.in_keys, *critic.in_keys, tensor_keys.action,
+                                      tensor_keys.sample_log_prob, tensor_keys.advantage,
+                                      tensor_keys.value_target]))
 
     def update(batch) -> dict:
         """``loss.ppo_epochs`` passes of minibatches over the batch, GAE recomputed before each
@@ -52,7 +57,7 @@ def main(cfg: DictConfig) -> None:
         steps = 0
         for _ in range(int(cfg.loss.ppo_epochs)):
             with torch.no_grad():
-                flat = advantage(batch).reshape(-1)
+                flat = advantage(batch).select(*loss_inputs).reshape(-1)
             for index in torch.randperm(flat.numel()).split(int(cfg.loss.mini_batch_size)):
                 loss_td = loss_module(flat[index])
                 loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
