@@ -26,8 +26,10 @@ def _points_and_depths(name: str, points, depth, what: str) -> tuple[np.ndarray,
     points = np.asarray(points, dtype=np.float64)
     if points.ndim < 2 or points.shape[-1] != 2:
         raise ValueError(f"{name} has shape {points.shape}: expected (..., N, 2) {what}")
-    z = np.broadcast_to(np.asarray(depth, dtype=np.float64), points.shape[:-1])
-    if not (np.isfinite(z).all() and (z > 0).all()):
+    z = np.asarray(depth, dtype=np.float64)
+    if z.shape != points.shape[:-1]:
+        z = np.broadcast_to(z, points.shape[:-1])
+    if not ((z > 0.0) & (z < np.inf)).all():  # NaN fails both
         raise ValueError("depth must be finite and > 0 for every point")
     return points, z
 

@@ -18,13 +18,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.camera import CameraIntrinsics
+from ..sim.reductions import axis_max, axis_min
 from .interaction import interaction_matrix, point_interaction_matrix
 
 
 def check_mix(x) -> np.ndarray:
     """Validate the Jacobian mix ``x``: finite and inside ``[0, 1]``."""
     x = np.asarray(x, dtype=np.float64)
-    if np.any(~np.isfinite(x)) or np.any(x < 0.0) or np.any(x > 1.0):
+    if not ((x >= 0.0) & (x <= 1.0)).all():  # NaN fails both
         raise ValueError(f"x={x.tolist()!r} is not allowed: the Jacobian mix must lie in [0, 1]")
     return x
 
@@ -32,7 +33,7 @@ def check_mix(x) -> np.ndarray:
 def check_gain(gain) -> np.ndarray:
     """Validate the servo gain: finite and ``>= 0``."""
     gain = np.asarray(gain, dtype=np.float64)
-    if np.any(~np.isfinite(gain)) or np.any(gain < 0.0):
+    if not ((gain >= 0.0) & (gain < np.inf)).all():  # NaN fails both
         raise ValueError(f"gain={gain.tolist()!r} is not allowed: the servo gain must be >= 0")
     return gain
 
@@ -43,13 +44,23 @@ def mixed_interaction_matrix(L: np.ndarray, L_star: np.ndarray, x) -> np.ndarray
     return x * L + (1.0 - x) * L_star
 
 
+def desired_points(points_star: np.ndarray, z_star, shape: tuple) -> np.ndarray:
+    """The desired points ``L(s_star)`` is built from: as given while their depths ``z_star``
+    have no more dimensions than one per point (the same matrix for every batch element,
+    built once and broadcast in the mix), else broadcast to the current points' ``shape``."""
+    if np.ndim(z_star) > points_star.ndim - 1:
+        return np.broadcast_to(points_star, shape)
+    return points_star
+
+
 def servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_star=None) -> np.ndarray:
     """``e1 = pinv(x L(s) + (1 - x) L(s_star)) (s - s_star).ravel()`` of the planar robot, pixel
     features, ``(..., 3)``; ``depth_star`` is the depth used in ``L(s_star)`` (default ``depth``)."""
     s = np.asarray(s, dtype=np.float64)
-    s_star = np.broadcast_to(np.asarray(s_star, dtype=np.float64), s.shape)
+    z_star = depth if depth_star is None else depth_star
+    s_star = desired_points(np.asarray(s_star, dtype=np.float64), z_star, s.shape)
     L = interaction_matrix(s, depth, camera)
-    L_star = interaction_matrix(s_star, depth if depth_star is None else depth_star, camera)
+    L_star = interaction_matrix(s_star, z_star, camera)
     J = mixed_interaction_matrix(L, L_star, x)
     e = (s - s_star).reshape(*s.shape[:-2], -1, 1)
     return least_squares(J, e)[..., 0]
@@ -65,9 +76,10 @@ def point_servo_direction(s, s_star, depth, camera: CameraIntrinsics, x, depth_s
     """``e1`` of a free camera, ``(..., 6)``: the pixel features are taken to normalised
     coordinates, where ``e`` and ViSP's point matrix live."""
     xy = normalised(s, camera)
-    xy_star = np.broadcast_to(normalised(s_star, camera), xy.shape)
+    z_star = depth if depth_star is None else depth_star
+    xy_star = desired_points(normalised(s_star, camera), z_star, xy.shape)
     L = point_interaction_matrix(xy, depth)
-    L_star = point_interaction_matrix(xy_star, depth if depth_star is None else depth_star)
+    L_star = point_interaction_matrix(xy_star, z_star)
     J = mixed_interaction_matrix(L, L_star, x)
     e = (xy - xy_star).reshape(*xy.shape[:-2], -1, 1)
     return least_squares(J, e)[..., 0]
@@ -85,7 +97,7 @@ def least_squares(J: np.ndarray, e: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:  # some matrix of the stack is singular
         return np.linalg.pinv(J) @ e
     out = np.linalg.solve(A, b)
-    bad = diagonal.min(-1) < 1e-6 * diagonal.max(-1)
+    bad = axis_min(diagonal) < 1e-6 * axis_max(diagonal)
     if np.any(bad):
         out[bad] = np.linalg.pinv(J[bad]) @ e[bad]
     return out

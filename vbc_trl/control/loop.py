@@ -136,22 +136,24 @@ class ServoLoop:
         lam = np.full(B, np.nan)
         ok = m.measured
         if ok.any():
-            e1 = self.direction(m.s[ok], sim.s_star, m.depth[ok], sim.camera, mix[ok],
+            # every robot measured (the rule while episodes run): whole arrays, no gathers
+            sel = slice(None) if ok.all() else ok
+            e1 = self.direction(m.s[sel], sim.s_star, m.depth[sel], sim.camera, mix[sel],
                                 depth_star=sim.depth_star)
             if gain is None or not callable(gain):
                 g = check_gain(self.gain if gain is None else gain)
-                g = g if g.ndim == 0 else np.broadcast_to(g, (B,))[ok]
+                g = g if g.ndim == 0 else np.broadcast_to(g, (B,))[sel]
                 v = -g[..., None] * e1
-                lam[ok] = g
+                lam[sel] = g
             else:
-                lam[ok] = gain(np.abs(e1).max(axis=-1), np.flatnonzero(ok))
-                v = -lam[ok][:, None] * e1
+                lam[sel] = gain(np.abs(e1).max(axis=-1), np.flatnonzero(ok))
+                v = -lam[sel][:, None] * e1
             if mu is not None:
                 first = ok & (m.cycle == 0)
-                self._e1_initial[first] = e1[first[ok]]
-                t = m.cycle[ok] * sim.config.control_period
-                v = v + (lam[ok][:, None] * self._e1_initial[ok]) * np.exp(-mu * t)[:, None]
-            command[ok] = v
+                self._e1_initial[first] = e1[first[sel]]
+                t = m.cycle[sel] * sim.config.control_period
+                v = v + (lam[sel][:, None] * self._e1_initial[sel]) * np.exp(-mu * t)[:, None]
+            command[sel] = v
         return command, lam
 
     def step(self, mix, gain=None, mu: float | None = None) -> Cycle:

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sim.reductions import axis_all, axis_norm, axis_sum
+
 
 def observation_size(observation: str, twist_dim: int) -> int:
     """Entries of an observation: eq. 15's four; for ``full`` three more plus the twist; for
@@ -34,23 +36,28 @@ def observation_size(observation: str, twist_dim: int) -> int:
 
 def norm_or_zero(v: np.ndarray) -> np.ndarray:
     """Euclidean norm over the last axis, 0 where undefined (a lost marker's NaN)."""
-    norm = np.sqrt((v * v).sum(-1))
-    return np.where(np.isnan(norm), 0.0, norm)
+    return np.fmax(axis_norm(v), 0.0)  # a norm is >= +0.0; fmax takes 0.0 for NaN
 
 
 def mean_feature_error(s: np.ndarray, found: np.ndarray, s_star: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """``(B, 2)``: the mean of ``s - s_star`` over the found markers of each robot that have a
     measurement, divided by the image size ``scale = (W, H)``; zero when there is none. (With
     latency a marker found in the newest image can still have the NaN of an older loss.)"""
-    valid = found & np.isfinite(s).all(axis=-1)
-    total = np.where(valid[..., None], s - s_star, 0.0).sum(axis=-2)
-    count = valid.sum(axis=-1, keepdims=True)
+    finite = np.isfinite(s)
+    if found.all() and finite.all():  # every marker counts: the same sums, without the masking
+        return axis_sum(s - s_star, -2) / found.shape[-1] / scale
+    valid = found & axis_all(finite, -1)
+    total = axis_sum(np.where(valid[..., None], s - s_star, 0.0), -2)
+    count = axis_sum(valid, -1)[..., None]
     return total / np.maximum(count, 1) / scale
 
 
 def observation(mean_error: np.ndarray, rate: np.ndarray) -> np.ndarray:
     """Eq. 15 from the mean error and its rate, each ``(B, 2)``: ``(B, 4)``."""
-    return np.stack((mean_error[:, 0], rate[:, 0], mean_error[:, 1], rate[:, 1]), axis=-1)
+    out = np.empty((len(mean_error), 4))
+    out[:, 0::2] = mean_error
+    out[:, 1::2] = rate
+    return out
 
 
 @dataclass
@@ -139,7 +146,7 @@ class ServoSignals:
         fluctuation = np.zeros(len(s))
         if scheduling is not None:
             previous = self._previous_twist
-            change = np.abs(scheduling.twist - previous).sum(-1)
+            change = axis_sum(np.abs(scheduling.twist - previous))
             fluctuation = -self.weights * np.nan_to_num(change, nan=0.0)
             self._previous_twist = scheduling.twist.copy()
         reward = self.reward(s, rate_px, failed, fluctuation)
@@ -150,8 +157,8 @@ class ServoSignals:
         if self.observation == "paper":
             return obs
         error = norm_or_zero((s - self.s_star).reshape(len(s), -1)) / self.diagonal
-        executed = np.linalg.norm(scheduling.twist, axis=-1)
-        commanded = np.linalg.norm(scheduling.command, axis=-1)
+        executed = axis_norm(scheduling.twist)
+        commanded = axis_norm(scheduling.command)
         executed_share = np.where(commanded > 0, executed / np.where(commanded > 0, commanded, 1.0), 1.0)
         columns = [obs, scheduling.e1_inf[:, None], np.log(error + 1e-9)[:, None], scheduling.twist,
                    executed_share[:, None]]
@@ -168,14 +175,14 @@ class ServoSignals:
         de = norm_or_zero(rate_px)
         scale = -self.reward_scale / 2.0
         denominator = len(self.s_star) * self.diagonal
-        shaped = scale * (e + de).sum(-1) / denominator
+        shaped = scale * axis_sum(e + de) / denominator
         fluctuation = np.zeros(len(s)) if fluctuation is None else fluctuation
         shaped = shaped + fluctuation
         if self.step_cost:
             shaped = shaped - self.step_cost
         ok = ~np.asarray(failed, dtype=bool)
-        self.terms = RewardTerms(error=np.where(ok, scale * e.sum(-1) / denominator, 0.0),
-                                 rate=np.where(ok, scale * de.sum(-1) / denominator, 0.0),
+        self.terms = RewardTerms(error=np.where(ok, scale * axis_sum(e) / denominator, 0.0),
+                                 rate=np.where(ok, scale * axis_sum(de) / denominator, 0.0),
                                  fluctuation=np.where(ok, fluctuation, 0.0),
                                  time=np.where(ok, -self.step_cost, 0.0),
                                  failure=np.where(ok, 0.0, self.failure_reward))

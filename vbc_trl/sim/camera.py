@@ -48,10 +48,14 @@ class CameraIntrinsics:
     def project(self, points_camera: np.ndarray) -> np.ndarray:
         """Pixel coordinates ``(..., 2)`` of camera-frame points ``(..., 3)``."""
         p = np.asarray(points_camera, dtype=np.float64)
-        z = p[..., 2]
-        return np.stack(
-            (self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy), axis=-1
-        )
+        return self.project_xyz(p[..., 0], p[..., 1], p[..., 2])
+
+    def project_xyz(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """``project`` of the points' coordinates given apart, each ``(...)``: ``(..., 2)``."""
+        out = np.empty((*np.shape(z), 2))
+        np.add(self.fx * x / z, self.cx, out=out[..., 0])
+        np.add(self.fy * y / z, self.cy, out=out[..., 1])
+        return out
 
     def contains(self, s: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Whether pixel points ``(..., 2)`` lie inside the image, ``margin`` px from the border."""

@@ -119,7 +119,7 @@ class ActuationStage:
         linear_axes = np.asarray(linear_axes, dtype=bool)
         self.previous = np.zeros((batch_size, len(linear_axes)))
         c = config
-        self._accel = np.where(linear_axes, c.max_linear_accel, c.max_angular_accel)
+        self._step = np.where(linear_axes, c.max_linear_accel, c.max_angular_accel) * self.dt  # per cycle
         self._lag = 1.0 - np.exp(-self.dt / c.lag_s) if c.lag_s > 0 else None
 
     def reset(self, mask: np.ndarray) -> None:
@@ -131,8 +131,7 @@ class ActuationStage:
         v = self.saturate(command, c.max_linear_speed, c.max_angular_speed)
         if self._lag is not None:
             v = self.previous + self._lag * (v - self.previous)
-        step = self._accel * self.dt
-        v = np.clip(v, self.previous - step, self.previous + step)
+        v = np.clip(v, self.previous - self._step, self.previous + self._step)
         self.previous = v
         if c.slip_std > 0:
             v = v * (1.0 + c.slip_std * slip_normals)

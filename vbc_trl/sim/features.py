@@ -40,12 +40,14 @@ class AnalyticProjector:
     def project(self, points_camera: np.ndarray) -> Features:
         """Features of camera-frame marker centres ``(..., N, 3)``."""
         points = np.asarray(points_camera, dtype=np.float64)
-        depth = points[..., 2].copy()
+        depth = points[..., 2]
         ahead = depth > 0
         safe = np.where(ahead, depth, 1.0)
-        s = self.camera.project(np.concatenate([points[..., :2], safe[..., None]], -1))
+        s = self.camera.project_xyz(points[..., 0], points[..., 1], safe)
         radius_px = self.marker_radius_m * self.camera.fx / safe
         found = self.camera.contains(s, margin=radius_px + 1.0) & ahead
+        if found.all():
+            return Features(s, depth.copy(), found)
         s = np.where(found[..., None], s, np.nan)
         depth = np.where(found, depth, np.nan)
         return Features(s, depth, found)

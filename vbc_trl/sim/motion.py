@@ -27,14 +27,16 @@ from .target import TargetGeometry, camera_frame_points
 def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt: float, substeps: int) -> np.ndarray:
     """The kinematic twin of ``PyBulletScene.apply_twist``: the body twist re-expressed in the
     world frame at each substep, explicit Euler, for poses ``(B, 3)``."""
-    pose = pose.copy()
     h = dt / substeps
+    x, y, yaw = (pose[:, k].copy() for k in range(3))
+    vx, vy = twist[:, 0], twist[:, 1]
+    turn = twist[:, 2] * h  # the same every substep
     for _ in range(substeps):
-        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        pose[:, 0] += (c * twist[:, 0] - s * twist[:, 1]) * h
-        pose[:, 1] += (s * twist[:, 0] + c * twist[:, 1]) * h
-        pose[:, 2] += twist[:, 2] * h
-    return pose
+        c, s = np.cos(yaw), np.sin(yaw)
+        x += (c * vx - s * vy) * h
+        y += (s * vx + c * vy) * h
+        yaw += turn
+    return np.stack((x, y, yaw), axis=-1)
 
 
 def saturate_planar(v: np.ndarray, linear: float, angular: float) -> np.ndarray:

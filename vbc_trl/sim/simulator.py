@@ -26,6 +26,7 @@ from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, Features
 from .free_camera import FreeCameraMotion
 from .motion import KinematicMotion, PyBulletMotion
+from .reductions import axis_all, axis_mean, axis_norm
 from .robot import camera_height
 from .scenarios import CameraScenario, Scenario, load_scenario
 from .streams import RobotStreams, robot_seeds
@@ -136,7 +137,10 @@ class Measurement:
     @property
     def measured(self) -> np.ndarray:
         """``(B,)`` whether every feature and depth is a number: the servo law can run."""
-        return np.all(np.isfinite(self.s), axis=(-1, -2)) & np.all(np.isfinite(self.depth), axis=-1)
+        finite_s, finite_depth = np.isfinite(self.s), np.isfinite(self.depth)
+        if finite_s.all() and finite_depth.all():
+            return np.ones(len(finite_depth), dtype=bool)
+        return axis_all(axis_all(finite_s, -1) & finite_depth, -1)
 
 
 class ServoSimulator:
@@ -178,6 +182,7 @@ class ServoSimulator:
         self.cycle = np.zeros(B, dtype=np.int64)
         self.hold = np.zeros(B, dtype=np.int64)
         self.measurement: Measurement | None = None
+        self._fixed_start_seen = False  # whether a fixed-start scenario's start passed check_starts
 
     def _make_motion(self, config: SimConfig, B: int):
         if config.motion == "free_camera":
@@ -273,9 +278,11 @@ class ServoSimulator:
         one robot alone would; the robots still drawing share one visibility test a round."""
         robots = np.asarray(robots, dtype=np.int64)
         poses = np.empty((len(robots), self.pose.shape[1]))
-        if self.scenario.fixed_start:  # one pose, drawn from no stream: checked once
+        if self.scenario.fixed_start:  # one pose, drawn from no stream: checked at its first draw
             poses[:] = self.scenario.sample_start(self.streams.start_generator(0))
-            self.check_starts(poses[:1], where=f"scenario {self.scenario.name!r}: ")
+            if not self._fixed_start_seen:
+                self.check_starts(poses[:1], where=f"scenario {self.scenario.name!r}: ")
+                self._fixed_start_seen = True
             return poses
         drawing = np.arange(len(robots))
         for _ in range(1000):
@@ -328,18 +335,21 @@ class ServoSimulator:
     def _fresh_features(self, idx: np.ndarray, extractor_normals: np.ndarray) -> Features:
         """Full-batch features where only robots ``idx`` are re-measured; in analytic mode
         with the rendered extractor's error drawn from ``extractor_normals`` ``(len(idx), N, 2)``."""
-        prev = self.measurement
         B, N = self.batch_size, self._num_markers
-        if prev is None:
-            s, depth, found = np.full((B, N, 2), np.nan), np.full((B, N), np.nan), np.zeros((B, N), bool)
-        else:
-            s, depth, found = self._fresh.s.copy(), self._fresh.depth.copy(), self._fresh.found.copy()
         if len(idx):
             points = None if self.extractor is not None else self.motion.camera_points(idx)
             f = self._measure_points(points, self.pose[idx], robots=idx)
             extractor_noise = self.config.dynamics.extractor_noise_px
             if self.config.features == "analytic" and extractor_noise > 0:
                 f.s = f.s + extractor_noise * extractor_normals
+            if len(idx) == B:  # every robot measured anew (idx is sorted and distinct)
+                self._fresh = f
+                return f
+        if self.measurement is None:
+            s, depth, found = np.full((B, N, 2), np.nan), np.full((B, N), np.nan), np.zeros((B, N), bool)
+        else:
+            s, depth, found = self._fresh.s.copy(), self._fresh.depth.copy(), self._fresh.found.copy()
+        if len(idx):
             s[idx], depth[idx], found[idx] = f.s, f.depth, f.found
         self._fresh = Features(s, depth, found)
         return self._fresh
@@ -355,7 +365,7 @@ class ServoSimulator:
         self.cycle += 1
         fresh = self._fresh_features(robots, noise.extractor)
         s, depth, found = self.sensor(fresh.s, fresh.depth, fresh.found, noise)
-        return self._record(s, depth, fresh.found, np.ones(self.batch_size, dtype=bool))
+        return self._record(s, depth, fresh.found)
 
     def success_error(self, s: np.ndarray) -> np.ndarray:
         """``(B,)`` what the success test compares with ``success_threshold``: the mean pixel
@@ -363,15 +373,22 @@ class ServoSimulator:
         if self.config.success_error == "norm2":
             scale = np.array([self.camera.fx, self.camera.fy])
             return (((s - self.s_star) / scale) ** 2).sum(axis=(-1, -2))
-        return np.linalg.norm(s - self.s_star, axis=-1).mean(-1)
+        return axis_mean(axis_norm(s - self.s_star), -1)
 
-    def _record(self, s, depth, found, updated: np.ndarray) -> Measurement:
+    def _record(self, s, depth, found, updated: np.ndarray | None = None) -> Measurement:
+        """The measurement of the cycle; the success count moves for the robots ``updated``
+        (``None``: all)."""
         cfg = self.config
-        error_px = np.linalg.norm(s - self.s_star, axis=-1).mean(-1)
+        error_px = axis_mean(axis_norm(s - self.s_star), -1)
         error = error_px if cfg.success_error == "mean_px" else self.success_error(s)
-        lost = ~found.all(-1) | ~(np.isfinite(depth) & (depth > 0)).all(-1)
-        below = np.nan_to_num(error, nan=np.inf) < cfg.success_threshold
-        self.hold = np.where(updated, np.where(below, self.hold + 1, 0), self.hold)
+        usable = (depth > 0.0) & (depth < np.inf)  # finite and > 0; NaN fails both
+        if found.all() and usable.all():
+            lost = np.zeros(len(found), dtype=bool)
+        else:
+            lost = ~(axis_all(found, -1) & axis_all(usable, -1))
+        below = error < cfg.success_threshold  # False for a NaN error
+        hold = np.where(below, self.hold + 1, 0)
+        self.hold = hold if updated is None else np.where(updated, hold, self.hold)
         success = ~lost & (self.hold >= cfg.success_hold_cycles)
         truncated = ~lost & ~success & (self.cycle >= cfg.max_steps)
         self.measurement = Measurement(

@@ -51,6 +51,7 @@ class RobotStreams:
         self._noise = [np.random.Generator(np.random.PCG64(c[1])) for c in children]
         self._episodes = [np.random.Generator(np.random.PCG64(c[2])) for c in children]
         self._rows = np.empty((self.batch_size, BLOCK_ROWS, self.noise_width))
+        self._flat_rows = self._rows.reshape(-1, self.noise_width)  # a view: row r * BLOCK_ROWS + k
         self._next_row = np.full(self.batch_size, BLOCK_ROWS)
 
     def start_generator(self, robot: int) -> np.random.Generator:
@@ -62,11 +63,15 @@ class RobotStreams:
         return self._episodes[robot]
 
     def noise(self, robots: np.ndarray) -> np.ndarray:
-        """The next noise row of each robot in ``robots``: ``(len(robots), noise_width)``."""
+        """The next noise row of each robot in ``robots`` (distinct indices):
+        ``(len(robots), noise_width)``. A robot whose block is used up draws its next block
+        in place, in one generator call."""
         robots = np.asarray(robots, dtype=np.int64)
-        for r in robots[self._next_row[robots] >= BLOCK_ROWS]:
-            self._rows[r] = self._noise[r].standard_normal((BLOCK_ROWS, self.noise_width))
-            self._next_row[r] = 0
-        rows = self._rows[robots, self._next_row[robots]]
-        self._next_row[robots] += 1
-        return rows
+        rows = self._next_row[robots]
+        used_up = rows >= BLOCK_ROWS
+        if used_up.any():
+            for r in robots[used_up].tolist():
+                self._noise[r].standard_normal(out=self._rows[r])
+            rows[used_up] = 0
+        self._next_row[robots] = rows + 1
+        return self._flat_rows.take(robots * BLOCK_ROWS + rows, axis=0)

@@ -44,18 +44,22 @@ def square_target(centre_xy, side: float, marker_radius: float, ceiling_height: 
 def camera_frame_points(pose: np.ndarray, target: TargetGeometry, camera_height: float) -> np.ndarray:
     """Marker centres in the camera frame ``(..., N, 3)`` for robot poses ``(..., 3)``
     ``(x, y, yaw)``; the camera frame is the robot frame raised by ``camera_height``."""
-    X, Y = camera_xy(pose, target.markers_xy)
-    Z = np.full_like(X, target.ceiling_height - camera_height)
-    return np.stack((X, Y, Z), axis=-1)
+    pose = np.asarray(pose, dtype=np.float64)
+    out = np.empty((*pose.shape[:-1], target.num_markers, 3))
+    camera_xy(pose, target.markers_xy, out=(out[..., 0], out[..., 1]))
+    out[..., 2] = target.ceiling_height - camera_height
+    return out
 
 
-def camera_xy(pose: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame ``(X, Y)`` of world points ``xy (N, 2)`` from poses ``(..., 3)``."""
+def camera_xy(pose: np.ndarray, xy: np.ndarray, out=None) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame ``(X, Y)`` of world points ``xy (N, 2)`` from poses ``(..., 3)``, into
+    the arrays ``out`` when given."""
     pose = np.asarray(pose, dtype=np.float64)
     dx = xy[..., :, 0] - pose[..., None, 0]
     dy = xy[..., :, 1] - pose[..., None, 1]
     c, s = np.cos(pose[..., None, 2]), np.sin(pose[..., None, 2])
-    return c * dx + s * dy, -s * dx + c * dy
+    X, Y = (None, None) if out is None else out
+    return np.add(c * dx, s * dy, out=X), np.add(-s * dx, c * dy, out=Y)
 
 
 def board_half_extents(target: TargetGeometry) -> np.ndarray:
