@@ -66,6 +66,7 @@ CASES = (
     Case("random_b1", "random", 1, 2000, gain="adaptive",
          options={"observation": "preference", "w_fluctuation_max": 0.5,
                   "dynamics": {"lag_s": 0.05, "depth_error": 0.2, "latency_cycles": 3}}),
+    Case("dspg_default_b8", "random", 8, 2000),  # the training recipes' env: paper observation, mix action
     Case("random_norm2_b64", "random", 64, 2000,
          options={"success_error": "norm2", "success_threshold": 1e-4, "dynamics": "off", "max_steps": 40}),
     Case("visp_random_b64", "visp_random", 64, 2000, gain="adaptive", options={"observation": "full"}),

@@ -214,3 +214,41 @@ def test_preference_weights_are_drawn_per_episode_seen_and_priced():
     np.testing.assert_array_equal(fixed.observation[:, -1], [2.0, 2.0])
     with pytest.raises(ValueError, match="w_fluctuation_max=0.1 is not allowed"):
         make_loop("hard", "analytic", w_fluctuation=0.5, w_fluctuation_max=0.1)
+
+
+def test_each_robot_of_a_batch_of_256_replays_the_same_robot_alone():
+    """Robot r of a batch seeded ``seed`` runs exactly the episodes of a batch-1 loop seeded
+    ``seed + r``, cycle for cycle and bit for bit, with every disturbance of ``hard`` on
+    (random starts, latency, lag, depth error, noise, slip), per-episode weights and each
+    robot reset on its own done: its noise blocks, starts and episode draws come from its
+    own streams, and whole-batch shortcuts give each robot what it gets alone."""
+    options = dict(observation="preference", w_fluctuation_max=0.5, step_cost=0.01)
+    batch = make_loop("hard", "analytic", 7, batch_size=256, **options)
+    robots = (0, 93, 255)
+    alone = {r: make_loop("hard", "analytic", 7 + r, batch_size=1, **options) for r in robots}
+
+    def rows(cycle, b):
+        m = cycle.measurement
+        return [m.s[b], m.depth[b], m.pose[b], m.twist[b], m.error_px[b], m.lost[b], m.success[b],
+                cycle.observation[b]] + ([] if cycle.reward is None else [cycle.reward[b], cycle.gain[b]])
+
+    cycle = batch.reset()
+    single = {r: loop.reset() for r, loop in alone.items()}
+    gains = np.linspace(0.2, 2.0, 256)
+    episodes = 0
+    for _ in range(400):
+        mixes = (np.arange(256) % 5) / 4.0
+        cycle = batch.step(mixes, gains)
+        for r, loop in alone.items():
+            single[r] = loop.step(mixes[r : r + 1], gains[r : r + 1])
+            for ours, theirs in zip(rows(cycle, r), rows(single[r], 0), strict=True):
+                assert np.array_equal(ours, theirs, equal_nan=True)
+        if cycle.done.any():
+            episodes += int(cycle.done[list(robots)].sum())
+            cycle = batch.reset(cycle.done)
+            for r, loop in alone.items():
+                if single[r].done[0]:
+                    single[r] = loop.reset()
+                    for ours, theirs in zip(rows(cycle, r), rows(single[r], 0), strict=True):
+                        assert np.array_equal(ours, theirs, equal_nan=True)
+    assert episodes >= 3 * len(robots)  # several resets of each compared robot

@@ -54,3 +54,16 @@ def test_the_episode_stream_leaves_starts_and_noise_as_they_were():
     rows = streams.noise(np.array([0]))
     np.testing.assert_array_equal(rows[0], np.random.Generator(np.random.PCG64(noise)).standard_normal((BLOCK_ROWS, 4))[0])
     assert streams.episode_generator(0).uniform() != np.random.Generator(np.random.PCG64(start)).uniform()
+
+
+def test_block_rows_are_the_per_cycle_draws_of_a_second_code_path():
+    """Blocks drawn ahead give each robot the row one ``standard_normal(width)`` call per
+    cycle would give, for a batch whose robots run out of their blocks at different cycles."""
+    width, seeds, rng = 23, [0, 1, 40, 255], np.random.default_rng(1)
+    streams = RobotStreams(seeds, width)
+    by_hand = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(s).spawn(2)[1])) for s in seeds]
+    for _ in range(2 * BLOCK_ROWS + 5):
+        robots = np.flatnonzero(rng.random(len(seeds)) < 0.7)
+        rows = streams.noise(robots)
+        expected = np.array([by_hand[r].standard_normal(width) for r in robots]).reshape(len(robots), width)
+        np.testing.assert_array_equal(rows, expected)

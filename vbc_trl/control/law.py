@@ -45,9 +45,9 @@ def mixed_interaction_matrix(L: np.ndarray, L_star: np.ndarray, x) -> np.ndarray
 
 
 def desired_points(points_star: np.ndarray, z_star, shape: tuple) -> np.ndarray:
-    """The desired points ``L(s_star)`` is built from: as given while their depths ``z_star``
-    have no more dimensions than one per point (the same matrix for every batch element,
-    built once and broadcast in the mix), else broadcast to the current points' ``shape``."""
+    """The desired points to build ``L(s_star)`` from: as given when their depths ``z_star``
+    are the same for every batch element (at most one per point), so that the matrix is built
+    once and broadcast in the mix; else broadcast to the current points' ``shape``."""
     if np.ndim(z_star) > points_star.ndim - 1:
         return np.broadcast_to(points_star, shape)
     return points_star

@@ -1,15 +1,14 @@
-"""Sums, means, norms, minima, maxima and ``all`` over one short axis (a robot's markers, a point's two
-coordinates), written as a chain of slice operations.
+"""Sums, means, norms, minima, maxima and ``all`` over one short axis (a robot's markers,
+a point's two coordinates), written as a chain of slice operations.
 
 A numpy reduction over a short axis of a batch (``(B, 4, 2).sum(-2)``) costs several times
 the arithmetic it does: the reduction loop is entered once per batch row. The chain
 ``((0 + a_0) + a_1) + ...`` is what numpy adds below eight elements (from eight on it sums
 pairwise), so these functions give numpy's own bits, signed zeros and NaNs included
 (``tests/sim/test_reductions.py`` compares them), at a few whole-array operations each.
-Minima and maxima take the elements in numpy's order, which keeps the sign of an equal zero;
-where an element is NaN they give a NaN, though not always one with numpy's sign bit.
-Longer axes, and dtypes other than float and bool,
-go to numpy.
+Minima and maxima take the elements in numpy's order too, which keeps the sign of an equal
+zero; where an element is NaN they give a NaN, not always with numpy's sign bit. Longer axes
+and dtypes other than float and bool go to numpy.
 """
 
 from __future__ import annotations
@@ -20,23 +19,22 @@ import numpy as np
 PAIRWISE_FROM = 8
 
 
-def _slices(a: np.ndarray, axis: int):
-    """The views ``a`` takes along ``axis``, in order."""
-    axis = axis % a.ndim
-    head = (slice(None),) * axis
-    return [a[(*head, k)] for k in range(a.shape[axis])]
-
-
-def _chained(a: np.ndarray, axis: int) -> bool:
-    return 0 < a.shape[axis] < PAIRWISE_FROM and a.dtype.kind in "fb"
+def _parts(a: np.ndarray, axis: int) -> list | None:
+    """The views ``a`` takes along ``axis``, in order; ``None`` where numpy's own reduction
+    must do it (an empty or a long axis, a dtype other than float and bool)."""
+    n = a.shape[axis]
+    if not 0 < n < PAIRWISE_FROM or a.dtype.kind not in "fb":
+        return None
+    head = (slice(None),) * (axis % a.ndim)
+    return [a[(*head, k)] for k in range(n)]
 
 
 def axis_sum(a: np.ndarray, axis: int = -1) -> np.ndarray:
     """``a.sum(axis)``, bit for bit (a bool array sums to ``int64``, as numpy's does)."""
     a = np.asarray(a)
-    if not _chained(a, axis):
+    parts = _parts(a, axis)
+    if parts is None:
         return a.sum(axis)
-    parts = _slices(a, axis)
     if a.dtype.kind == "b":
         total = parts[0].astype(np.int64)
     else:
@@ -60,11 +58,11 @@ def axis_norm(v: np.ndarray) -> np.ndarray:
 
 
 def _folded(ufunc: np.ufunc, a: np.ndarray, axis: int) -> np.ndarray:
-    """``ufunc.reduce(a, axis)`` as a chain over the slices, or numpy's where it sums pairwise."""
+    """``ufunc.reduce(a, axis)`` as a chain over the slices, or numpy's where no chain applies."""
     a = np.asarray(a)
-    if not _chained(a, axis):
+    parts = _parts(a, axis)
+    if parts is None:
         return ufunc.reduce(a, axis=axis)
-    parts = _slices(a, axis)
     out = parts[0].copy()  # a numpy scalar where a is 1-D
     for part in parts[1:]:
         out = ufunc(out, part)
