@@ -108,7 +108,7 @@ def run_case(case: Case) -> dict[str, np.ndarray]:
     given = loop.sim.scenario.goal if loop.sim.scenario.fixed_start else None
     resets = 0
     for t in range(case.cycles):
-        if t == case.cycles // 2:  # a new seed mid-run, every robot restarted
+        if t == case.cycles // 2:  # another seed mid-run, every robot restarted
             loop.seed(11)
             _keep(trace, "reset", loop.reset())
         cycle = loop.step(*_command(case, driver, B))
@@ -116,7 +116,7 @@ def run_case(case: Case) -> dict[str, np.ndarray]:
         if cycle.done.any():
             resets += 1
             starts = None
-            if resets % 4 == 0:  # some resets from given starts: the last start of each robot
+            if resets % 4 == 0:  # some resets from given starts: drawn for every robot, or the goal
                 starts = loop.sim.draw_starts(np.arange(B)) if given is None else np.tile(given, (B, 1))
             _keep(trace, "reset", loop.reset(cycle.done, starts=starts))
     loop.close()

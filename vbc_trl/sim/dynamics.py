@@ -119,7 +119,8 @@ class ActuationStage:
         linear_axes = np.asarray(linear_axes, dtype=bool)
         self.previous = np.zeros((batch_size, len(linear_axes)))
         c = config
-        self._step = np.where(linear_axes, c.max_linear_accel, c.max_angular_accel) * self.dt  # per cycle
+        step = np.where(linear_axes, c.max_linear_accel, c.max_angular_accel) * self.dt  # per cycle
+        self._step = np.tile(step, (batch_size, 1))  # one row per robot: no broadcast each cycle
         self._lag = 1.0 - np.exp(-self.dt / c.lag_s) if c.lag_s > 0 else None
 
     def reset(self, mask: np.ndarray) -> None:

@@ -45,7 +45,8 @@ def saturate_planar(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64).copy()
     speed = np.hypot(v[:, 0], v[:, 1])
     scale = np.minimum(1.0, linear / np.maximum(speed, 1e-300))
-    v[:, :2] *= scale[:, None]
+    v[:, 0] *= scale
+    v[:, 1] *= scale
     v[:, 2] = np.clip(v[:, 2], -angular, angular)
     return v
 
