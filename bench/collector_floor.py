@@ -30,6 +30,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
+from vbc_trl.rl.collectors import SINGLE_COLLECTOR_OPTIONS
 from vbc_trl.rl.env import make_env
 
 KEY_SETS = ("all", "training")
@@ -80,7 +81,8 @@ class ReplayEnv(EnvBase):
 def ms_per_step(env: ReplayEnv, seconds: float) -> float:
     """Milliseconds per env step of a ``Collector`` over ``env``, after a warm-up."""
     collector = Collector(
-        env, make_policy(), frames_per_batch=STEPS_PER_BATCH, **COLLECTOR_OPTIONS
+        env, make_policy(), frames_per_batch=STEPS_PER_BATCH, **COLLECTOR_OPTIONS,
+        **SINGLE_COLLECTOR_OPTIONS,
     )
     try:
         batches = iter(collector)

@@ -30,7 +30,8 @@ MODES = {
 SCENARIO = "paper"
 SEED = 0
 WARMUP_S = 1.0
-#: What every collector row passes besides its env, policy and batch size
+#: What every collector row passes besides its env, policy and batch size (the one-process
+#: rows add the recipes' ``vbc_trl.rl.collectors.SINGLE_COLLECTOR_OPTIONS``)
 COLLECTOR_OPTIONS = {
     "total_frames": -1,
     "auto_register_policy_transforms": False,
@@ -209,8 +210,11 @@ def _time_collector(collector, settings: RowSettings, timing: Timing) -> tuple[i
 def _single_collector(settings: RowSettings, timing: Timing, batch_size: int):
     from torchrl.collectors import Collector
 
+    from vbc_trl.rl.collectors import SINGLE_COLLECTOR_OPTIONS
+
     collector = Collector(settings.env_factory(batch_size), make_policy(),
-                          frames_per_batch=batch_size * settings.steps_per_batch, **COLLECTOR_OPTIONS)
+                          frames_per_batch=batch_size * settings.steps_per_batch,
+                          **COLLECTOR_OPTIONS, **SINGLE_COLLECTOR_OPTIONS)
     return _time_collector(collector, settings, timing)
 
 

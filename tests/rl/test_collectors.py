@@ -1,10 +1,12 @@
-"""Collector construction: the workers of a multi-process collector draw from disjoint robot
-seeds, so no two robots anywhere in a run share a stream."""
+"""Collector construction: one worker hands out TorchRL's batches in fresh memory; the workers of a
+multi-process collector draw from disjoint robot seeds, so no two robots anywhere in a run share
+a stream."""
 
 import functools
 
 import torch
 from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
 
 from vbc_trl import make_env
 from vbc_trl.rl.collectors import make_collector
@@ -38,3 +40,36 @@ def test_two_workers_draw_from_disjoint_robot_seeds():
                 alone.close()
             torch.testing.assert_close(starts[worker, robot], expected, rtol=0, atol=0)
     assert len({tuple(p.tolist()) for p in starts.reshape(-1, 3)}) == 2 * B
+
+
+def test_one_process_collector_gives_torchrls_default_batches_in_fresh_memory():
+    """``make_collector`` with one worker hands out the batches TorchRL's default collector
+    gives (every entry, the dim names), each in memory of its own: keeping a batch while the
+    next is collected leaves it as it was."""
+    factory = functools.partial(make_env, seed=1, **ENV)
+    policy = TensorDictModule(lambda obs: torch.tanh(3 * obs.sum(-1, keepdim=True)),
+                              in_keys=["observation"], out_keys=["action"])
+    ours = make_collector(factory, policy, num_workers=1, frames_per_batch=B * 64)
+    default = Collector(factory, policy, frames_per_batch=B * 64, device="cpu",
+                        auto_register_policy_transforms=False)
+    try:
+        kept, copies, ends = [], [], 0
+        for batch, reference in zip(ours, default, strict=False):  # both endless
+            assert batch.names == reference.names
+            assert set(batch.keys(True, True)) == set(reference.keys(True, True))
+            for key in reference.keys(True, True):
+                torch.testing.assert_close(batch[key], reference[key], rtol=0, atol=0, equal_nan=True)
+            kept.append(batch)
+            copies.append(batch.clone())
+            ends += int(batch["next", "done"].sum())
+            if len(kept) == 4:
+                break
+    finally:
+        ours.shutdown()
+        default.shutdown()
+    assert ends > 0  # the batches hold resets
+    for batch, copy in zip(kept, copies, strict=True):
+        for key in copy.keys(True, True):
+            torch.testing.assert_close(batch[key], copy[key], rtol=0, atol=0, equal_nan=True)
+    storages = [{t.untyped_storage().data_ptr() for t in b.values(True, True)} for b in kept]
+    assert all(not (a & b) for i, a in enumerate(storages) for b in storages[i + 1:])

@@ -400,3 +400,52 @@ def test_free_camera_env_specs_and_gain_action(features):
         np.testing.assert_allclose(td["next", "gain"].numpy(), gain, rtol=1e-6)
     finally:
         env.close()
+
+
+def _cycle_entries(env, cycle):
+    """The entries a reset or step of ``env`` reports for the loop's ``cycle``, built one by
+    one with torch from the cycle's numpy values (the env packs them by dtype instead)."""
+    m, terms, B = cycle.measurement, cycle.terms, env.batch_size[0]
+    terminated = m.lost | m.success
+    values = {
+        "observation": cycle.observation, "s": m.s, "depth": m.depth, "found": m.found,
+        "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "error_px": m.error_px,
+        "cycle": m.cycle, "success": m.success, "lost": m.lost, "terminated": terminated,
+        "truncated": m.truncated, "done": terminated | m.truncated,
+        "s_star": np.broadcast_to(env.sim.s_star, m.s.shape),
+        "gain": np.full(B, np.nan) if cycle.gain is None else cycle.gain,
+        "reward_terms": np.zeros((B, 4)) if terms is None
+        else np.stack([terms.error, terms.rate, terms.fluctuation, terms.time], -1),
+    }
+    if cycle.reward is not None:
+        values["reward"] = cycle.reward
+    specs = {**env.observation_spec, **env.done_spec, "reward": env.reward_spec}
+    return {key: torch.as_tensor(np.ascontiguousarray(value)).to(specs[key].dtype).reshape(specs[key].shape)
+            for key, value in values.items()}
+
+
+def _assert_entries_equal(td, expected):
+    assert set(td.keys()) == set(expected)
+    for key, value in expected.items():
+        assert td[key].dtype == value.dtype and td[key].shape == value.shape, key
+        torch.testing.assert_close(td[key], value, rtol=0, atol=0, equal_nan=True, msg=key)
+
+
+def test_output_entries_are_the_loops_cycle_in_the_specs_dtypes():
+    """Every entry of a reset, a step and a partial reset is the loop's cycle value in its
+    spec's dtype and shape, and TorchRL's type checks pass on the output handed out unchecked."""
+    env = make_env("random", features="analytic", seed=5, batch_size=4, action="mix_gain",
+                   observation="full", w_fluctuation=0.2, **SMALL)
+    try:
+        env.run_type_checks = True
+        td = env.reset()
+        _assert_entries_equal(td, _cycle_entries(env, env.loop.cycle))
+        td["action"] = torch.tensor([[-2.0, 0.5], [0.0, -1.0], [1.5, 3.0], [0.3, 0.0]])
+        out = env.step(td)["next"]
+        _assert_entries_equal(out, _cycle_entries(env, env.loop.cycle))
+        assert torch.isfinite(out["gain"]).all() and out["reward_terms"].abs().sum() > 0
+        mask = torch.tensor([True, False, True, False])
+        reset = env._reset(TensorDict({"_reset": mask[:, None]}, batch_size=[4]))
+        _assert_entries_equal(reset, _cycle_entries(env, env.loop.cycle))
+    finally:
+        env.close()

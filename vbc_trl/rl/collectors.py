@@ -24,6 +24,13 @@ from torchrl.envs import EnvBase
 from .. import options
 from .errors import CollectorWorkerError, RayAddressError
 
+#: How a one-process ``Collector`` hands out a batch: its steps stacked once into fresh
+#: tensors, yielded as they are. TorchRL's default stacks them into buffers it keeps for the
+#: next batch, then yields a clone: two copies of every entry where one suffices, and with
+#: torch's intra-op threads on a busy machine each copy waits for a core. The batches are the
+#: same entry for entry, and no two of them share memory.
+SINGLE_COLLECTOR_OPTIONS = {"use_buffers": False, "return_same_td": True}
+
 
 class WorkerCheckedCollector(MultiSyncCollector):
     """``MultiSyncCollector`` whose dead worker is a :class:`CollectorWorkerError` naming its
@@ -135,7 +142,7 @@ def make_collector(
     if num_workers == 1:
         return Collector(
             env_factory, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
-            device="cpu", auto_register_policy_transforms=False,
+            device="cpu", auto_register_policy_transforms=False, **SINGLE_COLLECTOR_OPTIONS,
         )
     from torchrl.weight_update import SharedMemWeightSyncScheme
 

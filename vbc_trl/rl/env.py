@@ -89,7 +89,10 @@ class VisualServoEnv(EnvBase):
                 "be cut at the markers' window; use render_window='target' or 'full'"
             )
         self._num_markers = self.sim.scenario.num_markers
-        self._s_star_rows = np.broadcast_to(self.sim.s_star, (loop.batch_size, *self.sim.s_star.shape))
+        B = loop.batch_size
+        self._s_star_rows = np.broadcast_to(self.sim.s_star, (B, *self.sim.s_star.shape))
+        self._no_gain = np.full(B, np.nan)  # the gain and reward terms of a reset
+        self._no_terms = np.zeros((B, 4))
         self._make_specs()
         self.set_seed(seed)
 
@@ -148,34 +151,48 @@ class VisualServoEnv(EnvBase):
 
     # -- output ------------------------------------------------------------------------------
     def _make_tensordict(self, cycle: Cycle) -> TensorDict:
-        """The env's output. The entries of each dtype are packed into one numpy array,
-        converted once, and handed out as views of it (numpy views: cheaper than torch's)."""
+        """The env's output. The entries of each dtype are written into one fresh numpy array
+        (cast on the way in) and handed out as views of it (numpy views: cheaper than
+        torch's)."""
         B = self.batch_size[0]
-        m, reward = cycle.measurement, cycle.reward
+        m, terms = cycle.measurement, cycle.terms
         terminated = cycle.terminated
-        terms = cycle.terms
-        gain = np.full(B, np.nan) if cycle.gain is None else cycle.gain
-        reward_terms = (np.zeros((B, 4)) if terms is None
-                        else np.stack([terms.error, terms.rate, terms.fluctuation, terms.time], -1))
         values = {
             "observation": cycle.observation,
             "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
-            "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "gain": gain,
-            "reward_terms": reward_terms, "error_px": m.error_px,
-            "cycle": m.cycle, "success": m.success, "lost": m.lost, "terminated": terminated,
-            "truncated": m.truncated, "done": terminated | m.truncated, "reward": reward,
+            "pose": m.pose, "twist": m.twist, "mix": cycle.mix,
+            "gain": self._no_gain if cycle.gain is None else cycle.gain,
+            "reward_terms": self._no_terms if terms is None
+            else (terms.error, terms.rate, terms.fluctuation, terms.time),
+            "error_px": m.error_px, "cycle": m.cycle, "success": m.success, "lost": m.lost,
+            "terminated": terminated, "truncated": m.truncated, "done": terminated | m.truncated,
+            "reward": cycle.reward,  # None after a reset
         }
         out = {}
-        for dtype, group in self._packing.items():
-            if reward is None and group[-1][0] == "reward":
-                group = group[:-1]
-            packed = np.concatenate([values[key].reshape(B, -1) for key, _, _ in group], axis=1)
-            packed = packed.astype(dtype, copy=False)
+        for dtype, width, group in self._packing:
+            packed = np.empty((B, width), dtype)
             for key, columns, shape in group:
+                value = values[key]
+                if value is None:
+                    continue
+                if type(value) is tuple:  # columns given one by one
+                    for column, part in zip(range(columns.start, columns.stop), value, strict=True):
+                        packed[:, column] = part
+                else:
+                    packed[:, columns] = value.reshape(B, -1)
                 out[key] = torch.from_numpy(packed[:, columns].reshape(shape))
         if self.record_images:
             out["pixels"] = torch.from_numpy(np.stack(self.sim.last_rgb))
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        return self._as_tensordict(out)
+
+    def _as_tensordict(self, entries: dict) -> TensorDict:
+        """The output tensordict. On the CPU it is built without TensorDict's per-entry checks,
+        as TorchRL's ``GymLikeEnv`` builds its own once its output is known to match: every
+        entry here has its spec's dtype and shape (``check_env_specs`` verifies it); on
+        another device the checked constructor moves the entries there."""
+        if self.device.type == "cpu":
+            return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
+        return TensorDict(entries, batch_size=self.batch_size, device=self.device)
 
     # -- the EnvBase contract --------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -194,6 +211,14 @@ class VisualServoEnv(EnvBase):
         mix, gain = self.actions.command(action_to_mix(action.reshape(self.batch_size[0], -1)))
         return self._make_tensordict(self.loop.step(mix, gain))
 
+    def _step_proc_data(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """TorchRL reshapes the reward and fills missing done entries here; ``_make_tensordict``
+        gives every done entry and the reward in their specs' shapes, so only the type checks
+        of ``run_type_checks`` remain to run."""
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict)
+        return next_tensordict
+
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.loop.close()
         super().close(raise_if_closed=raise_if_closed)
@@ -202,23 +227,22 @@ class VisualServoEnv(EnvBase):
 _NUMPY_DTYPES = {torch.float32: np.float32, torch.bool: np.bool_, torch.int64: np.int64}
 
 
-def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -> dict:
-    """How ``_make_tensordict`` packs the env's entries: numpy dtype -> ``[(key, columns,
-    shape)]``, in spec order; images stay apart; the reward comes last, so that a reset (no
-    reward) packs a prefix."""
+def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -> list:
+    """How ``_make_tensordict`` packs the env's entries: ``[(numpy dtype, columns, [(key,
+    columns, shape)])]``, in spec order, the reward last; images stay apart."""
     entries = [
         (key, spec.dtype, tuple(spec.shape[len(B) :]))
         for specs in (observation_spec, done_spec)
         for key, spec in specs.items()
         if key != "pixels"
     ] + [("reward", torch.float32, (1,))]
-    packing = {}
+    packing = []
     for dtype in dict.fromkeys(d for _, d, _ in entries):
         start, group = 0, []
         for key, _, shape in (e for e in entries if e[1] == dtype):
             group.append((key, slice(start, start + math.prod(shape)), (B[0], *shape)))
             start += math.prod(shape)
-        packing[_NUMPY_DTYPES[dtype]] = group
+        packing.append((_NUMPY_DTYPES[dtype], start, group))
     return packing
 
 
