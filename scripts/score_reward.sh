@@ -10,7 +10,7 @@
 #   scripts/score_reward.sh
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
-# FRAMES (1000000), STD (0.3), ROBOTS (256), STEPS (16), RUNS (runs/score_reward/<time>), OUT (docs/learners).
+# FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -20,8 +20,8 @@ scenarios=${SCENARIOS:-hard visp_random}
 seeds=${SEEDS:-0,1,2,3,4}
 frames=${FRAMES:-1000000}
 std=${STD:-0.3}
-robots=${ROBOTS:-256}
-steps=${STEPS:-16}
+robots=${ROBOTS:-16}
+steps=${STEPS:-64}
 per_epoch=$((2 * robots * steps))  # 2 workers
 runs=${RUNS:-runs/score_reward/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}

@@ -7,7 +7,7 @@ defaults:
 
 env:
   scenario: hard
-  batch_size: 256       # robots per env (per worker): TorchRL's per-step cost shared by many
+  batch_size: 16
   action: mix_gain      # the policy chooses x and lambda every cycle
   observation: full     # eq. 15 and what a gain scheduler needs
 
@@ -19,7 +19,7 @@ critic:
   hidden: [64, 64]      # V(s), tanh
 
 collector:
-  steps_per_batch: 16   # 2 workers x 256 robots x 16 steps = 8,192 frames per epoch
+  steps_per_batch: 64   # 2 workers x 16 robots x 64 steps = 2,048 frames per epoch
   total_frames: 1_000_000  # the run's length; epochs = total_frames // frames per epoch
 
 loss:
@@ -29,7 +29,7 @@ loss:
   clip_epsilon: 0.2
   entropy_coeff: 0.0
   ppo_epochs: 4         # passes over each batch
-  mini_batch_size: 2048 # frames per gradient step (4 per pass)
+  mini_batch_size: 512  # frames per gradient step
 
 optim:
   name: adam
