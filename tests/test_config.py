@@ -213,16 +213,18 @@ def test_available_memory_reads_meminfo(tmp_path):
 
 
 def test_a_batch_beyond_the_available_memory_is_refused_naming_its_keys(base_cfg, tmp_path, monkeypatch):
-    """The default batch (2 workers x 8 robots x 96 steps) needs some MiB: refused with 1 MiB
-    available, accepted with 1 GiB, and not checked where the memory is not known."""
+    """The default batch (workers x robots x steps of dspg.yaml) needs some MiB: refused with
+    1 MiB available, accepted with 1 GiB, and not checked where the memory is not known."""
     import vbc_trl.config as config
 
     monkeypatch.setattr(config, "MEMINFO", _meminfo(tmp_path, 1024))
     with pytest.raises(OptionError) as info:
         validate_config(base_cfg)
     message = str(info.value)
-    assert message.startswith("env.batch_size=8 x collector.num_workers=2 x collector.steps_per_batch=96 "
-                              "is not allowed: one collector batch needs about "), message
+    env, collector = base_cfg["env"], base_cfg["collector"]
+    sizes = (f"env.batch_size={env['batch_size']} x collector.num_workers={collector['num_workers']}"
+             f" x collector.steps_per_batch={collector['steps_per_batch']} ")
+    assert message.startswith(sizes + "is not allowed: one collector batch needs about "), message
     assert message.endswith("and this machine has 0.0 GiB available"), message
     monkeypatch.setattr(config, "MEMINFO", _meminfo(tmp_path, 2**20))
     validate_config(base_cfg)
@@ -237,8 +239,9 @@ def test_a_ray_batch_counts_the_gathered_frames_only(base_cfg):
 
     local = batch_memory(base_cfg)
     ray = batch_memory(_cfg(base_cfg, **{"collector.backend": "ray"}))
-    assert local - ray == 2 * 8 * ROBOT_BYTES
-    doubled = batch_memory(_cfg(base_cfg, **{"collector.steps_per_batch": 192}))
+    robots = base_cfg["collector"]["num_workers"] * base_cfg["env"]["batch_size"]
+    assert local - ray == robots * ROBOT_BYTES
+    doubled = batch_memory(_cfg(base_cfg, **{"collector.steps_per_batch": 2 * base_cfg["collector"]["steps_per_batch"]}))
     assert doubled - local == ray  # the frames' part doubles with the steps, the robots' does not
 
 

@@ -132,7 +132,9 @@ def _draw_feature_trajectories(ax, records: Sequence[EpisodeRecord], means: Mapp
         if len(records) > 1:
             for record in records:
                 visible = record.visible_features()
-                ax.plot(visible[:, i, 0], visible[:, i, 1], color=colour, lw=0.4, alpha=0.25)
+                # rasterized: hundreds of faint paths would make the SVG megabytes of vertices
+                ax.plot(visible[:, i, 0], visible[:, i, 1], color=colour, lw=0.4, alpha=0.25,
+                        rasterized=True)
         ax.plot(mean[:, i, 0], mean[:, i, 1], color=colour, lw=1.5)
         ax.plot(*mean[0, i], "o", mfc="none", color=colour)
         ax.plot(*records[0].s_star[i], "x", color=colour, ms=8)

@@ -4,12 +4,16 @@ defaults:
   - common
   - _self_
 
+env:
+  batch_size: 16        # robots per env (per worker): TorchRL's cost per env step shared by 16
+
 policy:
   hidden: [20, 40]      # the paper's 4 -> 20 -> 40 -> 1 sigmoid network
   std: 0.5              # exploration std of eq. 14 at epoch 0, in action units
   std_final: 0.5        # linearly annealed to this over optim.epochs (equal: no annealing)
 
 collector:
+  steps_per_batch: 48   # 2 workers x 16 robots x 48 steps = 1,536 frames per collector batch
   episodes_per_epoch: 16  # N of eq. 11: complete episodes per update; episodes left over
                           # after an update, or running across one, feed the next update
 
