@@ -67,3 +67,16 @@ def test_block_rows_are_the_per_cycle_draws_of_a_second_code_path():
         rows = streams.noise(robots)
         expected = np.array([by_hand[r].standard_normal(width) for r in robots]).reshape(len(robots), width)
         np.testing.assert_array_equal(rows, expected)
+
+
+def test_a_pickled_stream_goes_on_with_the_same_rows_across_its_block_ends():
+    """A resumed run restores its streams from a pickle: the copy must read the blocks it
+    draws after the restore, not a stale copy of the block it was saved in."""
+    import pickle
+
+    streams = RobotStreams([4, 8], 3)
+    for _ in range(BLOCK_ROWS // 2):
+        streams.noise(np.array([0, 1]))
+    restored = pickle.loads(pickle.dumps(streams))
+    for _ in range(2 * BLOCK_ROWS):
+        np.testing.assert_array_equal(restored.noise(np.array([0, 1])), streams.noise(np.array([0, 1])))

@@ -51,7 +51,6 @@ class RobotStreams:
         self._noise = [np.random.Generator(np.random.PCG64(c[1])) for c in children]
         self._episodes = [np.random.Generator(np.random.PCG64(c[2])) for c in children]
         self._rows = np.empty((self.batch_size, BLOCK_ROWS, self.noise_width))
-        self._flat_rows = self._rows.reshape(-1, self.noise_width)  # a view: row r * BLOCK_ROWS + k
         self._next_row = np.full(self.batch_size, BLOCK_ROWS)
 
     def start_generator(self, robot: int) -> np.random.Generator:
@@ -74,4 +73,7 @@ class RobotStreams:
                 self._noise[r].standard_normal(out=self._rows[r])
             rows[used_up] = 0
         self._next_row[robots] = rows + 1
-        return self._flat_rows.take(robots * BLOCK_ROWS + rows, axis=0)
+        # row r * BLOCK_ROWS + k of the flat view is robot r's row k; the view is taken here, not
+        # kept, so that a pickled and restored stream (a resumed run) still reads its own blocks
+        flat = self._rows.reshape(-1, self.noise_width)
+        return flat.take(robots * BLOCK_ROWS + rows, axis=0)
