@@ -5,12 +5,13 @@
 # 1000 on visp_random), on eq. 17's shaping; exploration std 0.3 at the start; FRAMES frames
 # per run, ROBOTS robots per worker and STEPS steps per collector batch (the recipe's
 # defaults); 5 seeds per scenario; then recipes/compare_learners.py into
-# OUT/<scenario>/score_reward/.
+# OUT/<scenario>/NAME/.
 #
 #   scripts/score_reward.sh
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
-# FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners).
+# FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners),
+# NAME (score_reward).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -25,6 +26,7 @@ steps=${STEPS:-64}
 per_epoch=$((2 * robots * steps))  # 2 workers
 runs=${RUNS:-runs/score_reward/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}
+name=${NAME:-score_reward}
 
 for scenario in $scenarios; do
     echo "== $scenario: PPO on the tuning score, seeds $seeds =="
@@ -35,6 +37,6 @@ for scenario in $scenarios; do
         checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \
-        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/score_reward" --overwrite
+        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/$name" --overwrite
 done
-echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/score_reward/ from the runs in $runs"
+echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/$name/ from the runs in $runs"
