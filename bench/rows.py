@@ -66,10 +66,12 @@ class RowSettings:
         return options
 
     def env_factory(self, batch_size: int, seed: int = SEED):
+        """The collector rows' env, with the entries the recipes' collectors write
+        (``entries="training"``)."""
         from vbc_trl.rl.env import make_env
 
         return functools.partial(make_env, SCENARIO, self.features, seed, batch_size=batch_size,
-                                 **self.sim_options())
+                                 entries="training", **self.sim_options())
 
 
 class Timing:

@@ -5,13 +5,18 @@
 # 1000 on visp_random), on eq. 17's shaping; exploration std 0.3 at the start; FRAMES frames
 # per run, ROBOTS robots per worker and STEPS steps per collector batch (the recipe's
 # defaults); 5 seeds per scenario; then recipes/compare_learners.py into
-# OUT/<scenario>/NAME/.
+# OUT/<scenario>/NAME/. ACTION=residual trains a correction of the scenario's tuned adaptive
+# gain instead (env.action=residual, env.base the best_adaptive of
+# docs/results/ladder/<scenario>/tuned.json: the policy starts as that controller).
 #
 #   scripts/score_reward.sh
+#   ACTION=residual NAME=residual scripts/score_reward.sh
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
 # FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners),
-# NAME (score_reward).
+# NAME (score_reward), ACTION (mix_gain, or residual), SCALE (10: eq. 17's R; 0: no shaping,
+# the return is the score itself), FLUCTUATION (0: loss.w_fluctuation, the price of the
+# velocity fluctuation in cycles per unit).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -27,16 +32,25 @@ per_epoch=$((2 * robots * steps))  # 2 workers
 runs=${RUNS:-runs/score_reward/$(date +%Y%m%d-%H%M%S)}
 out=${OUT:-docs/learners}
 name=${NAME:-score_reward}
+action=${ACTION:-mix_gain}
+scale=${SCALE:-10}
+fluctuation=${FLUCTUATION:-0}
 
 for scenario in $scenarios; do
-    echo "== $scenario: PPO on the tuning score, seeds $seeds =="
+    tuned="docs/results/ladder/$scenario/tuned.json"
+    base=""
+    if [ "$action" = residual ]; then
+        base=$("$python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["best_adaptive"]["name"])' "$tuned")
+    fi
+    echo "== $scenario: PPO on the tuning score, action $action${base:+ around $base}, seeds $seeds =="
     "$python" recipes/ppo.py -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
-        env.action=mix_gain env.observation=full loss.step_cost=1 loss.failure_reward=-800 "policy.std=$std" \
+        "env.action=$action" "env.base='$base'" env.observation=full loss.step_cost=1 loss.failure_reward=-800 \
+        "loss.reward_scale=$scale" "loss.w_fluctuation=$fluctuation" "policy.std=$std" \
         "env.batch_size=$robots" "collector.steps_per_batch=$steps" \
         "collector.total_frames=$frames" "eval.every=$((frames / per_epoch / 10))" eval.episodes=10 \
         checkpoint.every=1000000 logger.backend=csv "checkpoint.dir=$runs/$scenario"
     echo "== $scenario: the comparison =="
     "$python" recipes/compare_learners.py "$runs/$scenario" \
-        --tune-baselines "docs/results/ladder/$scenario/tuned.json" --out "$out/$scenario/$name" --overwrite
+        --tune-baselines "$tuned" --out "$out/$scenario/$name" --overwrite
 done
 echo "wrote $out/{$(echo "$scenarios" | tr ' ' ',')}/$name/ from the runs in $runs"

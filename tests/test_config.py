@@ -129,10 +129,30 @@ def test_a_multirun_is_checked_job_by_job(monkeypatch):
     ({"eval.features": "foo"}, "eval.features"),
     ({"collector.ray_address": "nohost"}, "collector.ray_address"),
     ({"env.scenario": "moon"}, "env.scenario"),
+    ({"env.action": "residual", "env.base": ""}, "env.base"),
+    ({"env.action": "residual", "env.base": "a-jm"}, "env.base"),
+    ({"env.action": "residual", "env.base": "a-jm@adaptive:1:2:3"}, "env.base"),
+    ({"env.residual_scale": 1.0}, "env.residual_scale"),
 ])
 def test_more_bad_values_are_refused_at_start_up_naming_the_key(base_cfg, overrides, key):
     with pytest.raises(OptionError, match=rf"^{key}="):
         validate_config(_cfg(base_cfg, **overrides))
+
+
+def test_a_run_root_that_is_a_file_or_a_dangling_link_is_refused(base_cfg, tmp_path):
+    (tmp_path / "file").write_text("")
+    (tmp_path / "nowhere").symlink_to(tmp_path / "missing")
+    for root, what in ((tmp_path / "file" / "runs", "is not a folder"),
+                       (tmp_path / "nowhere", "is a symbolic link to a missing target"),
+                       (tmp_path / "nowhere" / "runs", "is a symbolic link to a missing target")):
+        with pytest.raises(OptionError, match=rf"^checkpoint.dir='{re.escape(str(root))}' is not allowed: .*{what}"):
+            validate_config(_cfg(base_cfg, **{"checkpoint.dir": str(root)}))
+    validate_config(_cfg(base_cfg, **{"checkpoint.dir": str(tmp_path / "new" / "runs")}))
+
+
+def test_a_residual_action_around_a_classical_controller_is_accepted(base_cfg):
+    validate_config(_cfg(base_cfg, **{"env.action": "residual", "env.base": "d-jm@adaptive:2.651:1.231:60.31"}))
+    validate_config(_cfg(base_cfg, **{"env.action": "residual", "env.base": "const:0.3@1.5"}))
 
 
 def test_dynamics_accepts_yaml_booleans(base_cfg):

@@ -54,6 +54,21 @@ def write_result_set(out: str | Path, write) -> None:
     print(f"wrote {', '.join(str(p) for p in written)}")
 
 
+def read_ladder(path: str, key: str, what: str, how: str) -> dict:
+    """A ladder's ``results.json`` (``recipes/evaluate.py --tune-baselines ... --sweep --out``)
+    that holds a non-empty ``key``; otherwise one line naming the file and ``what`` it lacks
+    (``how`` makes one), and exit 2."""
+    import json
+
+    try:
+        ladder = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        fail(f"--ladder {path}: unreadable ({err})")
+    if not (isinstance(ladder, dict) and "config" in ladder and ladder.get(key)):
+        fail(f"--ladder {path}: not a ladder's results.json with {what} ({how})")
+    return ladder
+
+
 def command_line(recipe: str, argv: Sequence[str]) -> str:
     """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
     console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``

@@ -1,6 +1,7 @@
 """The training recipes' config check. Light on purpose (the standard library,
-``vbc_trl.options`` and the schema's dataclasses only; no numpy, torch, TorchRL, PyBullet or
-OpenCV): a recipe runs it before its heavy imports, so a bad value exits at once.
+``vbc_trl.options`` and the schema's dataclasses only; no torch, TorchRL, PyBullet or OpenCV,
+and numpy only to parse a ``residual`` action's base controller): a recipe runs it before
+its heavy imports, so a bad value exits at once.
 
 ``validate_config(cfg, learner)`` checks what the schema's types cannot say
 (``vbc_trl.schema``: Hydra has checked the types while composing): that no key lies beyond
@@ -22,10 +23,11 @@ from .schema import unknown_keys
 #: (about 0.3 ms a robot on a planar scenario, 3 ms on ``visp_random``), so that a larger
 #: batch would start in minutes; more workers scale further.
 MAX_ROBOTS_PER_ENV = 10_000
-#: Bytes of one frame of a collector batch (the observation and the next one, features,
-#: pose, twist, action, reward, done flags, ...), rounded up over the scenario kinds,
-#: observations and actions; ``tests/test_config.py`` measures real batches against it.
-FRAME_BYTES = 1_024
+#: Bytes of one frame of a collector batch (the training entries of the observation and the
+#: next one, the action and its distribution, reward, done flags, the trajectory ids), rounded
+#: up over the scenario kinds, observations and actions (86 to 170 measured);
+#: ``tests/test_config.py`` measures real batches against it.
+FRAME_BYTES = 320
 #: Bytes the simulator holds per robot (its three random streams, a block of noise rows,
 #: poses and dynamics state), rounded up over the shipped scenarios; measured the same way.
 ROBOT_BYTES = 20_000
@@ -58,6 +60,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     _LEARNER_CHECKS[learner](cfg)
     options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
     options.integer("checkpoint.keep_last", cfg["checkpoint"]["keep_last"], minimum=0)
+    _check_run_root(str(cfg["checkpoint"]["dir"]))
     _check_logger(cfg["logger"])
     ev = cfg["eval"]
     options.integer("eval.every", ev["every"], minimum=0)
@@ -81,6 +84,25 @@ def _check_env(env: Mapping) -> None:
     if options.number("env.gain_max", env["gain_max"]) <= gain_min:
         raise OptionError(f"env.gain_max={env['gain_max']!r} is not allowed: must be > env.gain_min={gain_min:g}")
     options.number("env.mix", env["mix"], low=0.0, high=1.0)
+    options.number("env.residual_scale", env["residual_scale"], low=1.0, low_open=True)
+    if env["action"] == "residual":  # the one check that imports numpy: it parses the base's name
+        from .control.actions import residual_base
+
+        residual_base(env["base"], "env.base")
+
+
+def _check_run_root(path: str) -> None:
+    """``checkpoint.dir`` must be a folder or a path one can make: not a file, and not a
+    symbolic link to nowhere (the run folder is made below it before the run starts)."""
+    root = Path(path)
+    for part in (root, *root.parents):
+        if part.is_symlink() and not part.exists():
+            raise OptionError(f"checkpoint.dir={path!r} is not allowed: {str(part)!r} is a symbolic link "
+                              "to a missing target; give a folder, or a path to make one at")
+        if part.exists():
+            if not part.is_dir():
+                raise OptionError(f"checkpoint.dir={path!r} is not allowed: {str(part)!r} is not a folder")
+            return
 
 
 def _check_collector(col: Mapping) -> None:

@@ -32,11 +32,16 @@ SCENARIO_KINDS = {"planar": ("kinematic", "pybullet"), "free_camera": ("free_cam
 #: The motion model of each scenario kind and feature mode unless told otherwise.
 DEFAULT_MOTION = {("planar", "rendered"): "pybullet", ("planar", "analytic"): "kinematic",
                   ("free_camera", "rendered"): "free_camera", ("free_camera", "analytic"): "free_camera"}
-#: What the policy of the env chooses each cycle: the Jacobian mix, the gain, or both.
-ACTIONS = ("mix", "gain", "mix_gain")
+#: What the policy of the env chooses each cycle: the Jacobian mix, the gain, both, or both as
+#: a correction of a classical controller's (``residual``: zero keeps that controller).
+ACTIONS = ("mix", "gain", "mix_gain", "residual")
 #: What it observes: eq. 15; eq. 15 and what a gain scheduler needs; and that and the episode's
 #: fluctuation weight (a preference-conditioned policy).
 OBSERVATIONS = ("paper", "full", "preference")
+#: Which entries the TorchRL env writes besides the done flags and the reward: all of them
+#: (for evaluation and logging), or only what training reads (each entry costs TorchRL time
+#: per step: ``step_mdp``, the partial-reset merge, the stacking of a batch).
+ENV_ENTRIES = ("all", "training")
 #: What the success test measures: the mean pixel error, or ViSP's ||e||^2 (normalised).
 SUCCESS_ERRORS = ("mean_px", "norm2")
 #: How much of the image the renderer draws (``vbc_trl.sim.render_window``).

@@ -50,7 +50,7 @@ class EnvConfig:
     max_steps: int = MISSING
     """cycles before truncation"""
     action: str = MISSING
-    """what the policy chooses: mix, gain or mix_gain"""
+    """what the policy chooses: mix, gain, mix_gain or residual"""
     observation: str = MISSING
     """what the policy observes: paper, full or preference"""
     gain_min: float = MISSING
@@ -59,6 +59,10 @@ class EnvConfig:
     """the upper end of the gain an action maps to, 1/s"""
     mix: float = MISSING
     """the Jacobian mix when the policy chooses the gain only"""
+    base: str = MISSING
+    """the classical controller MIX@GAIN a residual action corrects; empty for the other actions"""
+    residual_scale: float = MISSING
+    """a residual action scales the base gain by a factor in [1/this, this]"""
 
 
 @dataclass

@@ -31,9 +31,10 @@ def test_iqm_interval_holds_the_iqm_is_reproducible_and_ignores_nans():
     assert all(np.isnan(iqm_interval([np.nan], seed=0)))
 
 
-def _run(root, name, learner, seed, epochs, curve, step_cost=None):
+def _run(root, name, learner, seed, epochs, curve, step_cost=None, **make_env):
     """A run directory as a recipe leaves it: checkpoints and the CSV log of ``curve``."""
-    make_env = {"scenario": "hard"} if step_cost is None else {"scenario": "hard", "step_cost": step_cost}
+    make_env = {"scenario": "hard", **make_env} if step_cost is None else {"scenario": "hard", "step_cost": step_cost,
+                                                                          **make_env}
     actor = make_dspg_actor(Unbounded(shape=(4,)), Unbounded(shape=(1,)))
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.1)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda e: 1.0)
@@ -67,6 +68,19 @@ def test_find_runs_takes_each_runs_last_checkpoint_and_refuses_repeated_seeds(tm
     _run(tmp_path / "priced", "run", "ppo", 1, [2], [(100, 1.0, 50.0)], step_cost=0.5)
     priced = find_runs([sweep, tmp_path / "priced"])  # another reward: another arm, seeds apart
     assert [r.name for r in priced] == ["PPO seed 0", "PPO seed 1", "PPO (step cost 0.5) seed 1"]
+    _run(tmp_path / "residual", "run", "ppo", 1, [2], [(100, 1.0, 50.0)], step_cost=0.5, action="residual")
+    residual = find_runs([tmp_path / "residual", tmp_path / "priced"])  # a residual action: its own arm
+    assert [r.name for r in residual] == ["PPO (step cost 0.5) seed 1", "PPO residual (step cost 0.5) seed 1"]
+    _run(tmp_path / "unshaped", "run", "ppo", 1, [2], [(100, 1.0, 50.0)], step_cost=0.5, action="residual",
+         reward_scale=0.0)
+    unshaped = find_runs([tmp_path / "residual", tmp_path / "unshaped"])  # another R: another arm
+    assert [r.name for r in unshaped] == ["PPO residual (step cost 0.5) seed 1",
+                                          "PPO residual (step cost 0.5, R 0) seed 1"]
+    _run(tmp_path / "smooth", "run", "ppo", 1, [2], [(100, 1.0, 50.0)], step_cost=0.5, action="residual",
+         reward_scale=0.0, w_fluctuation=2.0)
+    smooth = find_runs([tmp_path / "smooth", tmp_path / "unshaped"])  # a fluctuation weight: another arm
+    assert [r.name for r in smooth] == ["PPO residual (step cost 0.5, R 0) seed 1",
+                                        "PPO residual (step cost 0.5, R 0, fluctuation 2) seed 1"]
     (tmp_path / "empty").mkdir()
     with pytest.raises(ValueError, match="no training run"):
         find_runs([tmp_path / "empty"])

@@ -20,6 +20,8 @@ from vbc_trl.gymnasium_env.registration import ENV_ID
 from vbc_trl.gymnasium_env.scoring import gym_episodes
 from vbc_trl.rl.env import make_env
 
+#: the base controller of the residual cases (the tuned adaptive gain of visp_random)
+RESIDUAL_BASE = "a-jm@adaptive:5.228:2.749:42.09"
 #: check_env's warnings an unbounded observation (eq. 15's rates, the twist) must give
 INFINITE_OBSERVATION = ("A Box observation space minimum value is -infinity",
                         "A Box observation space maximum value is infinity")
@@ -27,9 +29,12 @@ INFINITE_OBSERVATION = ("A Box observation space minimum value is -infinity",
 
 @pytest.mark.parametrize("scenario,action,observation", [
     ("paper", "mix", "paper"), ("hard", "mix_gain", "full"), ("visp_random", "gain", "preference"),
+    ("visp_random", "residual", "full"),
 ])
 def test_gymnasium_check_env_passes_with_no_other_warning(scenario, action, observation):
     extra = {"w_fluctuation_max": 2.0} if observation == "preference" else {}
+    if action == "residual":
+        extra["base"] = RESIDUAL_BASE
     env = gymnasium.make(ENV_ID, scenario=scenario, action=action, observation=observation, **extra)
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -42,7 +47,7 @@ def test_gymnasium_check_env_passes_with_no_other_warning(scenario, action, obse
         if scenario == "visp_random":
             size += 3  # the free camera's twist has 6 components
         assert env.observation_space.shape == (size,) and env.observation_space.dtype == np.float32
-        assert env.action_space.shape == (2 if action == "mix_gain" else 1,)
+        assert env.action_space.shape == (2 if action in ("mix_gain", "residual") else 1,)
         assert (env.action_space.low == -1).all() and (env.action_space.high == 1).all()
     finally:
         env.close()
@@ -85,6 +90,7 @@ def _torchrl_episode(env, actions):
     ("hard", "mix_gain", "full", {"w_fluctuation": 0.5, "step_cost": 0.1}),
     ("visp_random", "mix", "paper", {}),
     ("hard", "gain", "preference", {"w_fluctuation_max": 3.0, "mix": 0.5}),
+    ("visp_random", "residual", "full", {"base": RESIDUAL_BASE, "residual_scale": 3.0}),
 ])
 def test_same_episodes_as_the_torchrl_env(scenario, action, observation, options):
     """Two whole episodes in a row (the second from the continued streams), disturbances on:

@@ -449,3 +449,35 @@ def test_output_entries_are_the_loops_cycle_in_the_specs_dtypes():
         _assert_entries_equal(reset, _cycle_entries(env, env.loop.cycle))
     finally:
         env.close()
+
+
+def test_training_entries_are_the_full_envs_entries_and_pass_check_env_specs():
+    """``entries="training"`` writes only what the learners read, and each of those entries is
+    the all-entries env's, step for step through partial resets (a second env of the same
+    seed): the recipes' collectors lose nothing they use."""
+    from vbc_trl.rl.env import TRAINING_ENTRIES
+
+    def make(entries):
+        return make_env("hard", features="analytic", seed=2, batch_size=4, action="mix_gain",
+                        observation="full", entries=entries)
+
+    lean, full = make("training"), make("all")
+    try:
+        for env in (lean, full):  # both checked, so both are seeded and stepped alike
+            check_env_specs(env, seed=0)
+        done_keys = {"done", "terminated", "truncated"}
+        assert set(lean.observation_spec.keys()) == set(TRAINING_ENTRIES)
+        policy = _policy(lambda obs: torch.tanh(obs[..., :2] * 3.0))
+        a = lean.rollout(120, policy, break_when_any_done=False)
+        b = full.rollout(120, policy, break_when_any_done=False)
+        assert bool(a["next", "done"].any())  # the run holds partial resets
+        assert set(a["next"].keys()) == set(TRAINING_ENTRIES) | done_keys | {"reward"}
+        for key in (*TRAINING_ENTRIES, *done_keys):
+            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+            torch.testing.assert_close(a["next", key], b["next", key], rtol=0, atol=0, msg=key)
+        torch.testing.assert_close(a["next", "reward"], b["next", "reward"], rtol=0, atol=0)
+    finally:
+        lean.close()
+        full.close()
+    with pytest.raises(ValueError, match="entries='some' is not allowed: choose one of all, training"):
+        make_env("paper", features="analytic", entries="some")

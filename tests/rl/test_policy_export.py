@@ -1,7 +1,7 @@
 """The exported policy and controller (vbc_trl.rl.policy_export): the torch.export program and
 the ONNX policy give the actor's deterministic action, and the ServoController fed the
 measurements the env gave its policy commands the env's twists, cycle for cycle, over whole
-episodes with disturbances on (planar and 6-DOF; mix, gain and mix_gain actions; paper, full
+episodes with disturbances on (planar and 6-DOF; mix, gain, mix_gain and residual actions; paper, full
 and preference observations); a failed check writes nothing."""
 
 import json
@@ -21,7 +21,7 @@ from vbc_trl.rl.env import make_env
 from vbc_trl.rl.policy_export import PROGRAM_FILE, export_checkpoint, onnx_difference
 
 #: name -> (learner, env overrides): planar and free camera, the paper's and the full
-#: observation and the preference observation, the mix, the gain and both
+#: observation and the preference observation, the mix, the gain, both, and a residual
 CASES = {
     "hard_dspg_mix_full": ("dspg", {"scenario": "hard", "action": "mix", "observation": "full"}),
     "hard_ppo_mix_gain_full": ("ppo", {"scenario": "hard", "action": "mix_gain", "observation": "full"}),
@@ -30,6 +30,8 @@ CASES = {
     "visp_random_reinforce_mix_paper": ("reinforce", {"scenario": "visp_random", "action": "mix",
                                                       "observation": "paper"}),
     "hard_ppo_gain_preference": ("ppo", {"scenario": "hard", "action": "gain", "observation": "preference"}),
+    "visp_random_ppo_residual_full": ("ppo", {"scenario": "visp_random", "action": "residual", "observation": "full",
+                                              "base": "a-jm@adaptive:5.228:2.749:42.09"}),
 }
 #: each episode draws its fluctuation weight in [0, 20] (what the preference observation shows)
 LOSS = {"loss.w_fluctuation_max": 20.0}

@@ -71,6 +71,22 @@ class AdaptiveGain:
         return np.broadcast_to(value, np.shape(e1_inf)).astype(np.float64)
 
 
+@dataclass(frozen=True)
+class ScaledGain:
+    """``clip(base(x) * factor, low, high)``: a gain law ``base`` scaled per robot by ``factor``
+    (a number, or one per robot of the batch) and kept inside ``[low, high]``; what a
+    ``residual`` action commands (``vbc_trl.control.actions``)."""
+
+    base: ConstantGain | AdaptiveGain
+    factor: float | np.ndarray
+    low: float
+    high: float
+
+    def __call__(self, e1_inf: np.ndarray, robots=slice(None)) -> np.ndarray:
+        value = self.base(e1_inf, robots) * _per_robot(self.factor, robots)
+        return np.clip(value, self.low, self.high)
+
+
 def sequencing_term(e1_initial: np.ndarray, mu: float, t: np.ndarray) -> np.ndarray:
     """``e1(0) exp(-mu t)`` per robot: what continuous sequencing subtracts from ``e1``."""
     return e1_initial * np.exp(-mu * np.asarray(t, dtype=np.float64))[..., None]

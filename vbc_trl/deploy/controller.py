@@ -64,6 +64,8 @@ class ServoController:
         self.s_star = np.asarray(spec.s_star, dtype=np.float64)
         self.depth_star = np.asarray(spec.depth_star, dtype=np.float64)
         self._direction = DIRECTIONS[spec.motion]
+        self._actions = ActionMap(spec.action, spec.gain_min, spec.gain_max, spec.mix, spec.base,
+                                  spec.residual_scale)
         self._signals = ServoSignals(self.s_star, (self.camera.width, self.camera.height),
                                      spec.control_period, w_fluctuation=spec.w_fluctuation,
                                      observation=spec.observation)
@@ -117,6 +119,8 @@ class ServoController:
         command = np.zeros(spec.twist_dim)
         if measured:
             e1 = self._direction(s, self.s_star, depth, self.camera, mix, depth_star=self.depth_star)
+            if callable(gain):  # a residual action's scaled law, of ||e1||_inf as in the loop
+                gain = float(gain(np.abs(e1).max(keepdims=True))[0])
             command = -gain * e1
         else:
             gain = np.nan
@@ -143,10 +147,12 @@ class ServoController:
         twist = np.asarray(twist, dtype=np.float64).reshape(1, self.spec.twist_dim)
         return Scheduling(np.array([e1_inf]), twist, self._command[None])
 
-    def _mix_and_gain(self, action: np.ndarray) -> tuple[float, float]:
+    def _mix_and_gain(self, action: np.ndarray):
         """Eq. 16 for the policy's choice, then what it commands (``control.actions``, as in the
-        env); the spec's loop gain where the policy chooses the mix only."""
-        spec = self.spec
-        mix, gain = ActionMap(spec.action, spec.gain_min, spec.gain_max, spec.mix).command(
-            action_to_mix(np.asarray(action, dtype=np.float64).reshape(1, -1)))
-        return float(np.asarray(mix).reshape(-1)[0]), spec.gain if gain is None else float(gain[0])
+        env): the mix, and the gain (the spec's loop gain where the policy chooses the mix
+        only; a gain law of ``||e1||_inf`` for a residual action)."""
+        mix, gain = self._actions.command(action_to_mix(np.asarray(action, dtype=np.float64).reshape(1, -1)))
+        mix = float(np.asarray(mix).reshape(-1)[0])
+        if gain is None:
+            return mix, self.spec.gain
+        return mix, gain if callable(gain) else float(gain[0])

@@ -2,7 +2,8 @@
 
 The exporter (``vbc_trl.rl.policy_export``) fills it from the env a checkpoint was trained
 on; the controller reads it back. It holds what the policy observes and chooses (observation
-and action kinds, gain bounds, the fixed mix or gain of the part it does not choose), the
+and action kinds, gain bounds, the fixed mix or gain of the part it does not choose, the
+classical controller a residual action corrects), the
 servo law's settings (motion model, camera intrinsics, desired features and depths, the
 control period that turns error differences into rates) and where the numbers came from.
 """
@@ -40,6 +41,8 @@ class ControllerSpec:
     observation_dim: int
     action_dim: int
     twist_dim: int  # 3: planar (vx, vy, wz); 6: free camera (v, w)
+    base: str = ""  # the classical controller MIX@GAIN a residual action corrects
+    residual_scale: float = 4.0  # a residual action scales the base gain within [1/this, this]
     policy: str = ONNX_FILE
     source: dict = field(default_factory=dict)  # checkpoint, learner, epoch, scenario, features
     version: int = SPEC_VERSION

@@ -31,6 +31,7 @@ setting), so re-running the evaluation is cheap.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -70,7 +71,10 @@ DEFAULT_CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"
 @dataclass(frozen=True)
 class OracleProblem:
     """Episode ``episode`` of an evaluation with ``seed``; ``starts``
-    the evaluation's given starts (``None``: drawn from the scenario)."""
+    the evaluation's given starts (``None``: drawn from the scenario). With ``noise_seeds``
+    a candidate runs from that start once per seed of it, each draw of the noise, and is
+    ranked by its mean over them (``ScheduleOutcome.over_draws``): a schedule for the start
+    that does not know the noise."""
 
     scenario: str
     seed: int
@@ -78,6 +82,7 @@ class OracleProblem:
     starts: np.ndarray | None
     overrides: Mapping
     segment: int = SEGMENT
+    noise_seeds: tuple[int, ...] | None = None
 
     def start(self) -> np.ndarray:
         if self.starts is not None:
@@ -113,6 +118,20 @@ class ScheduleOutcome:
             fluctuation=column(velocity_fluctuation),
             final_error=np.nan_to_num(column(lambda r: r.error_px[-1]), nan=np.inf),
         )
+
+    @classmethod
+    def over_draws(cls, records: list[EpisodeRecord], draws: int) -> ScheduleOutcome:
+        """Candidate ``p``'s outcome over its ``draws`` runs ``records[p * draws : (p + 1) *
+        draws]``: converged if every run converged, its cycles and fluctuation the runs' means,
+        lost if any run lost a marker, its final error the worst."""
+        one = cls.of(records)
+
+        def per(values, reduce):
+            return reduce(np.asarray(values).reshape(-1, draws), axis=1)
+
+        return cls(cycles=per(one.cycles, np.mean), success=per(one.success, np.all), lost=per(one.lost, np.any),
+                   finished=per(one.finished, np.all), fluctuation=per(one.fluctuation, np.mean),
+                   final_error=per(one.final_error, np.max))
 
     def order(self) -> np.ndarray:
         """Candidates best first: converged by cycles then fluctuation, then unfinished by
@@ -158,17 +177,20 @@ def search_space(name: str, gain_min: float = 0.05, gain_max: float = 8.0, laws=
 def run_schedules(problem: OracleProblem, space: SearchSpace, schedules: np.ndarray, start: np.ndarray,
                   cap: int | None = None) -> ScheduleOutcome:
     """Simulate ``schedules`` ``(P, S)`` (indices into ``space``) from ``start`` with episode
-    ``problem.episode``'s noise for every candidate, for at most ``cap`` cycles."""
+    ``problem.episode``'s noise for every candidate (or with each of ``problem.noise_seeds``),
+    for at most ``cap`` cycles."""
     schedules = np.asarray(schedules, dtype=np.int64)
+    seeds = (problem.robot_seed,) if problem.noise_seeds is None else tuple(problem.noise_seeds)
+    schedules = np.repeat(schedules, len(seeds), axis=0)  # candidate-major: draws of a candidate together
     P = len(schedules)
     loop = make_loop(problem.scenario, "analytic", problem.seed, batch_size=P, **problem.overrides)
     try:
-        loop.sim.seed_robots(np.full(P, problem.robot_seed))
+        loop.sim.seed_robots(np.tile(np.asarray(seeds, dtype=np.int64), P // len(seeds)))
         records = rollout(loop, ValueSchedule(space.applied[schedules], problem.segment),
                           starts=np.tile(start, (P, 1)), max_cycles=cap)
     finally:
         loop.close()
-    return ScheduleOutcome.of(records)
+    return ScheduleOutcome.of(records) if problem.noise_seeds is None else ScheduleOutcome.over_draws(records, len(seeds))
 
 
 def search_schedule(problem: OracleProblem, space: SearchSpace, *, beam: int = BEAM,
@@ -180,14 +202,14 @@ def search_schedule(problem: OracleProblem, space: SearchSpace, *, beam: int = B
     outcome = run_schedules(problem, space, constants, start)
     order = outcome.order()
     best_constant = int(order[0])
-    constant_cycles = [int(c) if s else None for c, s in zip(outcome.cycles, outcome.success, strict=True)]
+    constant_cycles = [c.item() if s else None for c, s in zip(outcome.cycles, outcome.success, strict=True)]
     completions = space.completions or tuple(int(i) for i in order[:3])
     beam_rows = constants[order[:beam]]
     best = (constants[order[0]], _pick(outcome, order[0]))
     evaluated = K
     for k in range(1, segments):
-        if best[1]["success"] and k * problem.segment >= best[1]["cycles"]:
-            break  # later segments cannot change the best episode any more
+        if problem.noise_seeds is None and best[1]["success"] and k * problem.segment >= best[1]["cycles"]:
+            break  # later segments cannot change the best episode any more (over draws, the mean can hide a longer run)
         candidates = []
         for row in beam_rows:
             ends = {int(row[k + 1]) if k + 1 < segments else int(row[k]), *completions}
@@ -219,7 +241,9 @@ def search_schedule(problem: OracleProblem, space: SearchSpace, *, beam: int = B
 
 
 def _pick(outcome: ScheduleOutcome, i: int) -> dict:
-    return {"cycles": int(outcome.cycles[i]), "success": bool(outcome.success[i]),
+    cycles = outcome.cycles[i]
+    return {"cycles": int(cycles) if np.issubdtype(outcome.cycles.dtype, np.integer) else float(cycles),
+            "success": bool(outcome.success[i]),
             "lost": bool(outcome.lost[i]), "fluctuation": float(outcome.fluctuation[i])}
 
 
@@ -391,3 +415,90 @@ def share_of_gain(learned: list[EpisodeRecord], baseline: list[EpisodeRecord],
         "learned_gain": learned_gain,
         "share": learned_gain / bound_mean if bound_mean > 0 else float("nan"),
     }
+
+
+
+#: The first robot seed of ``replay_with_other_noise``'s noise draws, and of
+#: ``noise_blind_schedules``' search draws: above the held-out (0, 1, ...) and the training
+#: starts' (1,000,000, ...) seeds, and apart from each other.
+OTHER_NOISE_SEED = 2_000_000
+SEARCH_NOISE_SEED = 3_000_000
+
+
+def _applied(schedules) -> np.ndarray:
+    """Schedules as ``ValueSchedule`` takes them: ``(n, S, d)``, the mix as applied."""
+    values = np.array(schedules, dtype=np.float64)
+    values = values[..., None] if values.ndim == 2 else values  # the mix space: (n, S) mixes
+    values[..., 0] = applied_mix(values[..., 0])
+    return values
+
+
+def noise_blind_schedules(oracle: Mapping, *, scenario: str, baseline: str, draws: int,
+                          overrides: Mapping | None = None, gain_range: tuple[float, float] = (0.05, 8.0),
+                          progress: Callable[[int], None] | None = None) -> list:
+    """Per start of ``oracle`` (a report's ``oracle`` entry), the schedule of the oracle's
+    search space (with ``baseline``'s gain law, as the oracle's) that converges fastest on
+    average over ``draws`` draws of the noise (robot seeds from ``SEARCH_NOISE_SEED``): what a
+    schedule can gain from knowing the start but not the noise."""
+    from ..control.controllers import controller_from_name
+    from ..control.gains import AdaptiveGain
+
+    search = oracle["search"]
+    laws = []
+    base = controller_from_name(baseline)
+    if search["space"] == "mix_gain" and isinstance(base.gain, AdaptiveGain):
+        laws.append((base.x, base.gain.gain_at_zero, base.gain.gain_at_infinity, base.gain.slope_at_zero))
+    space = search_space(search["space"], *gain_range, laws=laws)
+    found = list(oracle["per_episode"])
+    n = len(found)
+    schedules = []
+    for e in range(n):
+        seeds = tuple(int(SEARCH_NOISE_SEED + d * n + e) for d in range(int(draws)))
+        problem = OracleProblem(scenario, 0, e, np.asarray([r["start_pose"] for r in found]), dict(overrides or {}),
+                                int(search["segment"]), noise_seeds=seeds)
+        schedules.append(search_schedule(problem, space, beam=int(search["beam"]),
+                                         segments=int(search["segments"]))["schedule"])
+        if progress is not None:
+            progress(1)
+    return schedules
+
+
+def replay_with_other_noise(oracle: Mapping, *, scenario: str, baseline: str, draws: int,
+                            overrides: Mapping | None = None, schedules: Mapping | None = None) -> dict:
+    """How much of the oracle's lead is its knowledge of the noise: the found schedules of
+    ``oracle`` (a report's ``oracle`` entry: ``per_episode`` and ``search``) replayed from
+    their own starts, with their own noise (which must reproduce the searched cycles) and
+    with ``draws`` other draws of all the noise each (robot seeds from ``OTHER_NOISE_SEED``),
+    beside the classical controller ``baseline`` (a name) and the further ``schedules``
+    (name -> one schedule per start, e.g. ``noise_blind_schedules``) on the same episodes.
+    Returns the cycles to success (NaN: not converged) ``<name>_own`` ``(n,)`` and
+    ``<name>_other`` ``(draws, n)`` of each, and the seeds of the other draws."""
+    from ..control.controllers import controller_from_name
+
+    found = list(oracle["per_episode"])
+    n = len(found)
+    starts = np.array([row["start_pose"] for row in found], dtype=np.float64)
+    segment = int(oracle["search"]["segment"])
+    sets = {"oracle": [row["schedule"] for row in found], **dict(schedules or {})}
+    controllers = {name: functools.partial(ValueSchedule, _applied(values), segment) for name, values in sets.items()}
+    controllers["baseline"] = functools.partial(controller_from_name, baseline)
+    seeds = [np.array([int(row["episode"]) for row in found])]
+    seeds += [OTHER_NOISE_SEED + k * n + np.arange(n) for k in range(int(draws))]
+    cycles = {name: np.full((len(seeds), n), np.nan) for name in controllers}
+    for d, robot_seeds in enumerate(seeds):
+        for name, make in controllers.items():
+            loop = make_loop(scenario, "analytic", None, batch_size=n, **dict(overrides or {}))
+            try:
+                loop.sim.seed_robots(robot_seeds)
+                records = rollout(loop, make(), starts=starts)
+            finally:
+                loop.close()
+            cycles[name][d] = [r.cycles if r.success else np.nan for r in records]
+    if not np.array_equal(cycles["oracle"][0], [row["cycles"] if row["success"] else np.nan for row in found],
+                          equal_nan=True):
+        raise RuntimeError("oracle: the found schedules do not reproduce their searched cycles with their own "
+                           "noise: the report is from another version of the simulator")
+    return {"episodes": [int(row["episode"]) for row in found], "baseline": baseline,
+            "seeds": [s.tolist() for s in seeds[1:]],
+            **{f"{name}_own": c[0] for name, c in cycles.items()},
+            **{f"{name}_other": c[1:] for name, c in cycles.items()}}

@@ -96,7 +96,7 @@ def _keep_images(td: TensorDictBase, images: list[list[bytes]]) -> None:
 
 # -- policies by spec ------------------------------------------------------------------------
 #: The env options that are a trained policy's interface: what it observes and chooses.
-POLICY_ENV_OPTIONS = ("action", "observation", "gain_min", "gain_max", "mix")
+POLICY_ENV_OPTIONS = ("action", "observation", "gain_min", "gain_max", "mix", "base", "residual_scale")
 
 
 def policy_from_spec(spec: str):

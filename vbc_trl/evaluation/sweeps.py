@@ -32,6 +32,8 @@ from ..options import LEARNER_NAMES
 from .statistics import CONFIDENCE, NUM_RESAMPLES
 from .trained_run import final_checkpoint
 
+#: Eq. 17's ``R`` in the paper (the recipes' ``loss.reward_scale``); an arm names another one.
+PAPER_REWARD_SCALE = 10.0
 #: The per-seed summaries aggregated over seeds: ``summarise``'s keys.
 AGGREGATED = ("cycles_mean", "success_rate", "fluctuation_mean", "target_losses")
 #: The curve every run logs during training (``eval.every``), and its time axis.
@@ -49,13 +51,24 @@ class Run:
     frames: int
     scenario: str
     step_cost: float = 0.0
+    action: str = ""
+    reward_scale: float = PAPER_REWARD_SCALE
+    w_fluctuation: float = 0.0
 
     @property
     def arm(self) -> str:
-        """What is aggregated over seeds: the learner, and the reward it was trained on when
-        that is not eq. 17 as printed (``loss.step_cost``)."""
-        name = LEARNER_NAMES[self.learner]
-        return f"{name} (step cost {self.step_cost:g})" if self.step_cost else name
+        """What is aggregated over seeds: the learner, ``residual`` when its action corrects a
+        classical controller (``env.action=residual``), and the reward it was trained on where
+        that is not eq. 17 as printed: a step cost (``loss.step_cost``), another ``R``
+        (``loss.reward_scale``; 0: no shaping, the return counts cycles and losses only), a
+        fluctuation weight (``loss.w_fluctuation``)."""
+        name = LEARNER_NAMES[self.learner] + (" residual" if self.action == "residual" else "")
+        reward = [f"step cost {self.step_cost:g}"] if self.step_cost else []
+        if self.reward_scale != PAPER_REWARD_SCALE:
+            reward.append(f"R {self.reward_scale:g}")
+        if self.w_fluctuation:
+            reward.append(f"fluctuation {self.w_fluctuation:g}")
+        return f"{name} ({', '.join(reward)})" if reward else name
 
     @property
     def name(self) -> str:
@@ -80,13 +93,16 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
         info = read_checkpoint(final)
         env = info["env"]["make_env"]
         runs.append(Run(run_dir, final, info["env"].get("learner", "dspg"), int(info["config"]["seed"]),
-                        int(info["progress"]["frames"]), env["scenario"], float(env.get("step_cost", 0.0))))
+                        int(info["progress"]["frames"]), env["scenario"], float(env.get("step_cost", 0.0)),
+                        env.get("action", ""), float(env.get("reward_scale", PAPER_REWARD_SCALE)),
+                        float(env.get("w_fluctuation", 0.0))))
     seen: dict[tuple[str, int], Path] = {}
     for run in runs:
         other = seen.setdefault((run.arm, run.seed), run.run_dir)
         if other != run.run_dir:
             raise ValueError(f"two {run.arm} runs with seed {run.seed}: {other} and {run.run_dir}")
-    return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.step_cost, r.seed))
+    return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.action == "residual", r.step_cost,
+                                       -r.reward_scale, r.w_fluctuation, r.seed))
 
 
 def _shown(path: Path) -> str:

@@ -14,7 +14,9 @@ Action Space
     ``mix`` ``(1,)``, the mix ``x = (1 + u) / 2`` (-1: the desired features' Jacobian, D-JM;
     0: the mean, A-JM; 1: the current, C-JM), the gain the loop's; ``gain`` ``(1,)``, the
     gain ``gain_min + (gain_max - gain_min) (1 + u) / 2`` (1/s) with the mix ``mix``;
-    ``mix_gain`` ``(2,)``, mix then gain. The TorchRL env's unbounded action ``a`` with
+    ``mix_gain`` ``(2,)``, mix then gain; ``residual`` ``(2,)``, both as a correction of the
+    classical controller ``base`` (``u = 0`` is that controller, ``vbc_trl.control.actions``).
+    The TorchRL env's unbounded action ``a`` with
     ``atan(a) / pi + 0.5`` (eq. 16) is the same command as ``u = 2 atan(a) / pi``.
 Observation Space
     ``Box(-inf, inf, (n,), float32)``, by ``observation`` (``options.OBSERVATIONS``):
@@ -45,7 +47,8 @@ Episode End
 Arguments
     ``scenario`` (``options.scenario_names()`` or a ``.yaml`` path), ``features``
     (``analytic``: the pinhole projection, fast; ``rendered``: PyBullet camera and OpenCV),
-    ``action``, ``observation``, ``gain_min``, ``gain_max``, ``mix``; and any ``make_loop``
+    ``action``, ``observation``, ``gain_min``, ``gain_max``, ``mix``, ``base``,
+    ``residual_scale``; and any ``make_loop``
     option: the loop's ``gain``, ``reward_scale``, ``failure_reward``, ``w_fluctuation``,
     ``w_fluctuation_max``, ``step_cost``, or a ``SimConfig`` field (``dynamics`` ``on``/``off``,
     ``max_steps``, ``width``, ...). A bad value raises a ``ValueError`` naming it and what is
@@ -85,12 +88,13 @@ class VisualServoGymEnv(gymnasium.Env):
 
     def __init__(self, scenario: str = "paper", features: str = "analytic", action: str = "mix",
                  observation: str = "paper", *, gain_min: float = 0.05, gain_max: float = 8.0,
-                 mix: float = 1.0, render_mode: str | None = None, **overrides) -> None:
+                 mix: float = 1.0, base: str = "", residual_scale: float = 4.0,
+                 render_mode: str | None = None, **overrides) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r} is not allowed: choose None or "
                              f"{', '.join(self.metadata['render_modes'])}")
         self.render_mode = render_mode
-        self.actions = ActionMap(action, gain_min, gain_max, mix)
+        self.actions = ActionMap(action, gain_min, gain_max, mix, base, residual_scale)
         self.loop = make_loop(scenario, features, 0, observation=observation, **overrides)
         if self.loop.batch_size != 1:
             self.loop.close()

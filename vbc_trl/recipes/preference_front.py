@@ -14,15 +14,14 @@ DIR`` writes ``results.json`` and ``results.md`` there, as a whole set swapped i
 
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
 from vbc_trl.cli import (
     ArgumentParser,
     check_out_dir,
     command_line,
     fail,
+    read_ladder,
     weights_arg,
     write_result_set,
 )
@@ -40,23 +39,12 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def read_ladder(path: str) -> dict:
-    """The ladder's results, or one line and exit 2 if the file is not one with a frontier."""
-    try:
-        ladder = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as err:
-        fail(f"--ladder {path}: unreadable ({err})")
-    if not (isinstance(ladder, dict) and {"config", "frontier"} <= ladder.keys()):
-        fail(f"--ladder {path}: not a ladder's results.json with a frontier (evaluate.py --sweep --tune-baselines)")
-    return ladder
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
     if args.out:
         check_out_dir(args.out, args.overwrite)
-    ladder = read_ladder(args.ladder)
+    ladder = read_ladder(args.ladder, "frontier", "a frontier", "evaluate.py --sweep --tune-baselines")
     import tqdm
 
     from vbc_trl.evaluation.preference import markdown, preference_front, write_front

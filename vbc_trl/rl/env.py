@@ -8,8 +8,10 @@ Action Space
     ``action``: float32, unbounded, by ``action`` (``options.ACTIONS``): ``mix`` ``(B, 1)``,
     ``x = atan(a) / pi + 0.5`` (eq. 16), the gain the loop's; ``gain`` ``(B, 1)``, the gain
     ``gain_min + (gain_max - gain_min) (atan(a) / pi + 0.5)`` (1/s) with the mix ``mix``;
-    ``mix_gain`` ``(B, 2)``, both (``vbc_trl.control.actions``, which the Gymnasium env
-    shares with its bounded action ``u = 2 atan(a) / pi``).
+    ``mix_gain`` ``(B, 2)``, both; ``residual`` ``(B, 2)``, both as a correction of the
+    classical controller ``base`` (``a = 0`` is that controller) by up to ``residual_scale``
+    times its gain (``vbc_trl.control.actions``, which the Gymnasium env shares with its
+    bounded action ``u = 2 atan(a) / pi``).
 Observation Space
     ``observation``: float32, by ``observation`` (``options.OBSERVATIONS``): ``paper``
     ``(B, 4)``, eq. 15: ``(e_x, de_x/dt, e_y, de_y/dt)``, the mean feature error along image x
@@ -22,7 +24,9 @@ Observation Space
     cycle; NaN after a reset, before any action), ``reward_terms`` ``(B, 4)`` (the reward's
     error, rate, fluctuation and time terms; zero after a reset), ``error_px`` ``(B, 1)``,
     ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with ``record_images``,
-    ``pixels`` ``(B, H, W, 3)`` uint8.
+    ``pixels`` ``(B, H, W, 3)`` uint8. With ``entries="training"`` only ``TRAINING_ENTRIES``
+    (what the learners read: ``observation``, ``cycle``, ``success``, ``lost``), which the
+    recipes' collectors use: every entry costs TorchRL time per step.
 Rewards
     Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
     and pixels per second over the image diagonal, plus ``-w_fluctuation * ||v_t -
@@ -52,6 +56,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .. import options
 from ..control.actions import ActionMap
 from ..control.loop import Cycle, ServoLoop, make_loop
 from ..control.mix import action_to_mix
@@ -72,15 +77,19 @@ class VisualServoEnv(EnvBase):
         gain_min: float = 0.05,
         gain_max: float = 8.0,
         mix: float = 1.0,
+        base: str = "",
+        residual_scale: float = 4.0,
         record_images: bool = False,
+        entries: str = "all",
         device: str = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([loop.batch_size]))
-        self.actions = ActionMap(action, gain_min, gain_max, mix)
+        self.actions = ActionMap(action, gain_min, gain_max, mix, base, residual_scale)
         self.loop = loop
         self.sim = loop.sim
         self.config = config = loop.config
         self.record_images = bool(record_images)
+        self.entries = options.choice("entries", entries, options.ENV_ENTRIES)
         if record_images and config.features != "rendered":
             raise ValueError("record_images=True needs features='rendered'")
         if record_images and config.render_window == "markers":
@@ -124,6 +133,8 @@ class VisualServoEnv(EnvBase):
             "success": flag(1),
             "lost": flag(1),
         }
+        if self.entries == "training":
+            observation = {key: observation[key] for key in TRAINING_ENTRIES}
         if self.record_images:
             observation["pixels"] = unbounded(
                 self.config.height, self.config.width, 3, dtype=torch.uint8
@@ -246,7 +257,10 @@ def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -
     return packing
 
 
-ENV_ARGS = ("action", "gain_min", "gain_max", "mix", "record_images", "device")
+ENV_ARGS = ("action", "gain_min", "gain_max", "mix", "base", "residual_scale", "record_images", "entries",
+            "device")
+#: The entries of an env made with ``entries="training"``, besides the done flags and the reward.
+TRAINING_ENTRIES = ("observation", "cycle", "success", "lost")
 
 
 def make_env(
@@ -258,7 +272,7 @@ def make_env(
     **overrides,
 ) -> VisualServoEnv:
     """Build the env. ``overrides`` are env arguments (``action``, ``gain_min``, ``gain_max``,
-    ``mix``, ``record_images``, ``device``) or ``make_loop`` options: the loop's ``gain``,
+    ``mix``, ``base``, ``residual_scale``, ``record_images``, ``entries``, ``device``) or ``make_loop`` options: the loop's ``gain``,
     ``reward_scale``, ``failure_reward``, ``w_fluctuation``, ``step_cost`` and ``observation``, and
     ``SimConfig`` fields (``width``, ``dynamics`` as ``"on"``/``"off"``/dict, ``motion``, ...).
     ``render_window`` defaults to ``target`` when images are recorded (they show the whole

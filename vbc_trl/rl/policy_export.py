@@ -108,6 +108,7 @@ def controller_spec(env: VisualServoEnv, meta: dict, source: dict) -> Controller
         s_star=sim.s_star.tolist(), depth_star=depth_star.tolist(),
         control_period=float(env.config.control_period), gain=float(env.loop.gain),
         gain_min=env.actions.gain_min, gain_max=env.actions.gain_max, mix=env.actions.mix,
+        base=env.actions.base, residual_scale=env.actions.residual_scale,
         w_fluctuation=float(signals.w_fluctuation), observation_dim=int(meta["observation_dim"]),
         action_dim=int(meta["action_dim"]), twist_dim=int(sim.motion.twist_dim), source=source,
     )

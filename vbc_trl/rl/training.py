@@ -48,6 +48,8 @@ def env_kwargs(cfg: Mapping) -> dict:
         "gain_min": float(e["gain_min"]),
         "gain_max": float(e["gain_max"]),
         "mix": float(e["mix"]),
+        "base": str(e["base"] or ""),
+        "residual_scale": float(e["residual_scale"]),
     }
 
 
@@ -93,11 +95,12 @@ def exploration_std(cfg: Mapping, epoch: int) -> float:
 
 def make_training_collector(cfg: Mapping, actor, run_dir: Path):
     """The collector of the recipe: ``collector.num_workers`` envs of ``env.batch_size``
-    robots, ``collector.steps_per_batch`` env steps per worker per batch."""
+    robots, ``collector.steps_per_batch`` env steps per worker per batch, each env writing
+    only the entries training reads (``entries="training"``)."""
     col = cfg["collector"]
     workers = int(col["num_workers"])
     return make_collector(
-        env_factory(env_kwargs(cfg), seed=0), actor, num_workers=workers,
+        env_factory({**env_kwargs(cfg), "entries": "training"}, seed=0), actor, num_workers=workers,
         frames_per_batch=workers * int(cfg["env"]["batch_size"]) * int(col["steps_per_batch"]),
         backend=col["backend"], ray_address=col["ray_address"] or "",
         cpus_per_worker=float(col["cpus_per_worker"]), max_restarts=int(col["max_restarts"]),
@@ -296,7 +299,8 @@ def end_epoch(cfg: Mapping, metrics: dict, *, progress: Progress, epochs: int, l
 
 
 #: The training env's options an evaluation during training keeps.
-EVAL_ENV_OPTIONS = ("dynamics", "gain", "action", "observation", "gain_min", "gain_max", "mix")
+EVAL_ENV_OPTIONS = ("dynamics", "gain", "action", "observation", "gain_min", "gain_max", "mix", "base",
+                    "residual_scale")
 
 
 def eval_options(cfg: Mapping, epoch: int) -> dict:

@@ -13,11 +13,14 @@ env:
   dynamics: on          # the scenario's limits, latency, noise, slip (docs/dynamics.md); off: none
   gain: 0.35            # phi, 1/s (when the policy does not choose the gain)
   max_steps: 300        # cycles before truncation (reward loss.failure_reward)
-  action: mix           # what the policy chooses: mix (the paper), gain, or mix_gain
+  action: mix           # what the policy chooses: mix (the paper), gain, mix_gain, or residual
   observation: paper    # paper (eq. 15) or full (eq. 15 and what a gain scheduler needs)
   gain_min: 0.05        # the gain an action maps to lies in (gain_min, gain_max), 1/s
   gain_max: 8.0
   mix: 1.0              # the Jacobian mix when the policy chooses the gain only
+  base: ""              # residual: the classical controller MIX@GAIN it corrects (action 0 is it),
+                        # e.g. the tuned a-jm@adaptive:5.228:2.749:42.09 of docs/results/ladder
+  residual_scale: 4.0   # residual: the base gain times a factor in [1/this, this]
 
 collector:
   backend: local        # local (Collector / MultiSyncCollector) or ray (docs/distributed.md)
