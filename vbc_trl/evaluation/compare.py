@@ -140,20 +140,14 @@ def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int,
     method of ``specs``, or A-JM). The share compares like with like: analytic runs of the
     baseline and the learned policies on the oracle's episodes (``records`` reused when the
     evaluation itself was ``analytic``)."""
-    from .oracle import oracle_records, oracle_search, share_of_gain
+    from .oracle import baseline_laws, oracle_records, oracle_search, share_of_gain
     from .rollouts import evaluate
 
     count = min(int(oracle_episodes), int(episodes))
     gain_range = (float(overrides.get("gain_min", 0.05)), float(overrides.get("gain_max", 8.0)))
     loop_overrides = {k: v for k, v in overrides.items() if k not in ("gain_min", "gain_max")}
-    laws = []
-    if space == "mix_gain" and baseline in specs:  # the bound then includes the baseline's law
-        from ..control.controllers import controller_from_name
-        from ..control.gains import AdaptiveGain
-
-        law = controller_from_name(specs[baseline])
-        if isinstance(law.gain, AdaptiveGain):
-            laws.append((law.x, law.gain.gain_at_zero, law.gain.gain_at_infinity, law.gain.slope_at_zero))
+    # the bound then includes the baseline's law
+    laws = baseline_laws(specs[baseline], space) if baseline in specs else []
     result = oracle_search(scenario=scenario, seed=seed, episodes=episodes, oracle_episodes=count,
                            starts=starts, overrides=loop_overrides, beam=beam, cache_dir=cache_dir,
                            space=space, gain_range=gain_range, laws=laws, progress=progress)

@@ -417,6 +417,20 @@ def share_of_gain(learned: list[EpisodeRecord], baseline: list[EpisodeRecord],
     }
 
 
+def baseline_laws(name: str, space: str) -> list:
+    """The gain law of the classical controller ``name`` as extra values of the ``mix_gain``
+    space (``[(x, L0, LINF, SLOPE)]`` for an adaptive gain; none otherwise), so that a search
+    there can always do what the baseline does."""
+    from ..control.controllers import controller_from_name
+    from ..control.gains import AdaptiveGain
+
+    if space != "mix_gain":
+        return []
+    base = controller_from_name(name)
+    if not isinstance(base.gain, AdaptiveGain):
+        return []
+    return [(base.x, base.gain.gain_at_zero, base.gain.gain_at_infinity, base.gain.slope_at_zero)]
+
 
 #: The first robot seed of ``replay_with_other_noise``'s noise draws, and of
 #: ``noise_blind_schedules``' search draws: above the held-out (0, 1, ...) and the training
@@ -440,22 +454,16 @@ def noise_blind_schedules(oracle: Mapping, *, scenario: str, baseline: str, draw
     search space (with ``baseline``'s gain law, as the oracle's) that converges fastest on
     average over ``draws`` draws of the noise (robot seeds from ``SEARCH_NOISE_SEED``): what a
     schedule can gain from knowing the start but not the noise."""
-    from ..control.controllers import controller_from_name
-    from ..control.gains import AdaptiveGain
-
     search = oracle["search"]
-    laws = []
-    base = controller_from_name(baseline)
-    if search["space"] == "mix_gain" and isinstance(base.gain, AdaptiveGain):
-        laws.append((base.x, base.gain.gain_at_zero, base.gain.gain_at_infinity, base.gain.slope_at_zero))
-    space = search_space(search["space"], *gain_range, laws=laws)
+    space = search_space(search["space"], *gain_range, laws=baseline_laws(baseline, search["space"]))
     found = list(oracle["per_episode"])
     n = len(found)
+    starts = np.asarray([row["start_pose"] for row in found], dtype=np.float64)
     schedules = []
     for e in range(n):
         seeds = tuple(int(SEARCH_NOISE_SEED + d * n + e) for d in range(int(draws)))
-        problem = OracleProblem(scenario, 0, e, np.asarray([r["start_pose"] for r in found]), dict(overrides or {}),
-                                int(search["segment"]), noise_seeds=seeds)
+        problem = OracleProblem(scenario, 0, e, starts, dict(overrides or {}), int(search["segment"]),
+                                noise_seeds=seeds)
         schedules.append(search_schedule(problem, space, beam=int(search["beam"]),
                                          segments=int(search["segments"]))["schedule"])
         if progress is not None:
