@@ -82,6 +82,7 @@ PROFILE_POINTS = (
     ("collector rollout (all)", "torchrl/collectors/_single.py", "rollout"),
     ("  EnvBase.step_and_maybe_reset", "torchrl/envs/common.py", "_step_and_maybe_reset"),
     ("    VisualServoEnv._step", "vbc_trl/rl/env.py", "_step"),
+    ("    VisualServoEnv.maybe_reset", "vbc_trl/rl/env.py", "maybe_reset"),
     ("    VisualServoEnv._reset", "vbc_trl/rl/env.py", "_reset"),
     ("      ServoLoop.step", "vbc_trl/control/loop.py", "step"),
     ("        ServoLoop.command (eq. 3)", "vbc_trl/control/loop.py", "command"),

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# PPO trained on the baselines' own tuning score (docs/learners.md, "The score as the reward"):
+# A learner (PPO, or LEARNER=reinforce) trained on the baselines' own tuning score (docs/learners.md, "The score as the reward"):
 # a cycle costs 1 (loss.step_cost=1) and a target loss about what the score charges for one
 # (loss.failure_reward=-800; the score counts twice the step limit, 800 cycles on hard and
 # 1000 on visp_random), on eq. 17's shaping; exploration std 0.3 at the start; FRAMES frames
@@ -11,8 +11,9 @@
 #
 #   scripts/score_reward.sh
 #   ACTION=residual NAME=residual scripts/score_reward.sh
+#   LEARNER=reinforce ACTION=residual SCALE=0 NAME=reinforce_residual scripts/score_reward.sh
 #
-# Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
+# Environment overrides: PYTHON (python), LEARNER (ppo, or reinforce), SCENARIOS (hard visp_random), SEEDS (0,1,2,3,4),
 # FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners),
 # NAME (score_reward), ACTION (mix_gain, or residual), SCALE (10: eq. 17's R; 0: no shaping,
 # the return is the score itself), FLUCTUATION (0: loss.w_fluctuation, the price of the
@@ -22,6 +23,11 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 python=${PYTHON:-python}
+learner=${LEARNER:-ppo}
+case "$learner" in
+    ppo | reinforce) ;;
+    *) echo "LEARNER=$learner: expected ppo or reinforce" >&2; exit 2 ;;
+esac
 scenarios=${SCENARIOS:-hard visp_random}
 seeds=${SEEDS:-0,1,2,3,4}
 frames=${FRAMES:-1000000}
@@ -42,8 +48,8 @@ for scenario in $scenarios; do
     if [ "$action" = residual ]; then
         base=$("$python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["best_adaptive"]["name"])' "$tuned")
     fi
-    echo "== $scenario: PPO on the tuning score, action $action${base:+ around $base}, seeds $seeds =="
-    "$python" recipes/ppo.py -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+    echo "== $scenario: $learner on the tuning score, action $action${base:+ around $base}, seeds $seeds =="
+    "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
         "env.action=$action" "env.base='$base'" env.observation=full loss.step_cost=1 loss.failure_reward=-800 \
         "loss.reward_scale=$scale" "loss.w_fluctuation=$fluctuation" "policy.std=$std" \
         "env.batch_size=$robots" "collector.steps_per_batch=$steps" \

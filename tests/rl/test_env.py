@@ -10,10 +10,11 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.envs import ParallelEnv, SerialEnv
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from vbc_trl import control_law, load_scenario, make_env
+from vbc_trl.rl.env import VisualServoEnv
 
 SMALL = dict(width=160, height=120)
 DEPTH_STAR = load_scenario("paper").target.ceiling_height - 0.25  # camera 0.25 m up
@@ -481,3 +482,41 @@ def test_training_entries_are_the_full_envs_entries_and_pass_check_env_specs():
         full.close()
     with pytest.raises(ValueError, match="entries='some' is not allowed: choose one of all, training"):
         make_env("paper", features="analytic", entries="some")
+
+
+class _TorchRLResetEnv(VisualServoEnv):
+    """The env with TorchRL's own ``EnvBase.maybe_reset``: the second code path of the
+    partial resets."""
+
+    maybe_reset = EnvBase.maybe_reset
+
+
+@pytest.mark.parametrize("entries,images", [("all", False), ("training", False), ("all", True)])
+def test_partial_resets_match_torchrls_maybe_reset(entries, images):
+    """A collector over the env gets, entry for entry and step for step through partial
+    resets, the batches it gets with TorchRL's ``EnvBase.maybe_reset`` merging them (with
+    every entry, the training entries, and the recorded images)."""
+    from torchrl.collectors import Collector
+
+    from vbc_trl.control.loop import make_loop
+    from vbc_trl.rl.collectors import SINGLE_COLLECTOR_OPTIONS
+
+    features, window = ("rendered", {"render_window": "target", **SMALL}) if images else ("analytic", {})
+
+    def collect(env_class):
+        loop = make_loop("hard", features, 3, batch_size=6, observation="full", **window)
+        env = env_class(loop, seed=3, action="mix_gain", entries=entries, record_images=images)
+        collector = Collector(env, _policy(lambda obs: torch.tanh(obs[..., :2] * 3.0)),
+                              frames_per_batch=6 * 50, total_frames=6 * 150, device="cpu",
+                              auto_register_policy_transforms=False, **SINGLE_COLLECTOR_OPTIONS)
+        try:
+            return [batch.clone() for batch in collector]
+        finally:
+            collector.shutdown()
+
+    ours, torchrls = collect(VisualServoEnv), collect(_TorchRLResetEnv)
+    assert sum(int(b["next", "done"].sum()) for b in ours) >= 6  # the run holds partial resets
+    for a, b in zip(ours, torchrls, strict=True):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        for key in b.keys(True, True):
+            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, equal_nan=True, msg=str(key))

@@ -161,10 +161,11 @@ class VisualServoEnv(EnvBase):
         self.loop.seed(seed)
 
     # -- output ------------------------------------------------------------------------------
-    def _make_tensordict(self, cycle: Cycle) -> TensorDict:
+    def _make_tensordict(self, cycle: Cycle, keep: tuple[TensorDictBase, np.ndarray] | None = None) -> TensorDict:
         """The env's output. The entries of each dtype are written into one fresh numpy array
         (cast on the way in) and handed out as views of it (numpy views: cheaper than
-        torch's)."""
+        torch's). ``keep = (tensordict, rows)``: the rows ``rows`` (``(B,)`` bool) of every
+        entry but the images are copied from that (CPU) tensordict's instead."""
         B = self.batch_size[0]
         m, terms = cycle.measurement, cycle.terms
         terminated = cycle.terminated
@@ -191,8 +192,11 @@ class VisualServoEnv(EnvBase):
                         packed[:, column] = part
                 else:
                     packed[:, columns] = value.reshape(B, -1)
+                if keep is not None:
+                    np.copyto(packed[:, columns], keep[0].get(key).numpy().reshape(B, -1),
+                              where=keep[1][:, None])
                 out[key] = torch.from_numpy(packed[:, columns].reshape(shape))
-        if self.record_images:
+        if self.record_images:  # every robot's newest image: a reset leaves the others' as they are
             out["pixels"] = torch.from_numpy(np.stack(self.sim.last_rgb))
         return self._as_tensordict(out)
 
@@ -221,6 +225,26 @@ class VisualServoEnv(EnvBase):
         action = tensordict.get("action").detach().cpu().double().numpy()
         mix, gain = self.actions.command(action_to_mix(action.reshape(self.batch_size[0], -1)))
         return self._make_tensordict(self.loop.step(mix, gain))
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """``EnvBase.maybe_reset``: the robots done in ``tensordict`` (a ``step_mdp`` output)
+        get a fresh start, the others keep their entries. TorchRL's version writes a
+        ``_reset`` mask, merges the whole tensordict entry by entry with ``where`` and
+        re-checks the done flags, which at 256 robots costs about what resetting them does;
+        here the kept rows are copied while the reset output is packed, the same values
+        (``tests/rl/test_env.py`` checks a collector's batches against TorchRL's version).
+        Entries the reset does not write (the action) are left as they are, where TorchRL's
+        version writes zeros into the reset robots' rows. With ``run_type_checks`` or off the
+        CPU, TorchRL's version runs."""
+        if self.run_type_checks or self.device.type != "cpu":
+            return super().maybe_reset(tensordict)
+        done = tensordict.get("done", None)
+        if done is None:
+            return tensordict
+        mask = done.numpy().reshape(-1)
+        if not mask.any():
+            return tensordict
+        return tensordict.update(self._make_tensordict(self.loop.reset(mask), keep=(tensordict, ~mask)))
 
     def _step_proc_data(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         """TorchRL reshapes the reward and fills missing done entries here; ``_make_tensordict``
