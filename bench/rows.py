@@ -44,7 +44,8 @@ COLLECTOR_OPTIONS = {
 class RowSettings:
     """One row's run: its mode, timed seconds, robots per batched env, env steps per worker
     per collector batch, how much of the image the renderer draws (``None``: the
-    simulator's default) and the training rows' epochs."""
+    simulator's default), the training rows' epochs and the Hydra overrides they add to the
+    recipes' defaults."""
 
     mode: str
     seconds: float
@@ -52,6 +53,7 @@ class RowSettings:
     steps_per_batch: int
     render_window: str | None = None
     train_epochs: int = 50
+    train_overrides: tuple[str, ...] = ()
 
     @property
     def features(self) -> str:

@@ -17,7 +17,9 @@ The training rows (mode ``analytic`` only) run each recipe on its defaults for
 ``--train-epochs`` epochs and read its CSV log: ``train_dspg_w1`` and ``train_dspg_w2``
 (``recipes/dspg.py`` with 1 and 2 collector workers), ``train_reinforce_w2`` and
 ``train_ppo_w2``; robot-steps (frames) per second of training, collection plus updates, over
-epochs 2..E. ``--seconds`` and ``--batch`` do not apply to them; the recipe's own config does.
+epochs 2..E, and the rate of the collection alone and of the update alone (the recipes log
+each epoch's parts). ``--seconds`` and ``--batch`` do not apply to them; the recipe's own
+config does, with ``--train-override`` Hydra overrides (then no target applies to them).
 
 With ``--repeats N`` the plan runs N times interleaved; a row reports its median, and the
 targets are also given per repeat, beside the CPU steal of each repeat (time the hypervisor
@@ -26,6 +28,7 @@ took: on a shared host, a slow spell shows there).
     python bench/throughput.py                       # every mode, results in bench/results.json
     python bench/throughput.py --modes analytic --seconds 3 --batch 64
     python bench/throughput.py --modes analytic --rows train_dspg_w1,train_dspg_w2 --out /tmp/train.json
+    python bench/throughput.py --modes analytic --rows multisync2_batched,train_ppo_w2 --train-override env.batch_size=256
 """
 
 from __future__ import annotations
@@ -75,8 +78,12 @@ TARGETS = {
 }
 #: Levels reported beside the targets, not targets: a batch-1 collector at 0.9x the raw
 #: rendered loop needs a raw step of ~11 ms (``bench/collector_floor.py`` measures why a
-#: 3.4 ms step cannot: TorchRL alone costs more than 0.1 / 0.9 of it).
-REFERENCES = {"rendered_320x240 collector_b1/raw": 0.9}
+#: 3.4 ms step cannot: TorchRL alone costs more than 0.1 / 0.9 of it); PPO's training loop
+#: at 0.5x the two-worker collector needs its collection alone and its update alone each to
+#: be at least that fast (``PART_PAIRS``).
+REFERENCES = {"rendered_320x240 collector_b1/raw": 0.9,
+              "analytic train_ppo_w2 collect alone/multisync2_batched": 0.5,
+              "analytic train_ppo_w2 update alone/multisync2_batched": 0.5}
 #: (label, path suffix, function name) whose cumulative time the profile summary reports
 PROFILE_POINTS = (
     ("collector rollout (all)", "torchrl/collectors/_single.py", "rollout"),
@@ -109,6 +116,7 @@ def settings_for(mode: str, args) -> RowSettings:
         steps_per_batch=STEPS_PER_BATCH.get(mode, RENDERED_STEPS_PER_BATCH),
         render_window=args.render_window if rendered else None,
         train_epochs=args.train_epochs,
+        train_overrides=tuple(args.train_override),
     )
 
 
@@ -134,7 +142,7 @@ def profile_summary(stats_path: str, steps: int) -> str:
 def run_row(name: str, settings: RowSettings, profile: str | None = None) -> dict:
     timing = Timing(profile=bool(profile))
     try:
-        n, elapsed, rss = ROWS[name](settings, timing)
+        n, elapsed, rss, *rates = ROWS[name](settings, timing)  # training rows: + their parts' rates
     except row_module.RowSkipped as skipped:
         return {"name": name, "mode": settings.mode, "steps_per_s": None, "peak_rss_mb": None,
                 "skipped": str(skipped)}
@@ -142,13 +150,14 @@ def run_row(name: str, settings: RowSettings, profile: str | None = None) -> dic
         timing.profiler.dump_stats(profile)
         print(profile_summary(profile, n), file=sys.stderr)
     return {"name": name, "mode": settings.mode, "steps_per_s": round(n / elapsed, 2),
-            "peak_rss_mb": round(rss, 1)}
+            "peak_rss_mb": round(rss, 1), **(rates[0] if rates else {})}
 
 
 def spawn_row(name: str, settings: RowSettings, timeout: float) -> dict:
     cmd = [sys.executable, os.path.abspath(__file__), "--row", name, settings.mode,
            "--seconds", repr(settings.seconds), "--batch", str(settings.batch),
-           "--train-epochs", str(settings.train_epochs)]
+           "--train-epochs", str(settings.train_epochs),
+           *(f"--train-override={o}" for o in settings.train_overrides)]
     if settings.render_window is not None:
         cmd += ["--render-window", settings.render_window]
     failed = {"name": name, "mode": settings.mode, "steps_per_s": None, "peak_rss_mb": None}
@@ -164,17 +173,18 @@ def spawn_row(name: str, settings: RowSettings, timeout: float) -> dict:
 
 
 def median_row(runs: list[dict]) -> dict:
-    """One row from its repeats: the median steps/s and the largest peak RSS; every repeat's
-    steps/s is kept under ``samples``. A failed repeat fails the row."""
+    """One row from its repeats: the median steps/s (and of a training row's parts) and the
+    largest peak RSS; every repeat's steps/s is kept under ``samples``. A failed repeat fails
+    the row."""
     failed = [r for r in runs if r.get("error") or r.get("skipped")]
     if failed:
         return failed[0]
-    speeds = [r["steps_per_s"] for r in runs]
     row = dict(runs[0])
-    row["steps_per_s"] = round(float(np.median(speeds)), 2)
+    for key in [k for k in row if k.endswith("steps_per_s")]:  # the row's and its parts' rates
+        row[key] = round(float(np.median([r[key] for r in runs])), 2)
     row["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
     if len(runs) > 1:
-        row["samples"] = speeds
+        row["samples"] = [r["steps_per_s"] for r in runs]
     return row
 
 
@@ -188,12 +198,22 @@ RATIO_PAIRS = (
 )
 
 
+#: (training row, row): each timed part of the training row alone (``<part>_steps_per_s``,
+#: the frames of its epochs over that part's seconds: its collection, its update) against
+#: the row. The loop runs its parts one after the other, so it is slower than either alone:
+#: each of these ratios bounds the loop's ratio to the same row.
+PART_PAIRS = (("train_ppo_w2", "multisync2_batched"),)
+
+
 def ratios(rows: list[dict]) -> dict:
     speed = {(r["name"], r["mode"]): r["steps_per_s"] for r in rows}
+    speed.update({(f"{r['name']} {part} alone", r["mode"]): r[f"{part}_steps_per_s"]
+                  for r in rows for part in training_rows.PARTS if r.get(f"{part}_steps_per_s")})
     out = {}
     if speed.get(("multisync2_batched", "analytic")):
         out["analytic multisync2_batched steps/s"] = speed[("multisync2_batched", "analytic")]
-    for a, b in RATIO_PAIRS:
+    parts = ((f"{a} {part} alone", b) for a, b in PART_PAIRS for part in training_rows.PARTS)
+    for a, b in (*RATIO_PAIRS, *parts):
         for mode in MODES:
             if (a, mode) in speed and (b, mode) in speed:
                 x, y = speed[(a, mode)], speed[(b, mode)]
@@ -232,6 +252,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help=f"comma- or space-separated, from {', '.join(ROWS)} (default: all of each mode's)")
     parser.add_argument("--train-epochs", type=int_at_least(2), default=DEFAULT_TRAIN_EPOCHS,
                         help=f"DSPG epochs of the training rows, timed over epochs 2..E (default: {DEFAULT_TRAIN_EPOCHS})")
+    parser.add_argument("--train-override", metavar="KEY=VALUE", action="append", default=[],
+                        help="a Hydra override the training rows add to the recipes' defaults (repeatable), "
+                             "e.g. env.batch_size=256")
     parser.add_argument("--repeats", type=int_at_least(1), default=1,
                         help="run every row this many times, interleaved, and report the median (default: 1)")
     parser.add_argument("--render-window", choices=RENDER_WINDOWS, default=None,
@@ -250,6 +273,14 @@ def parse_args(argv=None) -> argparse.Namespace:
             parser.error(f"--row {name} {mode}: row {name} does not run in mode {mode}")
         if args.profile and name in training_rows.ROWS:
             parser.error("--profile does not apply to the training rows")
+    if args.train_override:  # checked as the recipes check them: one line and exit 2
+        from vbc_trl.cli import load_recipe_config
+        from vbc_trl.recipes import CONFIG_DIR
+
+        chosen = [args.row[0]] if args.row else args.rows
+        for name, (learner, _) in training_rows.TRAINING.items():
+            if chosen is None or name in chosen:
+                load_recipe_config(CONFIG_DIR, learner, args.train_override)
     return args
 
 
@@ -285,11 +316,16 @@ def main(argv=None) -> int:
     print_table(rows)
     tracked = ratios(rows)
     per_repeat = [ratios([samples[key][i] for key in plan]) for i in range(args.repeats)]
-    targets_per_repeat = {key: [r.get(key) for r in per_repeat] for key in tracked if key in TARGETS}
+    # a training row run with overrides is not the recipe on its defaults: no target applies
+    targets = {key: level for key, level in TARGETS.items()
+               if not (args.train_override and any(name in key for name in training_rows.ROWS))}
+    targets_per_repeat = {key: [r.get(key) for r in per_repeat] for key in tracked if key in targets}
+    if args.train_override:
+        print(f"training rows with {' '.join(args.train_override)}: their ratios are not checked against the targets")
     for key, value in tracked.items():
         check = ""
-        if key in TARGETS and value is not None:
-            check = "  OK" if value >= TARGETS[key] else f"  BELOW {TARGETS[key]:g}"
+        if key in targets and value is not None:
+            check = "  OK" if value >= targets[key] else f"  BELOW {targets[key]:g}"
         elif key in REFERENCES and value is not None:
             check = f"  (reference level {REFERENCES[key]:g}, not a target)"
         print(f"{key}: {_fmt(value, '.3f')}{check}")
@@ -302,7 +338,7 @@ def main(argv=None) -> int:
         "rows": rows,
         "machine": machine_info(),
         "ratios": tracked,
-        "targets": TARGETS,
+        "targets": targets,
         "targets_per_repeat": targets_per_repeat,
         "references": REFERENCES,
         "cpu_steal_percent_per_repeat": steal,
@@ -312,6 +348,7 @@ def main(argv=None) -> int:
             "steps_per_batch": {m: s.steps_per_batch for m, s in settings.items()},
             "train_epochs": args.train_epochs,
             "train_timed_epochs": f"2..{args.train_epochs}",
+            "train_overrides": args.train_override,
             "warmup_s": WARMUP_S,
             "repeats": args.repeats,
             "scenario": SCENARIO,

@@ -19,6 +19,9 @@ from rows import RowSettings, Timing
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RSS_POLL_S = 0.5
+#: The parts of an epoch the recipes time (``vbc_trl.rl.training.EpochClock``): a training
+#: row also reports each part's rate, the frames of epochs 2..E over that part's seconds.
+PARTS = ("collect", "update")
 
 
 def train_timeout(epochs: int) -> float:
@@ -37,37 +40,38 @@ def read_scalar_csv(path: str) -> list[tuple[int, float]]:
     return rows
 
 
-def frames_per_worker_epoch(learner: str) -> int:
-    """Frames one worker collects per epoch of REINFORCE or PPO on the recipe's defaults
-    (``env.batch_size`` x ``collector.steps_per_batch`` of its config), to give their runs a
+def frames_per_worker_epoch(learner: str, overrides: tuple[str, ...] = ()) -> int:
+    """Frames one worker collects per epoch of REINFORCE or PPO on the recipe's config with
+    ``overrides`` (``env.batch_size`` x ``collector.steps_per_batch``), to give their runs a
     length in epochs; a row whose log does not hold exactly the epochs asked for fails."""
     from vbc_trl.cli import load_recipe_config
     from vbc_trl.recipes import CONFIG_DIR
 
-    cfg = load_recipe_config(CONFIG_DIR, learner, [])
+    cfg = load_recipe_config(CONFIG_DIR, learner, list(overrides))
     return int(cfg.env.batch_size) * int(cfg.collector.steps_per_batch)
 
 
-def run_length(learner: str, epochs: int, workers: int) -> list[str]:
-    """The overrides that make ``learner``'s recipe run ``epochs`` epochs."""
+def run_length(learner: str, epochs: int, workers: int, overrides: tuple[str, ...] = ()) -> list[str]:
+    """The overrides that make ``learner``'s recipe (with ``overrides``) run ``epochs`` epochs."""
     if learner == "dspg":
         return [f"optim.epochs={epochs}"]
-    return [f"collector.total_frames={epochs * workers * frames_per_worker_epoch(learner)}"]
+    return [f"collector.total_frames={epochs * workers * frames_per_worker_epoch(learner, overrides)}"]
 
 
-def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float]:
-    """Run ``recipes/<learner>.py`` for ``settings.train_epochs`` epochs with ``workers``
-    collector workers; return the frames and seconds of epochs 2..E and the peak RSS of its
-    process tree."""
+def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float, dict]:
+    """Run ``recipes/<learner>.py`` (with ``settings.train_overrides``) for
+    ``settings.train_epochs`` epochs with ``workers`` collector workers; return the frames and seconds of epochs 2..E, the peak RSS of its
+    process tree and the rates of its collection and of its update alone (``PARTS``)."""
     epochs = settings.train_epochs
     if settings.mode != "analytic":
         raise ValueError(f"training rows run in mode analytic only, not {settings.mode}")
     if epochs < 2:
         raise ValueError("training rows need at least 2 epochs (epoch 1 is excluded)")
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-        cmd = [sys.executable, os.path.join("recipes", f"{learner}.py"), *run_length(learner, epochs, workers),
-               f"collector.num_workers={workers}", f"checkpoint.dir={tmp}", "checkpoint.every=100000",
-               "logger.backend=csv", "env.features=analytic"]
+        overrides = settings.train_overrides
+        cmd = [sys.executable, os.path.join("recipes", f"{learner}.py"), *overrides,
+               *run_length(learner, epochs, workers, overrides), f"collector.num_workers={workers}",
+               f"checkpoint.dir={tmp}", "checkpoint.every=100000", "logger.backend=csv", "env.features=analytic"]
         log_path = os.path.join(tmp, "recipe.log")
         rss = 0.0
         with open(log_path, "w") as log:
@@ -97,13 +101,17 @@ def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, f
         scalars = os.path.dirname(os.path.dirname(found[0]))
         elapsed = read_scalar_csv(found[0])
         returns = read_scalar_csv(os.path.join(scalars, "train", "return.csv"))
-    if len(elapsed) != epochs or [s for s, _ in returns] != [s for s, _ in elapsed]:
+        parts = {part: read_scalar_csv(os.path.join(scalars, "time", f"{part}_s.csv")) for part in PARTS}
+    if len(elapsed) != epochs or any([s for s, _ in rows] != [s for s, _ in elapsed]
+                                     for rows in (returns, *parts.values())):
         raise RuntimeError(
-            f"CSV log has {len(elapsed)} elapsed rows and {len(returns)} return rows with "
-            f"{'equal' if len(returns) == len(elapsed) else 'different'} steps, not {epochs}"
+            f"CSV log has {len(elapsed)} elapsed rows, not {epochs}, or its return and time rows "
+            f"are at other steps"
         )
     (frames_1, t_1), (frames_e, t_e) = elapsed[0], elapsed[-1]
-    return frames_e - frames_1, t_e - t_1, rss
+    frames = frames_e - frames_1
+    rates = {f"{part}_steps_per_s": round(frames / sum(s for _, s in rows[1:]), 2) for part, rows in parts.items()}
+    return frames, t_e - t_1, rss, rates
 
 
 #: row name -> (recipe, collector workers)
@@ -114,7 +122,7 @@ TRAINING = {"train_dspg_w1": ("dspg", 1), "train_dspg_w2": ("dspg", 2),
 def training_row(learner: str, workers: int):
     """The row function of ``learner``'s recipe with ``workers`` collector workers."""
 
-    def row(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
+    def row(settings: RowSettings, timing: Timing) -> tuple[int, float, float, dict]:
         return train_row(settings, learner, workers)
 
     return row

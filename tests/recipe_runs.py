@@ -138,6 +138,23 @@ def read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
     return rows
 
 
+def assert_epoch_times(run_dir: Path, epochs: int) -> None:
+    """The run's ``time/`` scalars: per epoch, the seconds of the collection, the update and
+    the weight sync, each at least 0 (the update more), add up to no more than the epoch's
+    share of ``time/elapsed_s``, which grows from epoch to epoch: the parts are this epoch's,
+    not the run's so far."""
+    elapsed = read_scalar(run_dir, "time/elapsed_s")
+    parts = [read_scalar(run_dir, f"time/{part}_s") for part in ("collect", "update", "sync")]
+    assert len(elapsed) == epochs and all(len(p) == epochs for p in parts)
+    assert all([step for step, _ in p] == [step for step, _ in elapsed] for p in parts)
+    previous = 0.0
+    for k, (_, total) in enumerate(elapsed):
+        seconds = [p[k][1] for p in parts]
+        assert min(seconds) >= 0.0 and seconds[1] > 0.0, seconds
+        assert sum(seconds) <= total - previous + 1e-6, (k, seconds, total, previous)
+        previous = total
+
+
 def tensorboard_scalars(logs: Path, name: str) -> list[tuple[int, float]]:
     """``(step, value)`` of the TensorBoard scalar ``name`` in ``logs``, read by TensorBoard's
     ``EventAccumulator`` (values as stored: float32)."""

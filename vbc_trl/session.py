@@ -299,8 +299,6 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     statistics), the LR schedule's step, the new weights to the workers, the metrics (with
     the episodes that ended in the batch), an evaluation every ``eval.every`` epochs, the log
     and a checkpoint every ``checkpoint.every``. Returns the final checkpoint."""
-    import time
-
     import tqdm
     from omegaconf import OmegaConf
 
@@ -310,6 +308,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     from .rl.episodes import EpisodeTally
     from .rl.training import (
         CheckpointWriter,
+        EpochClock,
         batch_metrics,
         end_epoch,
         eval_options,
@@ -332,16 +331,19 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     metrics: dict = {}
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs, dynamic_ncols=True,
                     desc=learner)
-    start = time.perf_counter()
+    clock = EpochClock()
     with training(collector, checkpoints, progress, run_dir) as loop:
         for epoch in loop.epochs(bar):
-            batch = next(collector)
+            with clock.timing("collect"):
+                batch = next(collector)
             progress.frames += batch.numel()
             lr = optimizer.param_groups[0]["lr"]
-            stats = update(batch)
-            scheduler.step()
-            collector.update_policy_weights_()
-            metrics = batch_metrics(epoch, progress, stats, tally.add(batch), lr, time.perf_counter() - start)
+            with clock.timing("update"):
+                stats = update(batch)
+                scheduler.step()
+            with clock.timing("sync"):
+                collector.update_policy_weights_()
+            metrics = batch_metrics(epoch, progress, stats, tally.add(batch), lr, clock.metrics())
             if cfg["eval"]["every"] and (epoch + 1) % cfg["eval"]["every"] == 0:
                 metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg["seed"]))
             end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger, checkpoints=checkpoints,

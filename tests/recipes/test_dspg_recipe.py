@@ -13,7 +13,15 @@ import sys
 
 import pytest
 from omegaconf import OmegaConf
-from recipe_runs import ROOT, Runs, checkpoints, read_scalar, sentinel_dir, snapshot
+from recipe_runs import (
+    ROOT,
+    Runs,
+    assert_epoch_times,
+    checkpoints,
+    read_scalar,
+    sentinel_dir,
+    snapshot,
+)
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl.rl.checkpoint import read_checkpoint
@@ -106,6 +114,7 @@ def test_run_directory_layout(runs):
     assert steps[-1] == read_checkpoint(ckpts[4])["progress"]["frames"]
     for name in ("train/lr", "train/loss", "train/success_rate", "train/grad_norm"):
         assert len(read_scalar(run_dir, name)) == EPOCHS, name
+    assert_epoch_times(run_dir, EPOCHS)
 
     # the learning curve
     png = run_dir / "learning_curve.png"

@@ -18,6 +18,7 @@ from recipe_runs import (
     ROOT,
     TIMEOUT_S,
     Runs,
+    assert_epoch_times,
     checkpoints,
     load_recipe,
     read_scalar,
@@ -113,6 +114,7 @@ def test_run_directory_checkpoints_and_logs(runs):
     lrs = [lr for _, lr in read_scalar(run_dir, "train/lr")]
     assert lrs == pytest.approx([_linear(LR[runs.learner], t) for t in range(EPOCHS)], rel=1e-9)
     assert len(read_scalar(run_dir, "eval/cycles_mean")) == EPOCHS // 2
+    assert_epoch_times(run_dir, EPOCHS)
     assert (run_dir / "learning_curve.png").stat().st_size > 1000
 
 

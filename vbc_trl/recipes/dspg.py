@@ -10,7 +10,6 @@ the CSV log (``logs/``), checkpoints (``checkpoints/``) and ``learning_curve.png
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import hydra
@@ -33,6 +32,7 @@ def main(cfg: DictConfig) -> None:
     from vbc_trl.rl.learners import make_dspg_loss, make_models
     from vbc_trl.rl.training import (
         CheckpointWriter,
+        EpochClock,
         end_epoch,
         epoch_metrics,
         eval_options,
@@ -84,17 +84,19 @@ def main(cfg: DictConfig) -> None:
     metrics: dict = {}
     bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
                     dynamic_ncols=True)
-    start = time.perf_counter()
+    clock = EpochClock()
     with training(collector, checkpoints, progress, run_dir) as loop:
         for epoch in loop.epochs(bar):
-            episodes = next_episodes(collector, assembler, int(cfg.collector.episodes_per_epoch), progress)
+            with clock.timing("collect"):
+                episodes = next_episodes(collector, assembler, int(cfg.collector.episodes_per_epoch), progress)
             lr = optimizer.param_groups[0]["lr"]
-            stats = update(episodes)
-            scheduler.step()
-            set_exploration_std(actor, exploration_std(cfg, epoch + 1))
-            collector.update_policy_weights_()  # after the std: it is a buffer of the policy
-            metrics = epoch_metrics(cfg, epoch, progress, stats, episodes, lr,
-                                    time.perf_counter() - start)
+            with clock.timing("update"):
+                stats = update(episodes)
+                scheduler.step()
+                set_exploration_std(actor, exploration_std(cfg, epoch + 1))
+            with clock.timing("sync"):
+                collector.update_policy_weights_()  # after the std: it is a buffer of the policy
+            metrics = epoch_metrics(cfg, epoch, progress, stats, episodes, lr, clock.metrics())
             if cfg.eval.every and (epoch + 1) % cfg.eval.every == 0:
                 metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg.seed))
             end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger,

@@ -6,11 +6,13 @@ checked by ``vbc_trl.config`` first."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
+import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -246,10 +248,40 @@ def next_episodes(batches, assembler, count: int, progress: Progress) -> TensorD
     return assembler.pop(count)
 
 
+class EpochClock:
+    """Where a training run's time goes: the seconds since it started, and this epoch's
+    seconds in each timed part: the collection, the update (the gradient steps and the LR
+    schedule) and the weight sync to the collector's workers. The recipes log them as
+    ``time/elapsed_s``, ``time/collect_s``, ``time/update_s`` and ``time/sync_s``, which
+    say whether a faster env or a cheaper update would shorten the run."""
+
+    PARTS = ("collect", "update", "sync")
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.seconds = dict.fromkeys(self.PARTS, 0.0)
+
+    @contextlib.contextmanager
+    def timing(self, part: str) -> Iterator[None]:
+        """Adds the seconds of the ``with`` block to this epoch's ``part``."""
+        begin = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[part] += time.perf_counter() - begin
+
+    def metrics(self) -> dict:
+        """The ``time/`` scalars of the epoch that ends; the next epoch's parts start at 0."""
+        out = {"time/elapsed_s": time.perf_counter() - self.start,
+               **{f"time/{part}_s": seconds for part, seconds in self.seconds.items()}}
+        self.seconds = dict.fromkeys(self.PARTS, 0.0)
+        return out
+
+
 def epoch_metrics(cfg: Mapping, epoch: int, progress: Progress, stats: Mapping, episodes,
-                  lr: float, elapsed_s: float) -> dict:
+                  lr: float, times: Mapping) -> dict:
     """The metrics of DSPG's epoch ``epoch`` (0-based): namespaced ``train/`` and ``time/``
-    scalars plus the epoch number and the frame count."""
+    scalars (``times``: ``EpochClock.metrics``) plus the epoch number and the frame count."""
     mask = episodes.get(("collector", "mask"))
     last = mask.sum(-1) - 1
     success = episodes.get(("next", "success"))[torch.arange(len(last)), last].float().mean()
@@ -263,15 +295,16 @@ def epoch_metrics(cfg: Mapping, epoch: int, progress: Progress, stats: Mapping, 
         "train/grad_norm": stats["grad_norm"],
         "train/lr": lr,
         "train/exploration_std": exploration_std(cfg, epoch),
-        "time/elapsed_s": elapsed_s,
+        **times,
     }
 
 
 def batch_metrics(epoch: int, progress: Progress, stats: Mapping, ended: Mapping, lr: float,
-                  elapsed_s: float) -> dict:
+                  times: Mapping) -> dict:
     """The metrics of a REINFORCE or PPO epoch (one collector batch): the loss ``stats``, and
     the return, success rate and length of the episodes that ``ended`` in the batch
-    (``EpisodeTally.add``; NaN when none did)."""
+    (``EpisodeTally.add``; NaN when none did), and the ``time/`` scalars ``times``
+    (``EpochClock.metrics``)."""
     return {
         "epoch": epoch + 1,
         "frames": progress.frames,
@@ -281,7 +314,7 @@ def batch_metrics(epoch: int, progress: Progress, stats: Mapping, ended: Mapping
         "train/episodes": ended["episodes"],
         **{f"train/{k}": v for k, v in stats.items()},
         "train/lr": lr,
-        "time/elapsed_s": elapsed_s,
+        **times,
     }
 
 
