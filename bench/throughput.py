@@ -320,6 +320,7 @@ def main(argv=None) -> int:
     targets = {key: level for key, level in TARGETS.items()
                if not (args.train_override and any(name in key for name in training_rows.ROWS))}
     targets_per_repeat = {key: [r.get(key) for r in per_repeat] for key in tracked if key in targets}
+    references_per_repeat = {key: [r.get(key) for r in per_repeat] for key in tracked if key in REFERENCES}
     if args.train_override:
         print(f"training rows with {' '.join(args.train_override)}: their ratios are not checked against the targets")
     for key, value in tracked.items():
@@ -330,7 +331,7 @@ def main(argv=None) -> int:
             check = f"  (reference level {REFERENCES[key]:g}, not a target)"
         print(f"{key}: {_fmt(value, '.3f')}{check}")
     if args.repeats > 1:
-        for key, values in targets_per_repeat.items():
+        for key, values in {**targets_per_repeat, **references_per_repeat}.items():
             print(f"  {key} per repeat: {', '.join(_fmt(v, '.3f') for v in values)}")
     print(f"CPU steal per repeat (% of all CPU time, /proc/stat): {', '.join(_fmt(v, '.1f') for v in steal)}")
     settings = {m: settings_for(m, args) for m in modes}
@@ -341,6 +342,7 @@ def main(argv=None) -> int:
         "targets": targets,
         "targets_per_repeat": targets_per_repeat,
         "references": REFERENCES,
+        "references_per_repeat": references_per_repeat,
         "cpu_steal_percent_per_repeat": steal,
         "settings": {
             "seconds": {m: s.seconds for m, s in settings.items()},

@@ -10,6 +10,7 @@ import pytest
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
 
 import vbc_trl  # noqa: F401  (registers vbc_trl/VisualServo-v0)
 from vbc_trl.evaluation.metrics import summarise
@@ -21,9 +22,11 @@ EPISODES, EVAL_SEED = 4, 100
 
 
 @pytest.fixture(scope="module")
-def model():
+def model(tmp_path_factory):
     env = gymnasium.make(ENV_ID, **KWARGS)
     model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=2, seed=0, device="cpu")
+    # SB3's default logger makes a folder in the system's temp dir; this one is pytest's
+    model.set_logger(configure(str(tmp_path_factory.mktemp("sb3_log")), []))
     model.learn(total_timesteps=2048)
     env.close()
     return model
