@@ -60,8 +60,9 @@ def run_length(learner: str, epochs: int, workers: int, overrides: tuple[str, ..
 
 def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float, dict]:
     """Run ``recipes/<learner>.py`` (with ``settings.train_overrides``) for
-    ``settings.train_epochs`` epochs with ``workers`` collector workers; return the frames and seconds of epochs 2..E, the peak RSS of its
-    process tree and the rates of its collection and of its update alone (``PARTS``)."""
+    ``settings.train_epochs`` epochs with ``workers`` collector workers; return the frames and
+    seconds of epochs 2..E, the peak RSS of its process tree and the rates of its collection
+    and of its update alone (``PARTS``)."""
     epochs = settings.train_epochs
     if settings.mode != "analytic":
         raise ValueError(f"training rows run in mode analytic only, not {settings.mode}")
