@@ -273,13 +273,12 @@ def parse_args(argv=None) -> argparse.Namespace:
             parser.error(f"--row {name} {mode}: row {name} does not run in mode {mode}")
         if args.profile and name in training_rows.ROWS:
             parser.error("--profile does not apply to the training rows")
-    if args.train_override:  # checked as the recipes check them: one line and exit 2
+    if args.train_override and args.row is None:  # as the recipes check them: one line, exit 2
         from vbc_trl.cli import load_recipe_config
         from vbc_trl.recipes import CONFIG_DIR
 
-        chosen = [args.row[0]] if args.row else args.rows
         for name, (learner, _) in training_rows.TRAINING.items():
-            if chosen is None or name in chosen:
+            if args.rows is None or name in args.rows:
                 load_recipe_config(CONFIG_DIR, learner, args.train_override)
     return args
 
