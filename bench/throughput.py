@@ -20,6 +20,9 @@ The training rows (mode ``analytic`` only) run each recipe on its defaults for
 epochs 2..E, and the rate of the collection alone and of the update alone (the recipes log
 each epoch's parts). ``--seconds`` and ``--batch`` do not apply to them; the recipe's own
 config does, with ``--train-override`` Hydra overrides (then no target applies to them).
+``ppo_update_torch`` (``ppo_floor.py``) is PPO's update alone in plain torch at the sizes of
+``train_ppo_w2`` (the same overrides apply): an upper bound on how fast that row's update,
+and so its loop, can run.
 
 With ``--repeats N`` the plan runs N times interleaved; a row reports its median, and the
 targets are also given per repeat, beside the CPU steal of each repeat (time the hypervisor
@@ -40,14 +43,16 @@ import subprocess
 import sys
 
 import numpy as np
+import ppo_floor
 import rows as row_module
 import training_rows
 from machine import cpu_ticks, machine_info, steal_percent
 from rows import MODES, SCENARIO, WARMUP_S, RowSettings, Timing
 
-ROWS = {**row_module.ROWS, **training_rows.ROWS}
+ROWS = {**row_module.ROWS, **training_rows.ROWS, **ppo_floor.ROWS}
 #: rows run for each mode (the 640x480 mode is too slow for the batched rows to be useful;
-#: the numpy reference and the batched raw loop are analytic rows)
+#: the numpy reference, the batched raw loop, the training rows and PPO's update floor are
+#: analytic rows)
 ANALYTIC_ONLY = ("twin_ref", "raw_batched")
 MODE_ROWS = {mode: tuple(n for n in row_module.ROWS if n not in ANALYTIC_ONLY) for mode in MODES}
 MODE_ROWS["rendered_640x480"] = ("raw", "collector_b1")
@@ -80,10 +85,12 @@ TARGETS = {
 #: rendered loop needs a raw step of ~11 ms (``bench/collector_floor.py`` measures why a
 #: 3.4 ms step cannot: TorchRL alone costs more than 0.1 / 0.9 of it); PPO's training loop
 #: at 0.5x the two-worker collector needs its collection alone and its update alone each to
-#: be at least that fast (``PART_PAIRS``).
+#: be at least that fast (``PART_PAIRS``), and so does PPO's update in plain torch at the
+#: recipe's sizes (``ppo_floor``), which the recipe's update cannot outrun.
 REFERENCES = {"rendered_320x240 collector_b1/raw": 0.9,
               "analytic train_ppo_w2 collect alone/multisync2_batched": 0.5,
-              "analytic train_ppo_w2 update alone/multisync2_batched": 0.5}
+              "analytic train_ppo_w2 update alone/multisync2_batched": 0.5,
+              "analytic ppo_update_torch/multisync2_batched": 0.5}
 #: (label, path suffix, function name) whose cumulative time the profile summary reports
 PROFILE_POINTS = (
     ("collector rollout (all)", "torchrl/collectors/_single.py", "rollout"),
@@ -194,7 +201,8 @@ RATIO_PAIRS = (
     ("collector_b1", "raw"), ("collector_batched", "raw"),
     ("multisync2_batched", "collector_batched"), ("multisync2_batched", "gym_async2"),
     ("train_dspg_w2", "train_dspg_w1"), ("train_reinforce_w2", "multisync2_batched"),
-    ("train_ppo_w2", "multisync2_batched"),
+    ("train_ppo_w2", "multisync2_batched"), ("ppo_update_torch", "multisync2_batched"),
+    ("train_ppo_w2 update alone", "ppo_update_torch"),
 )
 
 
@@ -277,7 +285,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         from vbc_trl.cli import load_recipe_config
         from vbc_trl.recipes import CONFIG_DIR
 
-        for name, (learner, _) in training_rows.TRAINING.items():
+        readers = {**{name: learner for name, (learner, _) in training_rows.TRAINING.items()},
+                   **dict.fromkeys(ppo_floor.ROWS, ppo_floor.LEARNER)}
+        for name, learner in readers.items():
             if args.rows is None or name in args.rows:
                 load_recipe_config(CONFIG_DIR, learner, args.train_override)
     return args
