@@ -35,6 +35,21 @@ def tanh_mlp(sizes: list[int]):
     return nn.Sequential(*layers[:-1])  # no tanh after the output layer
 
 
+def clipped_loss(actor, critic, log_std, batch: dict, clip: float, critic_coeff: float):
+    """``ClipPPOLoss``'s ``loss_objective + loss_critic`` (l2 critic loss, advantages
+    normalised over the minibatch, no entropy term) on ``batch``'s tensors ``observation``,
+    ``action``, ``log_prob``, ``advantage`` and ``value_target``, in plain torch."""
+    import torch
+
+    dist = torch.distributions.Normal(actor(batch["observation"]), log_std.exp())
+    ratio = (dist.log_prob(batch["action"]).sum(-1) - batch["log_prob"]).exp()
+    adv = batch["advantage"]
+    adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
+    objective = -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
+    value = critic(batch["observation"]).squeeze(-1)
+    return objective + critic_coeff * (value - batch["value_target"]).pow(2).mean()
+
+
 def row_ppo_update_torch(settings: RowSettings, timing: Timing) -> tuple[int, float, float]:
     """Repeated PPO updates of one batch of random data (the cost does not depend on the
     values); each update counts the batch's frames once."""
@@ -58,19 +73,14 @@ def row_ppo_update_torch(settings: RowSettings, timing: Timing) -> tuple[int, fl
     log_std = torch.nn.Parameter(torch.zeros(act_dim))
     params = [*actor.parameters(), *critic.parameters(), log_std]
     optimizer = torch.optim.Adam(params, lr=float(cfg.optim.lr))
-    obs, action = torch.randn(frames, obs_dim), torch.randn(frames, act_dim)
-    old_log_prob, advantage, value_target = torch.randn(frames), torch.randn(frames), torch.randn(frames)
+    batch = {"observation": torch.randn(frames, obs_dim), "action": torch.randn(frames, act_dim),
+             **{key: torch.randn(frames) for key in ("log_prob", "advantage", "value_target")}}
 
     def update() -> int:
         for _ in range(passes):
             for index in torch.randperm(frames).split(minibatch):
-                dist = torch.distributions.Normal(actor(obs[index]), log_std.exp())
-                ratio = (dist.log_prob(action[index]).sum(-1) - old_log_prob[index]).exp()
-                adv = advantage[index]
-                adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
-                objective = -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
-                value = critic(obs[index]).squeeze(-1)
-                loss = objective + critic_coeff * (value - value_target[index]).pow(2).mean()
+                loss = clipped_loss(actor, critic, log_std, {k: v[index] for k, v in batch.items()},
+                                    clip, critic_coeff)
                 optimizer.zero_grad()
                 loss.backward()
                 if max_grad_norm:
