@@ -1,9 +1,12 @@
 """Collector construction: one worker hands out TorchRL's batches in fresh memory; the workers of a
 multi-process collector draw from disjoint robot seeds, so no two robots anywhere in a run share
-a stream."""
+a stream, and a worker that dies is named, however its death reaches the trainer."""
 
 import functools
+import os
+import signal
 
+import pytest
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
@@ -73,3 +76,28 @@ def test_one_process_collector_gives_torchrls_default_batches_in_fresh_memory():
             torch.testing.assert_close(batch[key], copy[key], rtol=0, atol=0, equal_nan=True)
     storages = [{t.untyped_storage().data_ptr() for t in b.values(True, True)} for b in kept]
     assert all(not (a & b) for i, a in enumerate(storages) for b in storages[i + 1:])
+
+
+def test_a_worker_dead_before_the_next_message_is_named_not_a_broken_pipe(monkeypatch):
+    """TorchRL checks the workers, then messages each one: a worker that dies in between
+    breaks the message's pipe. The check is skipped here, so that the death always falls
+    there; the trainer gets the worker's error, as when TorchRL's check sees it."""
+    from torchrl.collectors import _multi_sync
+
+    from vbc_trl.rl.errors import CollectorWorkerError
+
+    factory = functools.partial(make_env, seed=0, **ENV)
+    collector = make_collector(factory, _constant_policy(), num_workers=2, frames_per_batch=2 * B * 4)
+    try:
+        batches = iter(collector)
+        next(batches)
+        monkeypatch.setattr(_multi_sync, "_check_for_faulty_process", lambda procs: None)
+        victim = collector.procs[1]
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join()
+        with pytest.raises(CollectorWorkerError, match=rf"collector worker 1 \(pid {victim.pid}\) died: "
+                                                       r"killed by SIGKILL") as raised:
+            next(batches)
+        assert isinstance(raised.value.__context__, OSError)
+    finally:
+        collector.shutdown()

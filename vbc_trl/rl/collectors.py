@@ -14,6 +14,7 @@ push waits until every worker has them.
 from __future__ import annotations
 
 import signal
+import time
 from collections.abc import Callable, Iterator
 
 from tensordict import TensorDictBase
@@ -38,10 +39,16 @@ class WorkerCheckedCollector(MultiSyncCollector):
 
     TorchRL raises a bare ``RuntimeError`` for it, after terminating the other workers (or a
     ``ValueError`` when one of them takes more than its 0.1 s to exit), and their PIDs can no
-    longer be read then: they are kept from the start. The workers still running are
-    stopped here, so that the shutdown that follows finds none."""
+    longer be read then: they are kept from the start. A worker that dies just after
+    TorchRL's check of the workers and before its next message to them shows as the broken
+    pipe of that message instead (``OSError``); its process is then still exiting, so the
+    dead worker is waited for (``EXIT_WAIT_S``). The workers still running are stopped here,
+    so that the shutdown that follows finds none."""
 
     STOP_S = 5.0  # a terminated worker's time to exit before it is killed
+    EXIT_WAIT_S = 2.0  # a worker whose pipe is broken: its time to be seen as exited
+    #: What a dead worker raises in the trainer: TorchRL's errors, or a broken pipe
+    WORKER_DEATH_ERRORS = (RuntimeError, ValueError, OSError, EOFError)
 
     def _run_processes(self) -> None:
         super()._run_processes()
@@ -50,8 +57,8 @@ class WorkerCheckedCollector(MultiSyncCollector):
     def iterator(self) -> Iterator[TensorDictBase]:
         try:
             yield from super().iterator()
-        except (RuntimeError, ValueError):
-            dead = self._dead_worker()
+        except self.WORKER_DEATH_ERRORS:
+            dead = self._dead_worker(wait=self.EXIT_WAIT_S)
             if dead is None:
                 raise
             self._stop_workers()
@@ -60,19 +67,25 @@ class WorkerCheckedCollector(MultiSyncCollector):
     def update_policy_weights_(self, *args, **kwargs) -> None:
         """TorchRL's weight sync, skipped while a worker is dead: it would wait for the dead
         worker's acknowledgement (``WEIGHT_SYNC_TIMEOUT``, 60 s) before going on; the next
-        batch reports the worker instead."""
+        batch reports the worker instead, also when the worker dies during the sync."""
         if self._exited():
             return
-        super().update_policy_weights_(*args, **kwargs)
+        try:
+            super().update_policy_weights_(*args, **kwargs)
+        except self.WORKER_DEATH_ERRORS:
+            if self._dead_worker(wait=self.EXIT_WAIT_S) is None:
+                raise
 
     def _exited(self) -> list[tuple[int, int]]:
         return [(index, proc.exitcode) for index, proc in enumerate(self.procs)
                 if not proc._closed and proc.exitcode is not None]
 
-    def _dead_worker(self) -> CollectorWorkerError | None:
+    def _dead_worker(self, wait: float = 0.0) -> CollectorWorkerError | None:
         """The worker that died on its own: one not ended by TorchRL's SIGTERM if there is
-        one, else the first that exited."""
-        exited = self._exited()
+        one, else the first that exited; waiting up to ``wait`` seconds for one to exit."""
+        deadline = time.monotonic() + wait
+        while not (exited := self._exited()) and time.monotonic() < deadline:
+            time.sleep(0.01)
         if not exited:
             return None
         index, code = next(((i, c) for i, c in exited if c != -signal.SIGTERM), exited[0])
