@@ -1,14 +1,16 @@
 """The classical controllers: names parsed into a mix, a gain law and sequencing (with
-one-line errors), a fixed mix for every robot and cycle, and per-robot schedules switching at
+one-line errors), a fixed mix for every robot and cycle (or one per robot, each robot's episode
+its own), and per-robot schedules switching at
 segment boundaries, with the mixes the TorchRL policies apply."""
 
 import numpy as np
 import pytest
 
 from vbc_trl.control.controllers import Classical, MixSchedule, controller_from_name
-from vbc_trl.control.gains import AdaptiveGain
+from vbc_trl.control.gains import AdaptiveGain, ConstantGain
 from vbc_trl.control.loop import make_loop
 from vbc_trl.control.mix import applied_mix
+from vbc_trl.control.rollout import rollout
 
 
 def test_names_give_the_mix_the_gain_and_sequencing():
@@ -45,6 +47,21 @@ def test_classical_commands_every_robot_alike():
     np.testing.assert_array_equal(command.mix, np.full(3, applied_mix(1.0)))
     assert command.mix[0] == pytest.approx(1.0, abs=1e-12) and command.gain == 0.7
     assert Classical(0.3)(cycle).gain is None and Classical(0.3)(cycle).mix[0] == applied_mix(0.3)
+
+
+def test_a_mix_per_robot_runs_each_robot_as_its_own_controller():
+    """A batch of three mixes gives each robot the episode a one-mix controller gives it."""
+    mixes = np.array([0.0, 0.281, 1.0])
+    loop = make_loop("hard", "analytic", 0, batch_size=3)
+    loop.sim.seed_robots(np.array([7, 7, 7]))
+    batch = rollout(loop, Classical(mixes, ConstantGain(1.2)))
+    for x, record in zip(mixes, batch, strict=True):
+        alone = make_loop("hard", "analytic", 0, batch_size=1)
+        alone.sim.seed_robots(np.array([7]))
+        (one,) = rollout(alone, Classical(x, ConstantGain(1.2)))
+        assert one.cycles == record.cycles
+        np.testing.assert_array_equal(one.mix, record.mix)
+    assert len({r.cycles for r in batch}) > 1  # the mixes do differ
 
 
 def test_schedules_switch_at_segments_and_hold_the_last_value():

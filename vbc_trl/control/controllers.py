@@ -41,17 +41,20 @@ class Command:
 
 
 class Classical:
-    """The constant Jacobian mix ``x`` with the gain law ``gain`` for every robot and cycle."""
+    """The constant Jacobian mix ``x`` with the gain law ``gain`` for every robot and cycle;
+    ``x`` a number, or one per robot of the batch (as the gain law's parameters can be), so
+    that a batch can run many candidate controllers at once (``vbc_trl.evaluation.tuning``)."""
 
-    def __init__(self, x: float, gain: ConstantGain | AdaptiveGain | None = None,
+    def __init__(self, x: float | np.ndarray, gain: ConstantGain | AdaptiveGain | None = None,
                  mu: float | None = None) -> None:
-        self.x = float(x)
-        self.mix = float(applied_mix(self.x))
+        scalar = np.ndim(x) == 0
+        self.x = float(x) if scalar else np.asarray(x, dtype=np.float64)
+        self.mix = float(applied_mix(self.x)) if scalar else applied_mix(self.x)
         self.gain = gain.value if isinstance(gain, ConstantGain) else gain
         self.mu = mu
 
     def __call__(self, cycle: Cycle) -> Command:
-        return Command(np.full(len(cycle.mix), self.mix), self.gain, self.mu)
+        return Command(np.broadcast_to(self.mix, (len(cycle.mix),)).copy(), self.gain, self.mu)
 
 
 class ValueSchedule:

@@ -196,8 +196,9 @@ class Report:
             md += ["## Tuned baselines", "",
                    f"Tuned on {t['episodes']} training starts (robot seeds from {t['train_seed']}, none of "
                    f"the evaluation's): the best constant gain `{t['best_constant']['name']}` and the best "
-                   f"adaptive gain `{t['best_adaptive']['name']}` over C-JM, D-JM and A-JM "
-                   "(`vbc_trl.evaluation.tuning`).", ""]
+                   f"adaptive gain `{t['best_adaptive']['name']}`, "
+                   + ("each with its mix searched in [0, 1]" if t.get("version", 1) >= 2 else "over C-JM, D-JM and A-JM")
+                   + " (`vbc_trl.evaluation.tuning`).", ""]
         if self.floor_summary is not None:
             md += ["`floor` is not a method: the fewest cycles any controller could need from each start "
                    "under the speed and acceleration limits (`vbc_trl.evaluation.floor`).", ""]
