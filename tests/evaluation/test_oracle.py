@@ -110,7 +110,7 @@ def test_a_noise_blind_schedule_is_ranked_by_its_mean_over_the_draws():
     draws, n = 2, 2
     schedules = noise_blind_schedules(oracle, scenario="hard", baseline=baseline, draws=draws,
                                       overrides={"dynamics": "on"})
-    space = search_space("mix_gain", laws=[(0.0, 2.651, 1.231, 60.31)])
+    space = search_space("mix_gain", laws=oracle_module.baseline_laws(baseline, "mix_gain"))
 
     def lone(controller, e, d):
         loop = make_loop("hard", "analytic", SEARCH_NOISE_SEED + d * n + e, dynamics="on")
