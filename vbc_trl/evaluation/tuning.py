@@ -17,7 +17,7 @@ searched with its Jacobian mix ``x`` as a continuous parameter in ``[0, 1]`` (``
   mix, so the tuned adaptive gain scores no worse than the tuned constant one.
 
 Continuous sequencing is not searched: it zeroes every episode's first command, and at the
-tuned laws every ``mu`` tried cost cycles (``docs/results.md``, *The ladder*).
+tuned laws every ``mu`` tried cost cycles (``docs/results.md``, *The tuner*).
 
 A candidate is rounded to the four significant digits of its controller name before it is
 scored, so the name (``controller_from_name``) is exactly the controller scored. Its score is
