@@ -281,7 +281,7 @@ def test_frame_bytes_bound_a_real_collector_batch(learner, overrides, tmp_path):
 
     cfg = with_overrides(recipe_config(learner), **{"collector.num_workers": 1, "env.batch_size": 2,
                                                     "collector.steps_per_batch": 4, **overrides})
-    collector = make_training_collector(cfg, make_models(cfg, learner).actor, tmp_path)
+    collector = make_training_collector(cfg, make_models(cfg, learner).actor, tmp_path, [0])
     try:
         batch = next(iter(collector))
     finally:

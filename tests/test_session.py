@@ -15,6 +15,7 @@ from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.rl.errors import CollectorWorkerError
 from vbc_trl.rl.learners import make_models
 from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_training_collector
+from vbc_trl.seed_runs import Run
 from vbc_trl.session import finish, record_state, start_collector, training
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
@@ -36,7 +37,7 @@ def test_start_collector_seeds_from_the_run_seed_and_epoch(tmp_path):
     first = next(iter(started))
     started.shutdown()
     torch.manual_seed(0)
-    by_hand = make_training_collector(cfg, actor, tmp_path)
+    by_hand = make_training_collector(cfg, actor, tmp_path, [derive_seed(7, 3)])
     by_hand.set_seed(derive_seed(7, 3))
     expected = next(iter(by_hand))
     by_hand.shutdown()
@@ -58,7 +59,7 @@ def test_a_dead_worker_is_one_line_naming_the_last_checkpoint(tmp_path, capsys):
     writer = _writer(tmp_path, models)
     saved = writer.save(Progress(epoch=2), {"epoch": 2})
     collector = _Collector()
-    with pytest.raises(SystemExit) as exit_, training(collector, writer, Progress(epoch=2), tmp_path):
+    with pytest.raises(SystemExit) as exit_, training(collector, [Run(tmp_path, Progress(epoch=2), writer)]):
         raise CollectorWorkerError("collector worker 1 (pid 123) died", worker=1, pid=123)
     assert exit_.value.code == 1
     err = capsys.readouterr().err.strip().splitlines()
@@ -70,7 +71,7 @@ def test_a_dead_worker_is_one_line_naming_the_last_checkpoint(tmp_path, capsys):
 
 def test_the_collector_is_shut_down_when_the_loop_ends(tmp_path):
     collector = _Collector()
-    with training(collector, None, Progress(), tmp_path):
+    with training(collector, [Run(tmp_path, Progress(), None)]):
         pass
     assert collector.shut_down
 
@@ -87,7 +88,7 @@ def test_finish_writes_the_final_checkpoint_the_learning_curve_and_the_summary(t
                                                       for e in (1, 2, 3)])
     last = {"epoch": 3, "frames": 30, "train/return": -2.25, "train/success_rate": 0.5, "train/lr": 0.1,
             "train/episode_length": 12.0, "eval/cycles_mean": 44.5, "eval/success_rate": 1.0}
-    final = finish(writer, progress, last, tmp_path)
+    (final,) = finish([Run(tmp_path, progress, writer)], [last])
     assert final == tmp_path / "checkpoints" / "epoch_000003.ckpt" and final.is_file()
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
     assert capsys.readouterr().out.strip().splitlines() == [
@@ -131,7 +132,7 @@ def test_a_signal_ends_the_loop_with_the_checkpoint_of_the_last_complete_epoch(t
     writer = _writer(tmp_path, models, writer_class)
     progress, collector, started = Progress(epoch=1), _Collector(), []
     handler = signal.getsignal(signal.SIGTERM)  # what an earlier test (ray.init) may have left
-    with pytest.raises(SystemExit) as exit_, training(collector, writer, progress, tmp_path) as loop:
+    with pytest.raises(SystemExit) as exit_, training(collector, [Run(tmp_path, progress, writer)]) as loop:
         for epoch in loop.epochs(range(1, 5)):
             started.append(epoch)
             os.kill(os.getpid(), signal.SIGTERM)
@@ -152,7 +153,7 @@ def test_a_second_signal_stops_at_once_pointing_to_the_last_checkpoint(tmp_path,
     writer = _writer(tmp_path, models)
     earlier = writer.save(Progress(epoch=1), {"epoch": 1})
     progress, collector = Progress(epoch=1), _Collector()
-    with pytest.raises(SystemExit) as exit_, training(collector, writer, progress, tmp_path) as loop:
+    with pytest.raises(SystemExit) as exit_, training(collector, [Run(tmp_path, progress, writer)]) as loop:
         for _ in loop.epochs(range(1, 5)):
             os.kill(os.getpid(), signal.SIGINT)
             os.kill(os.getpid(), signal.SIGINT)

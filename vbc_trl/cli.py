@@ -184,6 +184,7 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
     from .config import validate_config
 
     overrides = [a for a in argv if not a.startswith(("hydra.", "--", "-"))]
+    _check_one_seed_key(overrides)
     sweeps = _sweep_combinations(overrides) if {"-m", "--multirun"} & set(argv) else [overrides]
     configs = []
     try:
@@ -198,6 +199,15 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
         except (ValueError, TypeError) as err:  # OptionError is a ValueError
             fail(str(err))
     return configs[0]
+
+
+def _check_one_seed_key(overrides: Sequence[str]) -> None:
+    """``seed=`` and ``seeds=`` name a job's seeds two ways: one of them at most."""
+    given = {o.split("=", 1)[0].lstrip("+~") for o in overrides if "=" in o}
+    if {"seed", "seeds"} <= given:
+        seeds = next(o.split("=", 1)[1] for o in overrides if o.split("=", 1)[0].lstrip("+~") == "seeds")
+        fail(f"seeds={seeds} is not allowed with seed=: a batched job trains the seeds it lists "
+             "(seed=N is the one-seed run); give one of them")
 
 
 #: The most combinations a multirun's check composes.

@@ -44,6 +44,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
         key, value, allowed = unknown
         raise OptionError(f"{key}={value!r} is not allowed: no such key (allowed here: {', '.join(allowed)})")
     options.integer("seed", cfg["seed"], minimum=0)
+    _check_seeds(cfg.get("seeds"), learner)
     _check_env(cfg["env"])
     _check_collector(cfg["collector"])
     _check_batch_memory(cfg)
@@ -69,6 +70,41 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.choice("eval.scenario", ev["scenario"], options.scenario_names())
     if cfg["resume"]:
         _check_resume(str(cfg["resume"]), learner, cfg)
+
+
+#: Seeds one batched job trains at most: each adds its robots to every worker's env and its
+#: networks to every update; a sweep over more is a multirun.
+MAX_SEEDS = 64
+
+
+def _check_seeds(seeds, learner: str) -> None:
+    """``seeds``: null, or distinct seeds >= 0, at least one, for a learner that trains on
+    collector batches."""
+    if seeds is None:
+        return
+    shown = f"seeds={list(seeds)!r}".replace(" ", "")
+    if learner == "dspg":
+        raise OptionError(f"{shown} is not allowed for dspg: it learns from whole episodes, one seed per run "
+                          "(seed=N; a sweep: -m seed=0,1,2)")
+    if not len(seeds):
+        raise OptionError(f"{shown} is not allowed: give at least one seed, or seeds=null for the one seed of seed")
+    if len(seeds) > MAX_SEEDS:
+        raise OptionError(f"{shown} is not allowed: at most {MAX_SEEDS} seeds in one job")
+    for seed in seeds:
+        options.integer("seeds", seed, minimum=0)
+    repeated = sorted({s for s in seeds if list(seeds).count(s) > 1})
+    if repeated:
+        raise OptionError(f"{shown} is not allowed: seed {repeated[0]} is given twice; the seeds must differ")
+
+
+def num_seeds(cfg: Mapping) -> int:
+    """The seeds a job trains side by side: ``len(seeds)``, or 1."""
+    return 1 if cfg.get("seeds") is None else len(cfg["seeds"])
+
+
+def run_seeds(cfg: Mapping) -> list[int]:
+    """The seeds a job trains, in order: ``seeds``, or ``[seed]``."""
+    return [int(cfg["seed"])] if cfg.get("seeds") is None else [int(s) for s in cfg["seeds"]]
 
 
 def _check_env(env: Mapping) -> None:
@@ -205,10 +241,10 @@ def _check_resume(resume: str, learner: str, cfg: Mapping) -> None:
 def batch_memory(cfg: Mapping) -> int:
     """Bytes one collector batch takes on this machine, roughly: its frames twice (the
     workers' buffers and the batch gathered from them) and, with local workers, every
-    worker's simulator."""
+    worker's simulator; for every seed of the job."""
     col = cfg["collector"]
     robots = int(col["num_workers"]) * int(cfg["env"]["batch_size"]) if col["backend"] == "local" else 0
-    return 2 * frames_per_batch(cfg) * FRAME_BYTES + robots * ROBOT_BYTES
+    return num_seeds(cfg) * (2 * frames_per_batch(cfg) * FRAME_BYTES + robots * ROBOT_BYTES)
 
 
 def available_memory(meminfo: Path = MEMINFO) -> int | None:
@@ -229,15 +265,17 @@ def _check_batch_memory(cfg: Mapping) -> None:
     available, needed = available_memory(MEMINFO), batch_memory(cfg)
     if available is not None and needed > available:
         col = cfg["collector"]
+        seeds = f" x {num_seeds(cfg)} seeds" if cfg.get("seeds") is not None else ""
         raise OptionError(
             f"env.batch_size={cfg['env']['batch_size']} x collector.num_workers={col['num_workers']} x "
-            f"collector.steps_per_batch={col['steps_per_batch']} is not allowed: one collector batch needs "
+            f"collector.steps_per_batch={col['steps_per_batch']}{seeds} is not allowed: one collector batch needs "
             f"about {needed / 2**30:,.1f} GiB, and this machine has {available / 2**30:,.1f} GiB available"
         )
 
 
 def frames_per_batch(cfg: Mapping) -> int:
-    """Robot-steps per collector batch: workers x robots per env x steps per worker."""
+    """Robot-steps per collector batch and seed: workers x robots per env x steps per worker
+    (a batched job's batch holds this many for each of its seeds)."""
     col = cfg["collector"]
     return int(col["num_workers"]) * int(cfg["env"]["batch_size"]) * int(col["steps_per_batch"])
 

@@ -251,6 +251,9 @@ class TrainingConfig:
 
     seed: int = MISSING
     """the one seed of the run"""
+    seeds: list[int] | None = None
+    """the seeds of a batched job (REINFORCE, PPO), trained side by side in one process, one
+    run directory each; null: the one seed of ``seed``"""
     resume: str = MISSING
     """a checkpoint to continue from; empty for a fresh run"""
     env: EnvConfig = _group(EnvConfig)
@@ -321,7 +324,8 @@ def _unknown(cfg: Mapping, schema: type, prefix: str) -> Iterator[tuple[str, Any
 #: How a refusal names what each field type allows.
 _TYPE_WORDS = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
                float | None: "a number, or null for none", bool | str: "on or off",
-               list[int]: "a list of integers, e.g. [64, 64]"}
+               list[int]: "a list of integers, e.g. [64, 64]",
+               list[int] | None: "a list of integers, e.g. [0, 1, 2], or null for the one seed of seed"}
 
 
 def allowed_type(learner: str, key: str) -> str | None:

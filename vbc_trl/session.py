@@ -17,12 +17,13 @@ import shlex
 import signal
 import sys
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
 from .cli import fail
 from .files import atomic_output
+from .seed_runs import Run
 
 STATE_FILE = "state.json"
 #: The seed stream of a local collector rebuilt after a dead worker: ``derive_seed(seed,
@@ -59,37 +60,37 @@ def _signals_ignored(*signums: int) -> Iterator[None]:
 
 
 class RestartingCollector:
-    """The recipe's collector (``collector``), seeded from ``(seed, epoch)`` (a resumed run
-    with one worker then takes up the checkpoint's collection state,
-    ``vbc_trl.rl.continuation``), holding the trainer's weights; iterating it gives the
-    collector's batches.
+    """The recipe's collector (``collector``), each seed of the job (``seeds``) seeding its
+    group of robots from ``(seed, epoch)`` (a resumed run with one worker then takes up the
+    checkpoint's collection state, ``vbc_trl.rl.continuation``), holding the trainer's
+    weights; iterating it gives the collector's batches.
 
     Its local worker processes start with SIGINT ignored: a Ctrl-C reaches the whole process
     group, and the trainer, not each worker, decides how the run ends. A dead local worker
     (``CollectorWorkerError``) is raised, or, while ``collector.max_restarts`` allows, every
     worker is replaced by a rebuilt collector (seeded ``derive_seed(seed, epoch,
-    RESTART_STREAM, restart)``, the current weights) and collection goes on; its trajectory
+    RESTART_STREAM, restart)`` for each seed, the current weights) and collection goes on; its trajectory
     ids are shifted past every id seen, so no episode joins one of the lost collector's.
     Ray replaces its own actors (``vbc_trl.rl.ray_cluster``)."""
 
-    def __init__(self, cfg: Mapping, actor, run_dir: Path, progress) -> None:
-        from .rl.training import derive_seed
-
+    def __init__(self, cfg: Mapping, actor, run_dir: Path, progress, seeds) -> None:
         self.cfg, self.actor, self.run_dir, self.progress = cfg, actor, run_dir, progress
+        self.seeds = [int(s) for s in seeds]
         self.restarts = 0
         local = cfg["collector"]["backend"] == "local"
         self.max_restarts = int(cfg["collector"]["max_restarts"]) if local else 0
         self._id_offset = 0
         self._next_id = 0
-        self.collector = self._build(derive_seed(cfg["seed"], progress.epoch))
+        self.collector = self._build(progress.epoch)
         self._batches = iter(self.collector)
 
-    def _build(self, seed: int):
-        from .rl.training import make_training_collector
+    def _build(self, epoch: int, *restart: int):
+        from .rl.training import derive_seed, make_training_collector
 
+        group_seeds = [derive_seed(seed, epoch, *restart) for seed in self.seeds]
         with _signals_ignored(signal.SIGINT):
-            collector = make_training_collector(self.cfg, self.actor, self.run_dir)
-        collector.set_seed(seed)
+            collector = make_training_collector(self.cfg, self.actor, self.run_dir, group_seeds)
+        collector.set_seed(group_seeds[0])
         collector.update_policy_weights_()
         return collector
 
@@ -98,7 +99,6 @@ class RestartingCollector:
 
     def __next__(self):
         from .rl.errors import CollectorWorkerError
-        from .rl.training import derive_seed
 
         while True:
             try:
@@ -110,8 +110,7 @@ class RestartingCollector:
                 print(f"warning: {err}; restarting the collector ({self.restarts}/{self.max_restarts})",
                       file=sys.stderr, flush=True)
                 self.collector.shutdown()
-                self.collector = self._build(derive_seed(self.cfg["seed"], self.progress.epoch,
-                                                         RESTART_STREAM, self.restarts))
+                self.collector = self._build(self.progress.epoch, RESTART_STREAM, self.restarts)
                 self._batches = iter(self.collector)
                 self._id_offset = self._next_id
 
@@ -137,20 +136,23 @@ class RestartingCollector:
             collector.shutdown()
 
 
-def start_collector(cfg: Mapping, actor, run_dir: Path, progress) -> RestartingCollector:
-    """The recipe's :class:`RestartingCollector`, the run's state recorded ``running`` first.
+def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None, seeds=None) -> RestartingCollector:
+    """The recipe's :class:`RestartingCollector` for the job's ``seeds`` (default: ``seed``),
+    the state of each of its ``run_dirs`` (default: ``run_dir``) recorded ``running`` first.
     An unreachable Ray address is one line and exit 2; a worker that dies at start one line
     and exit 1 (the state ``failed``)."""
     from .rl.errors import CollectorWorkerError, RayAddressError
 
-    record_state(run_dir, "running", pid=os.getpid(), started=_now(), command=shlex.join([sys.executable, *sys.argv]))
+    run_dirs = [run_dir] if run_dirs is None else list(run_dirs)
+    for path in run_dirs:
+        record_state(path, "running", pid=os.getpid(), started=_now(), command=shlex.join([sys.executable, *sys.argv]))
     try:
-        return RestartingCollector(cfg, actor, run_dir, progress)
-    except RayAddressError as err:
-        record_state(run_dir, "failed", error=str(err))
-        fail(str(err))
-    except CollectorWorkerError as err:
-        record_state(run_dir, "failed", error=str(err))
+        return RestartingCollector(cfg, actor, run_dir, progress, [cfg["seed"]] if seeds is None else seeds)
+    except (RayAddressError, CollectorWorkerError) as err:
+        for path in run_dirs:
+            record_state(path, "failed", error=str(err))
+        if isinstance(err, RayAddressError):
+            fail(str(err))
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
 
@@ -188,53 +190,65 @@ class TrainingLoop:
 
 
 @contextmanager
-def training(collector, checkpoints, progress, run_dir: Path) -> Iterator[TrainingLoop]:
-    """Around the main loop (``for epoch in loop.epochs(bar)``):
+def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
+    """Around the main loop (``for epoch in loop.epochs(bar)``) of a job writing ``runs``
+    (one per seed, ``vbc_trl.seed_runs.Run``):
 
-    * SIGINT or SIGTERM: the epoch under way finishes, the checkpoint of the last complete
-      epoch is written (further signals ignored while it is), one line ``interrupted by
-      SIGTERM: checkpoint <path> (epoch <n>)``, exit 128 + the signal's number; a second
-      signal before the epoch ends stops at once, pointing to the last checkpoint written;
-    * a worker that dies: one line naming it and the last checkpoint, exit 1;
+    * SIGINT or SIGTERM: the epoch under way finishes, every run's checkpoint of the last
+      complete epoch is written (further signals ignored while they are), one line
+      ``interrupted by SIGTERM: checkpoint <path> (epoch <n>)``, exit 128 + the signal's
+      number; a second signal before the epoch ends stops at once, pointing to the last
+      checkpoints written;
+    * a worker that dies: one line naming it and the last checkpoints, exit 1;
     * anything else raised: the state ``failed``, and the error as it is;
 
     the collector (its workers, its Ray actors and local cluster) is shut down however the
-    loop ends, and the run's state recorded."""
+    loop ends, and each run's state recorded."""
     from torchrl.checkpoint import StopOnSignal
 
     from .rl.errors import CollectorWorkerError
 
-    first_epoch = progress.epoch
+    first_epoch = runs[0].progress.epoch
     with StopOnSignal() as stop:
         try:
             yield TrainingLoop(stop)
         except StopRequested as request:
-            _interrupted(str(request), checkpoints, progress, run_dir, saved_now=progress.epoch > first_epoch,
-                         collector=collector)
+            _interrupted(str(request), runs, saved_now=runs[0].progress.epoch > first_epoch, collector=collector)
         except KeyboardInterrupt:
-            _interrupted(stop.signal_name or "SIGINT", checkpoints, progress, run_dir, saved_now=False,
-                         collector=collector)
+            _interrupted(stop.signal_name or "SIGINT", runs, saved_now=False, collector=collector)
         except CollectorWorkerError as err:
-            line = f"{err}; last checkpoint: {checkpoints.last() or 'none'}"
-            record_state(run_dir, "failed", error=line)
+            line = f"{err}; last checkpoint: {_paths([run.checkpoints.last() for run in runs])}"
+            for run in runs:
+                record_state(run.run_dir, "failed", error=line)
             print(f"error: {line}", file=sys.stderr)
             sys.exit(1)
         except Exception as err:
-            record_state(run_dir, "failed", error=f"{type(err).__name__}: {_first_line(err)}")
+            for run in runs:
+                record_state(run.run_dir, "failed", error=f"{type(err).__name__}: {_first_line(err)}")
             raise
         finally:
             collector.shutdown()
 
 
-def _interrupted(name: str, checkpoints, progress, run_dir: Path, *, saved_now: bool, collector) -> None:
-    """End an interrupted run: with ``saved_now`` the checkpoint of the last complete epoch
-    is written, else the last one written stands; one line, exit 128 + the signal number."""
+def _paths(paths) -> str:
+    """Checkpoint paths as one line: ``none`` for a run without one."""
+    return ", ".join(str(path) if path else "none" for path in paths)
+
+
+def _interrupted(name: str, runs: Sequence[Run], *, saved_now: bool, collector) -> None:
+    """End an interrupted job: with ``saved_now`` each run's checkpoint of the last complete
+    epoch is written, else the last ones written stand; one line, exit 128 + the signal
+    number."""
+    epoch = runs[0].progress.epoch
     with _signals_ignored(signal.SIGINT, signal.SIGTERM):
-        path = checkpoints.save(progress, progress.metrics) if saved_now else checkpoints.last()
+        paths = [run.checkpoints.save(run.progress, run.progress.metrics) if saved_now else run.checkpoints.last()
+                 for run in runs]
         collector.shutdown()
-        record_state(run_dir, "interrupted", signal=name, checkpoint=str(path) if path else None,
-                     epoch=progress.epoch)
-    where = f"checkpoint {path} (epoch {progress.epoch})" if saved_now else f"last checkpoint {path or 'none'}"
+        for run, path in zip(runs, paths, strict=True):
+            record_state(run.run_dir, "interrupted", signal=name, checkpoint=str(path) if path else None,
+                         epoch=run.progress.epoch)
+    noun = "checkpoint" if len(runs) == 1 else "checkpoints"
+    where = f"{noun} {_paths(paths)} (epoch {epoch})" if saved_now else f"last {noun} {_paths(paths)}"
     print(f"interrupted by {name}: {where}", file=sys.stderr, flush=True)
     sys.exit(128 + signal.Signals[name].value)
 
@@ -249,20 +263,24 @@ def _first_line(err: BaseException) -> str:
 SUMMARY_METRICS = ("train/return", "train/success_rate", "train/episode_length")
 
 
-def finish(checkpoints, progress, metrics: dict, run_dir: Path, logger=None) -> Path:
-    """The final checkpoint and ``learning_curve.png``, the ``logger`` closed (its files
-    complete), and the run's summary printed (``summary_lines``)."""
+def finish(runs: Sequence[Run], metrics: Sequence[dict]) -> list[Path]:
+    """Each run's final checkpoint (of its last epoch's ``metrics``) and
+    ``learning_curve.png``, its logger closed (its files complete), and its summary printed
+    (``summary_lines``); the final checkpoints."""
     from .evaluation.plots import plot_learning_curve
     from .rl.tracking import close_logger
 
-    final = checkpoints.save(progress, metrics)
-    record_state(run_dir, "finished", checkpoint=str(final), epoch=progress.epoch)
-    if progress.history:
-        plot_learning_curve(progress.history, run_dir / "learning_curve.png")
-    if logger is not None:
-        close_logger(logger)
-    print("\n".join(summary_lines(checkpoints, metrics, final, run_dir)))
-    return final
+    finals = []
+    for run, last in zip(runs, metrics, strict=True):
+        final = run.checkpoints.save(run.progress, last)
+        record_state(run.run_dir, "finished", checkpoint=str(final), epoch=run.progress.epoch)
+        if run.progress.history:
+            plot_learning_curve(run.progress.history, run.run_dir / "learning_curve.png")
+        if run.logger is not None:
+            close_logger(run.logger)
+        print("\n".join(summary_lines(run.checkpoints, last, final, run.run_dir)))
+        finals.append(final)
+    return finals
 
 
 def summary_lines(checkpoints, metrics: Mapping, final: Path, run_dir: Path) -> list[str]:
@@ -293,59 +311,75 @@ def _values(metrics: Mapping, keys) -> str:
 
 
 def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optimizer, scheduler,
-                     update) -> Path:
-    """The main loop of a learner that trains on the collector's batches (REINFORCE, PPO):
-    resume from ``cfg.resume`` if given, then one epoch per batch: ``update(batch)`` (its loss
-    statistics), the LR schedule's step, the new weights to the workers, the metrics (with
-    the episodes that ended in the batch), an evaluation every ``eval.every`` epochs, the log
-    and a checkpoint every ``checkpoint.every``. Returns the final checkpoint."""
-    import tqdm
+                     update) -> list[Path]:
+    """The main loop of a learner that trains the seeds of a job on the collector's batches
+    (REINFORCE, PPO; ``models``: ``vbc_trl.rl.learners.SeedModels``): resume from
+    ``cfg.resume`` if given (a one-seed run), then one epoch per batch: ``update(batch)`` on
+    the batch laid out ``[S, ...]`` (``vbc_trl.rl.seeds.seed_major``; its loss statistics,
+    ``[S]`` each), the LR schedule's step, the new weights to the workers, each seed's
+    metrics (with the episodes that ended in its part of the batch), an evaluation every
+    ``eval.every`` epochs, each seed's log and a checkpoint every ``checkpoint.every``, in its
+    own run directory (``vbc_trl.seed_runs``). Returns the final checkpoints."""
     from omegaconf import OmegaConf
 
     from .config import run_iterations
     from .evaluation.rollouts import eval_metrics
     from .rl.continuation import continue_collection
     from .rl.episodes import EpisodeTally
+    from .rl.seeds import SeedOptimizerState, seed_major
     from .rl.training import (
-        CheckpointWriter,
         EpochClock,
+        Progress,
+        ProgressBar,
         batch_metrics,
         end_epoch,
         eval_options,
-        make_logger,
         resume,
     )
+    from .seed_runs import make_seed_runs, seed_run_dirs
 
-    actor, critic = models.actor, models.critic
-    with reading_checkpoint():
-        progress = resume(cfg, actor, optimizer, scheduler, critic=critic)
-    collector = start_collector(cfg, actor, run_dir, progress)
-    tally = EpisodeTally()
-    with reading_checkpoint():
-        collection = continue_collection(cfg, collector.collector, tally)
-    logger = make_logger(cfg, run_dir)
-    checkpoints = CheckpointWriter(run_dir / "checkpoints", actor=actor, critic=critic, optimizer=optimizer,
-                                   scheduler=scheduler, config=OmegaConf.to_container(cfg, resolve=True),
-                                   env=models.meta, **collection)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    S = models.num_seeds
+    progresses = [Progress() for _ in range(S)]
+    if cfg["resume"]:  # a one-seed run's checkpoint: a seed's config has seeds null
+        with reading_checkpoint():
+            progresses = [resume(cfg, models.solo[0].actor, SeedOptimizerState(optimizer, 0, 1), scheduler,
+                                 critic=models.solo[0].critic)]
+        models.read_solo(0)
+    collector = start_collector(cfg, models.actor, run_dir, progresses[0], seed_run_dirs(run_dir, config),
+                                models.seeds)
+    tallies = [EpisodeTally() for _ in range(S)]
+    collection = {}
+    if S == 1:  # a batched job's env holds every seed's robots: its state is no one-seed run's
+        with reading_checkpoint():
+            collection = continue_collection(cfg, collector.collector, tallies[0])
+    if cfg["resume"]:
+        models.rng.capture(0)
+    runs = make_seed_runs(config, run_dir, models=models, optimizer=optimizer, scheduler=scheduler,
+                          progresses=progresses, collection=collection)
     epochs = run_iterations(cfg)
-    metrics: dict = {}
-    bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs, dynamic_ncols=True,
-                    desc=learner)
+    metrics: list[dict] = [{} for _ in runs]
+    bar = ProgressBar(progresses[0].epoch, epochs, learner)
     clock = EpochClock()
-    with training(collector, checkpoints, progress, run_dir) as loop:
+    with training(collector, runs) as loop:
         for epoch in loop.epochs(bar):
             with clock.timing("collect"):
-                batch = next(collector)
-            progress.frames += batch.numel()
+                batch = seed_major(next(collector), S)
             lr = optimizer.param_groups[0]["lr"]
             with clock.timing("update"):
                 stats = update(batch)
                 scheduler.step()
             with clock.timing("sync"):
                 collector.update_policy_weights_()
-            metrics = batch_metrics(epoch, progress, stats, tally.add(batch), lr, clock.metrics())
-            if cfg["eval"]["every"] and (epoch + 1) % cfg["eval"]["every"] == 0:
-                metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg["seed"]))
-            end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger, checkpoints=checkpoints,
-                      bar=bar)
-        return finish(checkpoints, progress, metrics, run_dir, logger)
+            times = clock.metrics()
+            for k, run in enumerate(runs):
+                run.progress.frames += batch[k].numel()
+                metrics[k] = batch_metrics(epoch, run.progress, {key: float(v[k]) for key, v in stats.items()},
+                                           tallies[k].add(batch[k]), lr, times)
+                if cfg["eval"]["every"] and (epoch + 1) % cfg["eval"]["every"] == 0:
+                    actor = models.write_solo(k).actor
+                    metrics[k].update(eval_metrics(actor, eval_options(run.config, epoch), run.seed))
+                end_epoch(cfg, metrics[k], progress=run.progress, epochs=epochs, logger=run.logger,
+                          checkpoints=run.checkpoints)
+            bar.show(metrics)
+        return finish(runs, metrics)

@@ -97,6 +97,7 @@ def test_mean_network_gives_the_deterministic_action(build):
     torch.manual_seed(0)
     actor = build(Composite(observation=Unbounded(4)), Unbounded(2), std=0.7)
     td = _obs(6)
+    td["exploration"] = torch.randn(6, 2)  # what the Gaussian actor samples with
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         expected = actor(td.clone())["action"]
         assert torch.equal(mean_network(actor)(td["observation"]), expected)

@@ -403,9 +403,19 @@ def test_free_camera_env_specs_and_gain_action(features):
         env.close()
 
 
-def _cycle_entries(env, cycle):
-    """The entries a reset or step of ``env`` reports for the loop's ``cycle``, built one by
-    one with torch from the cycle's numpy values (the env packs them by dtype instead)."""
+def _exploration_row(robot_seed: int, k: int, width: int) -> np.ndarray:
+    """Row ``k`` of a robot's exploration stream, from numpy alone: the fourth child of its
+    seed's ``SeedSequence``, drawn in blocks of ``BLOCK_ROWS``."""
+    from vbc_trl.sim.streams import BLOCK_ROWS
+
+    generator = np.random.Generator(np.random.PCG64(np.random.SeedSequence(robot_seed).spawn(4)[3]))
+    return generator.standard_normal(((k // BLOCK_ROWS + 1) * BLOCK_ROWS, width))[k]
+
+
+def _cycle_entries(env, cycle, exploration):
+    """The entries a reset or step of ``env`` reports for the loop's ``cycle`` (and the
+    ``exploration`` rows), built one by one with torch from the cycle's numpy values (the env
+    packs them by dtype instead)."""
     m, terms, B = cycle.measurement, cycle.terms, env.batch_size[0]
     terminated = m.lost | m.success
     values = {
@@ -417,6 +427,7 @@ def _cycle_entries(env, cycle):
         "gain": np.full(B, np.nan) if cycle.gain is None else cycle.gain,
         "reward_terms": np.zeros((B, 4)) if terms is None
         else np.stack([terms.error, terms.rate, terms.fluctuation, terms.time], -1),
+        "exploration": exploration,
     }
     if cycle.reward is not None:
         values["reward"] = cycle.reward
@@ -439,15 +450,18 @@ def test_output_entries_are_the_loops_cycle_in_the_specs_dtypes():
                    observation="full", w_fluctuation=0.2, **SMALL)
     try:
         env.run_type_checks = True
+        rows = [[_exploration_row(5 + r, k, 2) for r in range(4)] for k in range(3)]
         td = env.reset()
-        _assert_entries_equal(td, _cycle_entries(env, env.loop.cycle))
+        _assert_entries_equal(td, _cycle_entries(env, env.loop.cycle, np.stack(rows[0])))
         td["action"] = torch.tensor([[-2.0, 0.5], [0.0, -1.0], [1.5, 3.0], [0.3, 0.0]])
         out = env.step(td)["next"]
-        _assert_entries_equal(out, _cycle_entries(env, env.loop.cycle))
-        assert torch.isfinite(out["gain"]).all() and out["reward_terms"].abs().sum() > 0
+        _assert_entries_equal(out, _cycle_entries(env, env.loop.cycle, np.stack(rows[1])))
+        assert torch.isfinite(out["gain"]).all()
+        assert out["reward_terms"].abs().sum() > 0
         mask = torch.tensor([True, False, True, False])
         reset = env._reset(TensorDict({"_reset": mask[:, None]}, batch_size=[4]))
-        _assert_entries_equal(reset, _cycle_entries(env, env.loop.cycle))
+        drawn = np.stack([rows[2][r] if mask[r] else np.zeros(2) for r in range(4)])
+        _assert_entries_equal(reset, _cycle_entries(env, env.loop.cycle, drawn))
     finally:
         env.close()
 

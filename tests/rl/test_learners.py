@@ -36,7 +36,7 @@ def _batch(models: Models, seed: int = 0) -> TensorDict:
     obs = torch.randn(2, 6, dim, generator=g)
     next_obs = torch.randn(2, 6, dim, generator=g)
     td = TensorDict({
-        "observation": obs,
+        "observation": obs, "exploration": torch.randn(2, 6, models.meta["action_dim"], generator=g),
         "next": {"observation": next_obs, "reward": torch.randn(2, 6, 1, generator=g),
                  "terminated": TERMINATED[..., None], "truncated": TRUNCATED[..., None],
                  "done": (TERMINATED | TRUNCATED)[..., None]},
@@ -103,16 +103,18 @@ def test_advantages_follow_their_definition(value_learner):
 
 def test_ppo_ratio_is_one_at_the_collecting_policy():
     """Before any step the policy is the one that collected: nothing is clipped and the
-    surrogate is minus the mean normalised advantage, zero."""
+    surrogate is minus the mean normalised advantage, zero; the losses are kept per frame
+    (``[1, 12]``: one seed's minibatch)."""
     cfg = with_overrides(recipe_config("ppo"), **{"loss.gamma": GAMMA})
     models = make_models(cfg, "ppo")
     loss, advantage = make_ppo_loss(cfg, models.actor, models.critic)
     td = _batch(models)
     with torch.no_grad():
-        out = loss(advantage(td).reshape(-1))
+        out = loss(advantage(td).reshape(1, -1))
+    assert out["loss_objective"].shape == out["loss_critic"].shape == (1, 12)
     assert float(out["clip_fraction"]) == 0.0
-    assert abs(float(out["loss_objective"])) < 1e-5
-    assert float(out["loss_critic"]) > 0
+    assert abs(float(out["loss_objective"].mean())) < 1e-5
+    assert (out["loss_critic"] > 0).all()
 
 
 def test_reinforce_gradient_moves_the_mean_along_the_advantage():
@@ -127,7 +129,7 @@ def test_reinforce_gradient_moves_the_mean_along_the_advantage():
     before = models.actor.get_dist(td.select("observation")).log_prob(td["action"]).detach()
     opt = torch.optim.SGD(models.actor.parameters(), lr=1e-2)
     opt.zero_grad()
-    loss(td.clone())["loss_actor"].backward()
+    loss(td.clone())["loss_actor"].mean().backward()
     opt.step()
     after = models.actor.get_dist(td.select("observation")).log_prob(td["action"]).detach()
     assert float(((after - before) * adv).sum()) > 0

@@ -9,7 +9,8 @@ before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``). Imp
 package registers the configs' typed schemas (``vbc_trl.schema``) in Hydra's ``ConfigStore``,
 where the YAML files' defaults lists find them.
 
-The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
+A run directory's name gives its seeds through the resolver ``vbc_seed_tag``
+(``seed_tag``). The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
 ``vbc_unique_dir``, registered here before any config is composed: it creates the folder
 exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same second with the
 same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
@@ -34,6 +35,21 @@ from vbc_trl.files import make_unique_dir
 
 OmegaConf.register_new_resolver("vbc_unique_dir", lambda path: str(make_unique_dir(path)),
                                 use_cache=True, replace=True)
+
+
+def seed_tag(seed: int, seeds) -> str:
+    """How a run directory's name gives its seeds: ``seed3`` for a one-seed run, ``seeds0-4``
+    for the batched job of ``seeds=[0,1,2,3,4]`` (``seeds0-2-5`` when they are not a run of
+    consecutive integers)."""
+    if seeds is None:
+        return f"seed{seed}"
+    seeds = [int(s) for s in seeds]
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"seeds{seeds[0]}-{seeds[-1]}"
+    return "seeds" + "-".join(str(s) for s in seeds)
+
+
+OmegaConf.register_new_resolver("vbc_seed_tag", seed_tag, replace=True)
 
 #: Seconds the trainer waits for a worker to acknowledge new weights (TorchRL's
 #: ``WEIGHT_SYNC_TIMEOUT``).

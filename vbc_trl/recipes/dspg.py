@@ -16,6 +16,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vbc_trl.recipes import CONFIG_DIR, training_command
+from vbc_trl.seed_runs import Run
 from vbc_trl.session import finish, reading_checkpoint, start_collector, training
 
 
@@ -23,7 +24,6 @@ from vbc_trl.session import finish, reading_checkpoint, start_collector, trainin
 def main(cfg: DictConfig) -> None:
     # heavy imports here, after the config check of run (as TorchRL's recipes do)
     import torch
-    import tqdm
 
     from vbc_trl.evaluation.rollouts import eval_metrics
     from vbc_trl.rl.actors import set_exploration_std
@@ -33,6 +33,7 @@ def main(cfg: DictConfig) -> None:
     from vbc_trl.rl.training import (
         CheckpointWriter,
         EpochClock,
+        ProgressBar,
         end_epoch,
         epoch_metrics,
         eval_options,
@@ -73,6 +74,8 @@ def main(cfg: DictConfig) -> None:
         config=OmegaConf.to_container(cfg, resolve=True), env=models.meta, **collection,
     )
 
+    run = Run(run_dir, progress, checkpoints, logger, cfg.seed)
+
     def update(episodes) -> dict:
         loss_td = loss_module(episodes)
         grad_norm = gradient_step(loss_td["loss_objective"], actor.parameters(), optimizer,
@@ -82,10 +85,9 @@ def main(cfg: DictConfig) -> None:
     # Main loop ------------------------------------------------------------------------------
     epochs = int(cfg.optim.epochs)
     metrics: dict = {}
-    bar = tqdm.tqdm(range(progress.epoch, epochs), initial=progress.epoch, total=epochs,
-                    dynamic_ncols=True)
+    bar = ProgressBar(progress.epoch, epochs)
     clock = EpochClock()
-    with training(collector, checkpoints, progress, run_dir) as loop:
+    with training(collector, [run]) as loop:
         for epoch in loop.epochs(bar):
             with clock.timing("collect"):
                 episodes = next_episodes(collector, assembler, int(cfg.collector.episodes_per_epoch), progress)
@@ -99,11 +101,11 @@ def main(cfg: DictConfig) -> None:
             metrics = epoch_metrics(cfg, epoch, progress, stats, episodes, lr, clock.metrics())
             if cfg.eval.every and (epoch + 1) % cfg.eval.every == 0:
                 metrics.update(eval_metrics(actor, eval_options(cfg, epoch), cfg.seed))
-            end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger,
-                      checkpoints=checkpoints, bar=bar)
+            end_epoch(cfg, metrics, progress=progress, epochs=epochs, logger=logger, checkpoints=checkpoints)
+            bar.show([metrics])
 
         # Final checkpoint -------------------------------------------------------------------
-        finish(checkpoints, progress, metrics, run_dir, logger)
+        finish([run], [metrics])
 
 
 run = training_command(main, "dspg")

@@ -3,7 +3,8 @@ Jacobian mix each cycle.
 
     python recipes/ppo.py                                   # defaults: config/ppo.yaml
     python recipes/ppo.py env.scenario=visp_random collector.total_frames=2_000_000 seed=3
-    python recipes/ppo.py -m seed=0,1,2,3,4                 # a seed sweep, one run directory each
+    python recipes/ppo.py seeds=[0,1,2,3,4]                 # five seeds in one job, one run directory each
+    python recipes/ppo.py -m seed=0,1,2,3,4                 # a seed sweep, one job each
 
 An epoch is one collector batch: GAE over it, then ``loss.ppo_epochs`` passes of minibatches
 of ``loss.mini_batch_size`` frames. Each run writes ``runs/ppo_<scenario>_seed<seed>_<time>/``
@@ -26,43 +27,50 @@ def main(cfg: DictConfig) -> None:
     # heavy imports here, after the config check of run (as TorchRL's recipes do)
     import torch
 
-    from vbc_trl.config import run_iterations
-    from vbc_trl.rl.learners import make_linear_scheduler, make_models, make_ppo_loss
-    from vbc_trl.rl.training import gradient_step, make_optimizer
+    from vbc_trl.config import run_iterations, run_seeds
+    from vbc_trl.rl.learners import make_linear_scheduler, make_ppo_loss, make_seed_models
+    from vbc_trl.rl.seeds import per_seed_mean, seed_gradient_step
+    from vbc_trl.rl.training import make_optimizer
     from vbc_trl.session import train_on_batches
 
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
-    torch.manual_seed(cfg.seed)
 
-    # Models, from a throw-away proof env's specs --------------------------------------------
-    models = make_models(cfg, "ppo")
-    actor, critic = models.actor, models.critic
+    # Models: each seed's networks as its one-seed run builds them, run side by side --------
+    models = make_seed_models(cfg, "ppo", run_seeds(cfg))
+    actor, critic, S = models.actor, models.critic, models.num_seeds
 
     # Loss and advantage module, optimiser, LR schedule --------------------------------------
     loss_module, advantage = make_ppo_loss(cfg, actor, critic)
     params = list(actor.parameters()) + list(critic.parameters())
     optimizer = make_optimizer(cfg, params, lr=cfg.optim.lr)
     scheduler = make_linear_scheduler(cfg, optimizer, run_iterations(cfg))
-    keys = ("loss_objective", "loss_critic", "loss_entropy", "clip_fraction", "kl_approx")
+    losses = ("loss_objective", "loss_critic", "loss_entropy")
+    diagnostics = ("clip_fraction", "kl_approx")  # over the job's minibatch, every seed's rows
     # the entries the loss reads; only these are shuffled into minibatches
     tensor_keys = loss_module.tensor_keys
     loss_inputs = list(dict.fromkeys([*actor.in_keys, *critic.in_keys, tensor_keys.action,
                                       tensor_keys.sample_log_prob, tensor_keys.advantage,
                                       tensor_keys.value_target]))
+    rows = torch.arange(S).unsqueeze(-1)
 
     def update(batch) -> dict:
-        """``loss.ppo_epochs`` passes of minibatches over the batch, GAE recomputed before each
-        pass; the means of the losses and diagnostics over the gradient steps."""
-        totals = dict.fromkeys((*keys, "grad_norm"), 0.0)
+        """``loss.ppo_epochs`` passes of minibatches over the batch ``[S, ...]``, GAE
+        recomputed before each pass, each seed's frames shuffled by its own generator; the
+        means of each seed's losses, gradient norms and the diagnostics over the gradient
+        steps (``[S]`` each)."""
+        totals = {key: torch.zeros(S) for key in (*losses, *diagnostics, "grad_norm")}
         steps = 0
         for _ in range(int(cfg.loss.ppo_epochs)):
             with torch.no_grad():
-                flat = advantage(batch).select(*loss_inputs).reshape(-1)
-            for index in torch.randperm(flat.numel()).split(int(cfg.loss.mini_batch_size)):
-                loss_td = loss_module(flat[index])
-                loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
-                totals["grad_norm"] += gradient_step(loss, params, optimizer, cfg.optim.max_grad_norm)
-                for key in keys:
+                flat = advantage(batch).select(*loss_inputs).reshape(S, -1)
+            for index in models.rng.permutations(flat.shape[1]).split(int(cfg.loss.mini_batch_size), dim=1):
+                loss_td = loss_module(flat[rows, index])
+                per_seed = {key: per_seed_mean(loss_td[key]) for key in losses}
+                totals["grad_norm"] += seed_gradient_step(sum(per_seed.values()).sum(), params, optimizer,
+                                                          cfg.optim.max_grad_norm, S)
+                for key in losses:
+                    totals[key] += per_seed[key].detach()
+                for key in diagnostics:
                     totals[key] += float(loss_td[key].detach())
                 steps += 1
         return {key: value / steps for key, value in totals.items()}

@@ -7,7 +7,10 @@ env and a collector can run any of them:
   Normal with a fixed exploration std (eq. 14, ``a_t = pi(s_t) + N``);
 * the Gaussian actor of REINFORCE and PPO: a tanh network for the mean and a learned
   state-independent std, as TorchRL's PPO recipes build it, and the value network ``V(s)``
-  they learn beside it.
+  they learn beside it. It samples ``mean + std * eps`` with ``eps`` the env's
+  ``exploration`` entry (each robot's own stream, ``vbc_trl.sim.streams``), so that the
+  actions a robot explores follow from its seed alone: a seed trained alone or beside
+  others, in any worker, draws the same ones.
 
 ``ACTORS`` names the actor kinds; ``make_actor_of_kind`` builds one from the description a
 checkpoint stores (``actor_description``); ``mean_network`` is the network of either kind's
@@ -113,18 +116,56 @@ def make_dspg_actor(
     return _normal_actor(_FixedStdGaussianHead(net, std), action_spec, torch.distributions.Normal)
 
 
-def _normal_actor(head: nn.Module, action_spec: TensorSpec, distribution_class) -> ProbabilisticActor:
+def _normal_actor(head: nn.Module, action_spec: TensorSpec, distribution_class,
+                  in_keys=("loc", "scale")) -> ProbabilisticActor:
     """A Normal policy around ``head`` (observation -> ``(loc, scale)``): samples by default,
     the mean under ``ExplorationType.DETERMINISTIC``, and writes its log-prob."""
     return ProbabilisticActor(
         TensorDictModule(head, in_keys=["observation"], out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"],
+        in_keys=in_keys if isinstance(in_keys, dict) else list(in_keys),
         out_keys=["action"],
         spec=action_spec,
         distribution_class=distribution_class,
         return_log_prob=True,
         default_interaction_type=InteractionType.RANDOM,
     )
+
+
+class ExploringNormal(IndependentNormal):
+    """``IndependentNormal(loc, scale)`` whose sample is ``loc + scale * exploration``:
+    ``exploration`` holds the standard normals to use (the env's ``exploration`` entry), so
+    the draw comes from the robot's own stream, not from torch's global generator."""
+
+    def __init__(self, loc: torch.Tensor, scale: torch.Tensor, exploration: torch.Tensor | None, **kwargs) -> None:
+        super().__init__(loc, scale, **kwargs)
+        self.exploration = exploration
+
+    def _noise(self) -> torch.Tensor:
+        if self.exploration is None:
+            raise KeyError("the Gaussian actor samples with the env's 'exploration' entry, which the tensordict "
+                           "lacks: step it in a VisualServoEnv (vbc_trl.rl.env), or act deterministically")
+        return self.exploration.to(self.base_dist.loc.dtype)
+
+    def rsample(self, sample_shape=()) -> torch.Tensor:
+        if len(sample_shape):
+            raise ValueError("an exploring Normal draws one sample per exploration row")
+        return self.base_dist.loc + self.base_dist.scale * self._noise()
+
+    def sample(self, sample_shape=()) -> torch.Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+
+#: The distribution inputs of the Gaussian actor: its head's mean and std, and the env's
+#: exploration rows.
+EXPLORING_KEYS = {"loc": "loc", "scale": "scale", "exploration": "exploration"}
+
+
+def gaussian_actor_around(head: nn.Module, action_spec: TensorSpec) -> ProbabilisticActor:
+    """The Gaussian actor of REINFORCE and PPO around ``head`` (observation -> ``(loc,
+    scale)``, one network's or a ``SeedEnsemble``'s), sampling from the env's exploration
+    rows (``ExploringNormal``)."""
+    return _normal_actor(head, action_spec, ExploringNormal, in_keys=EXPLORING_KEYS)
 
 
 def make_gaussian_actor(
@@ -139,7 +180,8 @@ def make_gaussian_actor(
     (TorchRL's ``AddStateIndependentNormalScale``; ``exp`` of a parameter that starts at
     ``log(std)``). The entries are one multivariate draw (``IndependentNormal``): one
     log-prob per step, as the PPO ratio needs. The last layer starts small, so the first actions are about 0, the middle
-    of eq. 16's map."""
+    of eq. 16's map. Samples are drawn from the env's exploration rows
+    (``gaussian_actor_around``)."""
     action_dim = _last_dim(action_spec, "action")
     net = MLP(
         in_features=_last_dim(observation_spec, "observation"),
@@ -152,7 +194,7 @@ def make_gaussian_actor(
         last.weight.mul_(0.01)
         last.bias.zero_()
     scale = AddStateIndependentNormalScale(action_dim, init_value=math.log(_check_std(std)))
-    return _normal_actor(nn.Sequential(net, scale), action_spec, IndependentNormal)
+    return gaussian_actor_around(nn.Sequential(net, scale), action_spec)
 
 
 def make_value_network(observation_spec: TensorSpec, *, hidden: Sequence[int] = (64, 64)) -> ValueOperator:

@@ -24,17 +24,24 @@ Observation Space
     cycle; NaN after a reset, before any action), ``reward_terms`` ``(B, 4)`` (the reward's
     error, rate, fluctuation and time terms; zero after a reset), ``error_px`` ``(B, 1)``,
     ``cycle`` ``(B, 1)``, ``success`` and ``lost`` ``(B, 1)``; with ``record_images``,
-    ``pixels`` ``(B, H, W, 3)`` uint8. With ``entries="training"`` only ``TRAINING_ENTRIES``
-    (what the learners read: ``observation``, ``cycle``, ``success``, ``lost``), which the
-    recipes' collectors use: every entry costs TorchRL time per step.
+    ``pixels`` ``(B, H, W, 3)`` uint8. ``exploration`` ``(B, A)``: standard normals from each
+    robot's own exploration stream, one row per cycle, from which a sampling policy draws its
+    action (``vbc_trl.rl.actors``). With ``entries="training"`` only ``TRAINING_ENTRIES``
+    (what the learners read: ``observation``, ``exploration``, ``cycle``, ``success``,
+    ``lost``), which the recipes' collectors use: every entry costs TorchRL time per step.
 Rewards
     Eq. 17 with ``R = reward_scale``: ``-R/2 * sum_i (|e_i| + |de_i/dt|) / (N * diag)``, pixels
     and pixels per second over the image diagonal, plus ``-w_fluctuation * ||v_t -
     v_(t-1)||_1``, minus ``step_cost`` per cycle; ``failure_reward`` (-10) replaces it on a failed step (a marker lost, or
     max steps reached). Observation and reward are computed by ``vbc_trl.control.signals``.
 Seeding
-    Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts and all its
-    noise), so it replays a batch-1 env seeded ``seed + r``; ``set_seed`` returns ``seed + B``.
+    Robot ``r`` of an env seeded ``seed`` owns the seed ``seed + r`` (its starts, all its
+    noise and its exploration), so it replays a batch-1 env seeded ``seed + r``; ``set_seed``
+    returns ``seed + B``. With ``group_seeds`` (one per group of ``B / G`` robots, the training
+    seeds of a batched job), robot ``r`` of group ``k`` owns ``group_seeds[k] + (seed -
+    group_seeds[0]) + r`` and ``set_seed`` returns ``seed + B / G``: group ``k`` of a chain of
+    envs (a collector's workers) seeded from ``group_seeds[0]`` replays the same chain of
+    ``B / G``-robot envs seeded from ``group_seeds[k]``.
 Starting State
     A start drawn from the scenario (``vbc_trl.sim.scenarios``) that sees all markers with margin,
     or ``start_pose`` ``(B, 3)`` given in the reset tensordict.
@@ -61,6 +68,7 @@ from ..control.actions import ActionMap
 from ..control.loop import Cycle, ServoLoop, make_loop
 from ..control.mix import action_to_mix
 from ..control.signals import observation_size
+from ..sim.streams import robot_seeds
 
 
 class VisualServoEnv(EnvBase):
@@ -79,6 +87,7 @@ class VisualServoEnv(EnvBase):
         mix: float = 1.0,
         base: str = "",
         residual_scale: float = 4.0,
+        group_seeds: tuple[int, ...] = (),
         record_images: bool = False,
         entries: str = "all",
         device: str = "cpu",
@@ -99,6 +108,9 @@ class VisualServoEnv(EnvBase):
             )
         self._num_markers = self.sim.scenario.num_markers
         B = loop.batch_size
+        self.group_seeds = tuple(int(s) for s in group_seeds)
+        if self.group_seeds and B % len(self.group_seeds):
+            raise ValueError(f"{B} robots do not split into {len(self.group_seeds)} seed groups")
         self._s_star_rows = np.broadcast_to(self.sim.s_star, (B, *self.sim.s_star.shape))
         self._no_gain = np.full(B, np.nan)  # the gain and reward terms of a reset
         self._no_terms = np.zeros((B, 4))
@@ -129,6 +141,7 @@ class VisualServoEnv(EnvBase):
             "gain": unbounded(1),
             "reward_terms": unbounded(4),
             "error_px": unbounded(1),
+            "exploration": unbounded(self.actions.size),
             "cycle": unbounded(1, dtype=torch.int64),
             "success": flag(1),
             "lost": flag(1),
@@ -149,30 +162,49 @@ class VisualServoEnv(EnvBase):
 
     # -- seeding ---------------------------------------------------------------------------
     def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
-        """Robot ``r`` draws from ``seed + r``. Returns ``seed + B``, the first seed none of
-        these robots uses, so envs seeded in a chain (the workers of a collector) never share
-        a stream; with ``static_seed`` returns ``seed``."""
+        """Robot ``r`` draws from ``seed + r`` (by seed group: the module doc). Returns ``seed +
+        B`` (``seed + B / G``), the first seed none of these robots uses, so envs seeded in a
+        chain (the workers of a collector) never share a stream; with ``static_seed`` returns
+        ``seed``."""
         self._set_seed(seed)
         if seed is None or static_seed:
             return seed
-        return int(seed) + self.batch_size[0]
+        return int(seed) + self.batch_size[0] // max(1, len(self.group_seeds))
 
     def _set_seed(self, seed: int | None) -> None:
-        self.loop.seed(seed)
+        if seed is None or not self.group_seeds:
+            self.loop.seed(seed)
+            return
+        per_group = self.batch_size[0] // len(self.group_seeds)
+        offset = int(seed) - self.group_seeds[0]
+        self.sim.seed_robots(np.concatenate([robot_seeds(base + offset, per_group) for base in self.group_seeds]))
+
+    def _exploration(self, mask: np.ndarray | None) -> np.ndarray:
+        """The next exploration rows of the robots in ``mask`` (all: ``None``), zeros in the
+        others' rows."""
+        B, width = self.batch_size[0], self.actions.size
+        robots = np.arange(B) if mask is None else np.flatnonzero(mask)
+        if mask is None:
+            return self.sim.streams.exploration(robots, width)
+        rows = np.zeros((B, width))
+        rows[robots] = self.sim.streams.exploration(robots, width)
+        return rows
 
     # -- output ------------------------------------------------------------------------------
-    def _make_tensordict(self, cycle: Cycle, keep: tuple[TensorDictBase, np.ndarray] | None = None) -> TensorDict:
+    def _make_tensordict(self, cycle: Cycle, explored: np.ndarray | None = None,
+                         keep: tuple[TensorDictBase, np.ndarray] | None = None) -> TensorDict:
         """The env's output. The entries of each dtype are written into one fresh numpy array
         (cast on the way in) and handed out as views of it (numpy views: cheaper than
-        torch's). ``keep = (tensordict, rows)``: the rows ``rows`` (``(B,)`` bool) of every
-        entry but the images are copied from that (CPU) tensordict's instead."""
+        torch's). ``explored``: the robots (``(B,)`` bool; all: ``None``) that draw their next
+        exploration row. ``keep = (tensordict, rows)``: the rows ``rows`` (``(B,)`` bool) of
+        every entry but the images are copied from that (CPU) tensordict's instead."""
         B = self.batch_size[0]
         m, terms = cycle.measurement, cycle.terms
         terminated = cycle.terminated
         values = {
             "observation": cycle.observation,
             "s": m.s, "s_star": self._s_star_rows, "depth": m.depth, "found": m.found,
-            "pose": m.pose, "twist": m.twist, "mix": cycle.mix,
+            "pose": m.pose, "twist": m.twist, "mix": cycle.mix, "exploration": self._exploration(explored),
             "gain": self._no_gain if cycle.gain is None else cycle.gain,
             "reward_terms": self._no_terms if terms is None
             else (terms.error, terms.rate, terms.fluctuation, terms.time),
@@ -219,7 +251,7 @@ class VisualServoEnv(EnvBase):
                 mask = tensordict.get("_reset").reshape(B).cpu().numpy().astype(bool)
             if "start_pose" in tensordict.keys():
                 starts = tensordict.get("start_pose").reshape(B, -1).cpu().double().numpy()
-        return self._make_tensordict(self.loop.reset(mask, starts))
+        return self._make_tensordict(self.loop.reset(mask, starts), explored=mask)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().double().numpy()
@@ -244,7 +276,7 @@ class VisualServoEnv(EnvBase):
         mask = done.numpy().reshape(-1)
         if not mask.any():
             return tensordict
-        return tensordict.update(self._make_tensordict(self.loop.reset(mask), keep=(tensordict, ~mask)))
+        return tensordict.update(self._make_tensordict(self.loop.reset(mask), explored=mask, keep=(tensordict, ~mask)))
 
     def _step_proc_data(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         """TorchRL reshapes the reward and fills missing done entries here; ``_make_tensordict``
@@ -281,10 +313,10 @@ def _packing(observation_spec: Composite, done_spec: Composite, B: torch.Size) -
     return packing
 
 
-ENV_ARGS = ("action", "gain_min", "gain_max", "mix", "base", "residual_scale", "record_images", "entries",
-            "device")
+ENV_ARGS = ("action", "gain_min", "gain_max", "mix", "base", "residual_scale", "group_seeds", "record_images",
+            "entries", "device")
 #: The entries of an env made with ``entries="training"``, besides the done flags and the reward.
-TRAINING_ENTRIES = ("observation", "cycle", "success", "lost")
+TRAINING_ENTRIES = ("observation", "exploration", "cycle", "success", "lost")
 
 
 def make_env(

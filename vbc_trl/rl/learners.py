@@ -13,7 +13,10 @@ learning-rate schedules.
 
 REINFORCE and PPO share the Gaussian actor with a learned std and the value network
 (``vbc_trl.rl.actors``), Adam by default, and a learning rate decayed linearly to 0 over the
-run when ``optim.anneal_lr``; their run length is ``collector.total_frames``.
+run when ``optim.anneal_lr``; their run length is ``collector.total_frames``. They train the
+seeds of a job side by side (``make_seed_models``: a one-seed run is a job of one seed): their
+losses keep each element's value (``reduction="none"``) on batches laid out ``[S, ...]``, and
+normalise advantages per seed, so that the recipes take each seed's own means.
 """
 
 from __future__ import annotations
@@ -22,12 +25,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
+from torchrl.modules import ValueOperator
 from torchrl.objectives import ClipPPOLoss, ReinforceLoss
 from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import GAE
 
-from .actors import actor_description, make_actor_of_kind, make_value_network
+from .actors import actor_description, gaussian_actor_around, make_actor_of_kind, make_value_network
+from .ensemble import SeedEnsemble
 from .loss import DSPGLoss
+from .seeds import SeedRNG
 from .training import env_factory, env_kwargs, exploration_std
 
 #: The actor kind of each learner (``vbc_trl.rl.actors.ACTORS``).
@@ -69,6 +75,59 @@ def make_models(cfg: Mapping, learner: str) -> Models:
     return Models(actor, critic, meta)
 
 
+@dataclass
+class SeedModels:
+    """The networks of a job that trains S seeds side by side: ``actor`` and ``critic`` run
+    all seeds' networks at once (``SeedEnsemble``); ``solo[k]`` are seed ``k``'s own networks,
+    initialised as a one-seed run of seed ``k`` initialises them, which its checkpoints hold
+    (``write_solo`` copies the trained ones into them, ``read_solo`` the other way, for a
+    resumed seed); ``rng`` each seed's generator state after its initialisation."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    solo: list[Models]
+    rng: SeedRNG
+    seeds: list[int]
+
+    @property
+    def num_seeds(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def meta(self) -> dict:
+        return self.solo[0].meta
+
+    def _pairs(self, seed: int):
+        """``(ensemble, one-seed network)`` of the actor's head and of the critic."""
+        solo = self.solo[seed]
+        return ((self.actor[0].module, solo.actor[0].module),
+                (self.critic.module, solo.critic.module))
+
+    def write_solo(self, seed: int) -> Models:
+        for ensemble, network in self._pairs(seed):
+            ensemble.write_into(seed, network)
+        return self.solo[seed]
+
+    def read_solo(self, seed: int) -> None:
+        for ensemble, network in self._pairs(seed):
+            ensemble.read_from(seed, network)
+
+
+def make_seed_models(cfg: Mapping, learner: str, seeds) -> SeedModels:
+    """The actor and critic of ``learner`` (REINFORCE or PPO) for each of ``seeds``, each
+    built after ``torch.manual_seed(seed)`` as its one-seed run builds them, run side by
+    side."""
+    solo, states = [], []
+    for seed in seeds:
+        torch.manual_seed(int(seed))
+        solo.append(make_models(cfg, learner))
+        states.append(torch.get_rng_state())
+    head = SeedEnsemble([models.actor[0].module for models in solo])
+    actor = gaussian_actor_around(head, solo[0].actor.spec["action"])
+    critic = ValueOperator(SeedEnsemble([models.critic.module for models in solo]), in_keys=["observation"])
+    return SeedModels(actor, critic, solo, SeedRNG(states), [int(s) for s in seeds])
+
+
 def make_dspg_loss(cfg: Mapping, actor) -> DSPGLoss:
     loss = cfg["loss"]
     return DSPGLoss(actor, gamma=float(loss["gamma"]), normalize_returns=bool(loss["normalize_returns"]),
@@ -78,22 +137,24 @@ def make_dspg_loss(cfg: Mapping, actor) -> DSPGLoss:
 def make_reinforce_loss(cfg: Mapping, actor, critic) -> ReinforceLoss:
     """``ReinforceLoss`` whose advantage is GAE(``gamma``, ``gae_lambda``) of the critic."""
     loss = cfg["loss"]
-    module = ReinforceLoss(actor, critic, loss_critic_type="l2", functional=False)
+    module = ReinforceLoss(actor, critic, loss_critic_type="l2", functional=False, reduction="none")
     module.make_value_estimator(ValueEstimators.GAE, gamma=float(loss["gamma"]),
                                 lmbda=float(loss["gae_lambda"]))
     return module
 
 
 def make_ppo_loss(cfg: Mapping, actor, critic) -> tuple[ClipPPOLoss, GAE]:
-    """``ClipPPOLoss`` (advantages normalised per minibatch) and the GAE module that writes
-    the advantages and value targets of a batch before the passes over it."""
+    """``ClipPPOLoss`` (advantages normalised per minibatch and seed, losses per element) and
+    the GAE module that writes the advantages and value targets of a batch before the passes
+    over it."""
     loss = cfg["loss"]
     advantage = GAE(gamma=float(loss["gamma"]), lmbda=float(loss["gae_lambda"]), value_network=critic,
                     average_gae=False)
     module = ClipPPOLoss(
         actor, critic, clip_epsilon=float(loss["clip_epsilon"]),
         entropy_coeff=float(loss["entropy_coeff"]), critic_coeff=float(loss["critic_coeff"]),
-        loss_critic_type="l2", normalize_advantage=True,
+        loss_critic_type="l2", normalize_advantage=True, normalize_advantage_exclude_dims=(0,),
+        reduction="none",
     )
     return module, advantage
 

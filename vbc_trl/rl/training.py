@@ -12,7 +12,7 @@ import math
 import os
 import time
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,15 +95,19 @@ def exploration_std(cfg: Mapping, epoch: int) -> float:
     return start + (end - start) * frac
 
 
-def make_training_collector(cfg: Mapping, actor, run_dir: Path):
+def make_training_collector(cfg: Mapping, actor, run_dir: Path, group_seeds: Sequence[int]):
     """The collector of the recipe: ``collector.num_workers`` envs of ``env.batch_size``
-    robots, ``collector.steps_per_batch`` env steps per worker per batch, each env writing
-    only the entries training reads (``entries="training"``)."""
+    robots for each of the job's seeds (``group_seeds``: the seed each seed's robots are
+    seeded from, ``VisualServoEnv``'s seed groups), ``collector.steps_per_batch`` env steps
+    per worker per batch, each env writing only the entries training reads
+    (``entries="training"``). Seed it with ``group_seeds[0]``."""
     col = cfg["collector"]
     workers = int(col["num_workers"])
+    robots = int(cfg["env"]["batch_size"]) * len(group_seeds)
+    kwargs = {**env_kwargs(cfg), "entries": "training", "batch_size": robots, "group_seeds": tuple(group_seeds)}
     return make_collector(
-        env_factory({**env_kwargs(cfg), "entries": "training"}, seed=0), actor, num_workers=workers,
-        frames_per_batch=workers * int(cfg["env"]["batch_size"]) * int(col["steps_per_batch"]),
+        env_factory(kwargs, seed=group_seeds[0]), actor, num_workers=workers,
+        frames_per_batch=workers * robots * int(col["steps_per_batch"]),
         backend=col["backend"], ray_address=col["ray_address"] or "",
         cpus_per_worker=float(col["cpus_per_worker"]), max_restarts=int(col["max_restarts"]),
         log_dir=str(run_dir),
@@ -319,16 +323,35 @@ def batch_metrics(epoch: int, progress: Progress, stats: Mapping, ended: Mapping
 
 
 def end_epoch(cfg: Mapping, metrics: dict, *, progress: Progress, epochs: int, logger,
-              checkpoints: CheckpointWriter, bar) -> None:
-    """What ends every epoch of every recipe: log the metrics, record the epoch in the
-    progress, show it on the bar, and checkpoint every ``checkpoint.every`` epochs (the last
-    one is the recipe's final checkpoint)."""
+              checkpoints: CheckpointWriter) -> None:
+    """What ends every epoch of every run: log the metrics, record the epoch in the progress,
+    and checkpoint every ``checkpoint.every`` epochs (the last one is the recipe's final
+    checkpoint)."""
     log_metrics(logger, metrics)
     progress.finish_epoch(metrics)
-    bar.set_postfix(ret=f"{metrics['train/return']:.2f}", success=f"{metrics['train/success_rate']:.2f}",
-                    lr=f"{metrics['train/lr']:.3g}")
     if progress.epoch % int(cfg["checkpoint"]["every"]) == 0 and progress.epoch < epochs:
         checkpoints.save(progress, metrics)
+
+
+class ProgressBar:
+    """A job's epochs on a ``tqdm`` bar, which shows the last epoch's return, success rate
+    and LR (the means over the job's seeds)."""
+
+    def __init__(self, start: int, epochs: int, desc: str | None = None) -> None:
+        import tqdm
+
+        self.bar = tqdm.tqdm(range(start, epochs), initial=start, total=epochs, dynamic_ncols=True, desc=desc)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.bar)
+
+    def show(self, metrics: Sequence[Mapping]) -> None:
+        def mean(key: str) -> float:
+            values = [float(m[key]) for m in metrics if math.isfinite(float(m[key]))]
+            return sum(values) / len(values) if values else math.nan
+
+        self.bar.set_postfix(ret=f"{mean('train/return'):.2f}", success=f"{mean('train/success_rate'):.2f}",
+                             lr=f"{float(metrics[0]['train/lr']):.3g}")
 
 
 #: The training env's options an evaluation during training keeps.

@@ -4,6 +4,8 @@
 # schema (vbc_trl/schema.py: a key it lacks or a value of another type is refused) and its
 # bounds are checked at start-up (vbc_trl.config.validate_config).
 seed: 0
+seeds: null             # REINFORCE, PPO: e.g. [0,1,2,3,4] trains these seeds side by side in one job,
+                        # one run directory each (<job>/seed<k>/); null: the one seed of `seed`
 resume: ""              # a checkpoint path to continue from; empty for a fresh run
 
 env:

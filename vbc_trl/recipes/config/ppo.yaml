@@ -46,7 +46,7 @@ eval:
 hydra:
   run:
     # made exclusively: a run started in the same second gets the name with -2 (vbc_trl.recipes)
-    dir: ${vbc_unique_dir:${checkpoint.dir}/ppo_${env.scenario}_seed${seed}_${now:%Y%m%d-%H%M%S}}
+    dir: ${vbc_unique_dir:${checkpoint.dir}/ppo_${env.scenario}_${vbc_seed_tag:${seed},${seeds}}_${now:%Y%m%d-%H%M%S}}
   sweep:
     dir: ${vbc_unique_dir:${checkpoint.dir}/ppo_${env.scenario}_sweep_${now:%Y%m%d-%H%M%S}}
-    subdir: seed${seed}_${hydra.job.num}
+    subdir: ${vbc_seed_tag:${seed},${seeds}}_${hydra.job.num}
