@@ -21,7 +21,7 @@ from rows import RowSettings, Timing
 from training_rows import TRAINING
 
 #: The recipe and its collector workers this row is sized as.
-LEARNER, WORKERS = TRAINING["train_ppo_w2"]
+LEARNER, WORKERS, _ = TRAINING["train_ppo_w2"]
 
 
 def tanh_mlp(sizes: list[int]):

@@ -16,7 +16,8 @@ batch plus ``rows.WARMUP_S``) is excluded from the timing.
 The training rows (mode ``analytic`` only) run each recipe on its defaults for
 ``--train-epochs`` epochs and read its CSV log: ``train_dspg_w1`` and ``train_dspg_w2``
 (``recipes/dspg.py`` with 1 and 2 collector workers), ``train_reinforce_w2`` and
-``train_ppo_w2``; robot-steps (frames) per second of training, collection plus updates, over
+``train_ppo_w2``, and ``train_reinforce_seeds5_w2`` and ``train_ppo_seeds5_w2`` (the same as
+jobs of five seeds, the frames summed over the seeds); robot-steps (frames) per second of training, collection plus updates, over
 epochs 2..E, and the rate of the collection alone and of the update alone (the recipes log
 each epoch's parts). ``--seconds`` and ``--batch`` do not apply to them; the recipe's own
 config does, with ``--train-override`` Hydra overrides (then no target applies to them).
@@ -77,6 +78,9 @@ TARGETS = {
     "rendered_320x240 collector_batched/raw": 0.9,
     "analytic train_dspg_w2/train_dspg_w1": 1.7,
     "analytic train_ppo_w2/multisync2_batched": 0.5,
+    "analytic train_ppo_seeds5_w2/train_ppo_w2": 3.0,
+    "analytic train_reinforce_seeds5_w2/train_reinforce_w2": 3.0,
+    "analytic train_ppo_seeds5_w2 update alone/train_ppo_w2 update alone": 1.5,
     "analytic raw_batched/twin_ref": 0.33,
     "analytic collector_batched/raw_batched": 0.6,
     "analytic multisync2_batched/collector_batched": 1.6,
@@ -203,6 +207,9 @@ RATIO_PAIRS = (
     ("train_dspg_w2", "train_dspg_w1"), ("train_reinforce_w2", "multisync2_batched"),
     ("train_ppo_w2", "multisync2_batched"), ("ppo_update_torch", "multisync2_batched"),
     ("train_ppo_w2 update alone", "ppo_update_torch"),
+    ("train_ppo_seeds5_w2", "train_ppo_w2"), ("train_reinforce_seeds5_w2", "train_reinforce_w2"),
+    ("train_ppo_seeds5_w2 update alone", "train_ppo_w2 update alone"),
+    ("train_ppo_seeds5_w2 collect alone", "train_ppo_w2 collect alone"),
 )
 
 
@@ -285,7 +292,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         from vbc_trl.cli import load_recipe_config
         from vbc_trl.recipes import CONFIG_DIR
 
-        readers = {**{name: learner for name, (learner, _) in training_rows.TRAINING.items()},
+        readers = {**{name: spec[0] for name, spec in training_rows.TRAINING.items()},
                    **dict.fromkeys(ppo_floor.ROWS, ppo_floor.LEARNER)}
         for name, learner in readers.items():
             if args.rows is None or name in args.rows:

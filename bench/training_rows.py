@@ -1,7 +1,8 @@
 """The training rows of ``bench/throughput.py``: the real training recipes on their defaults,
 ``recipes/dspg.py`` with 1 and 2 collector workers, ``recipes/reinforce.py`` and
-``recipes/ppo.py`` with 2, timed from their own CSV logs over epochs 2..E (epoch 1 holds the
-start-up), collection and updates together, with the peak RSS of the process tree sampled
+``recipes/ppo.py`` with 2, alone and as a job of five seeds (``seeds=[0,1,2,3,4]``, the
+frames summed over the seeds), timed from their own CSV logs over epochs 2..E (epoch 1 holds
+the start-up), collection and updates together, with the peak RSS of the process tree sampled
 while it runs."""
 
 from __future__ import annotations
@@ -58,11 +59,12 @@ def run_length(learner: str, epochs: int, workers: int, overrides: tuple[str, ..
     return [f"collector.total_frames={epochs * workers * frames_per_worker_epoch(learner, overrides)}"]
 
 
-def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, float, float, dict]:
+def train_row(settings: RowSettings, learner: str, workers: int, seeds: int = 1) -> tuple[int, float, float, dict]:
     """Run ``recipes/<learner>.py`` (with ``settings.train_overrides``) for
-    ``settings.train_epochs`` epochs with ``workers`` collector workers; return the frames and
-    seconds of epochs 2..E, the peak RSS of its process tree and the rates of its collection
-    and of its update alone (``PARTS``)."""
+    ``settings.train_epochs`` epochs with ``workers`` collector workers, as a job of ``seeds``
+    seeds when more than one; return the frames (of all seeds) and seconds of epochs 2..E,
+    the peak RSS of its process tree and the rates of its collection and of its update alone
+    (``PARTS``)."""
     epochs = settings.train_epochs
     if settings.mode != "analytic":
         raise ValueError(f"training rows run in mode analytic only, not {settings.mode}")
@@ -70,7 +72,8 @@ def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, f
         raise ValueError("training rows need at least 2 epochs (epoch 1 is excluded)")
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
         overrides = settings.train_overrides
-        cmd = [sys.executable, os.path.join("recipes", f"{learner}.py"), *overrides,
+        batch = [f"seeds=[{','.join(str(k) for k in range(seeds))}]"] if seeds > 1 else []
+        cmd = [sys.executable, os.path.join("recipes", f"{learner}.py"), *overrides, *batch,
                *run_length(learner, epochs, workers, overrides), f"collector.num_workers={workers}",
                f"checkpoint.dir={tmp}", "checkpoint.every=100000", "logger.backend=csv", "env.features=analytic"]
         log_path = os.path.join(tmp, "recipe.log")
@@ -96,10 +99,11 @@ def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, f
             with open(log_path) as f:
                 lines = [ln for ln in f.read().replace("\r", "\n").splitlines() if ln.strip()]
             raise RuntimeError(f"recipe exit {proc.returncode}: {lines[-1] if lines else 'no output'}")
-        found = glob.glob(os.path.join(tmp, "*", "logs", "scalars", "time", "elapsed_s.csv"))
-        if len(found) != 1:
-            raise RuntimeError(f"expected one run with a CSV log under {tmp}, found {len(found)}")
-        scalars = os.path.dirname(os.path.dirname(found[0]))
+        run_glob = ("*", "seed*") if seeds > 1 else ("*",)
+        found = glob.glob(os.path.join(tmp, *run_glob, "logs", "scalars", "time", "elapsed_s.csv"))
+        if len(found) != seeds:
+            raise RuntimeError(f"expected {seeds} runs with a CSV log under {tmp}, found {len(found)}")
+        scalars = os.path.dirname(os.path.dirname(found[0]))  # the seeds share the job's clock
         elapsed = read_scalar_csv(found[0])
         returns = read_scalar_csv(os.path.join(scalars, "train", "return.csv"))
         parts = {part: read_scalar_csv(os.path.join(scalars, "time", f"{part}_s.csv")) for part in PARTS}
@@ -110,23 +114,25 @@ def train_row(settings: RowSettings, learner: str, workers: int) -> tuple[int, f
             f"are at other steps"
         )
     (frames_1, t_1), (frames_e, t_e) = elapsed[0], elapsed[-1]
-    frames = frames_e - frames_1
+    frames = (frames_e - frames_1) * seeds
     rates = {f"{part}_steps_per_s": round(frames / sum(s for _, s in rows[1:]), 2) for part, rows in parts.items()}
     return frames, t_e - t_1, rss, rates
 
 
-#: row name -> (recipe, collector workers)
-TRAINING = {"train_dspg_w1": ("dspg", 1), "train_dspg_w2": ("dspg", 2),
-            "train_reinforce_w2": ("reinforce", 2), "train_ppo_w2": ("ppo", 2)}
+#: row name -> (recipe, collector workers, seeds of the job)
+TRAINING = {"train_dspg_w1": ("dspg", 1, 1), "train_dspg_w2": ("dspg", 2, 1),
+            "train_reinforce_w2": ("reinforce", 2, 1), "train_ppo_w2": ("ppo", 2, 1),
+            "train_reinforce_seeds5_w2": ("reinforce", 2, 5), "train_ppo_seeds5_w2": ("ppo", 2, 5)}
 
 
-def training_row(learner: str, workers: int):
-    """The row function of ``learner``'s recipe with ``workers`` collector workers."""
+def training_row(learner: str, workers: int, seeds: int):
+    """The row function of ``learner``'s recipe with ``workers`` collector workers and
+    ``seeds`` seeds."""
 
     def row(settings: RowSettings, timing: Timing) -> tuple[int, float, float, dict]:
-        return train_row(settings, learner, workers)
+        return train_row(settings, learner, workers, seeds)
 
     return row
 
 
-ROWS = {name: training_row(learner, workers) for name, (learner, workers) in TRAINING.items()}
+ROWS = {name: training_row(*spec) for name, spec in TRAINING.items()}

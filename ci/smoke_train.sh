@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Smoke test of the training pipeline: each recipe (DSPG, REINFORCE, PPO) for a few epochs
 # with 2 collector workers, its checkpoints under OUT_DIR/<learner>/, then recipes/evaluate.py
-# on each final checkpoint (analytic features, plus one short rendered run of DSPG's). Uses
-# `python` from PATH (the CI venv). Under 3 minutes.
+# on each final checkpoint (analytic features, plus one short rendered run of DSPG's); then a
+# PPO job of two seeds, each seed's run directory evaluated with --run. Uses `python` from
+# PATH (the CI venv). Under 4 minutes.
 #
 #   ci/smoke_train.sh OUT_DIR
 #
@@ -104,6 +105,48 @@ assert "eval/cycles_mean" in info["metrics"], info["metrics"]
 names = [m["method"] for m in json.loads(open(sys.argv[3]).read())["methods"]]
 assert names[0] == LEARNER_NAMES[sys.argv[2]], names
 print(f"{sys.argv[2]} checkpoint ok: epoch {info['progress']['epoch']}, evaluated as {names[0]}")
+PY
+done
+
+step "train ppo, two seeds in one job: $EPOCHS epochs, 2 workers -> $OUT_DIR/ppo_seeds"
+python recipes/ppo.py \
+  seeds=[0,1] collector.total_frames=$((EPOCHS * 2 * 4 * 16)) collector.num_workers=2 env.batch_size=4 \
+  collector.steps_per_batch=16 checkpoint.every=2 checkpoint.dir="$OUT_DIR/ppo_seeds" \
+  eval.every=0 logger.backend=csv 2>&1 | tee "$OUT_DIR/train_ppo_seeds.log"
+mapfile -t FINALS < <(sed -n 's/^final checkpoint: //p' "$OUT_DIR/train_ppo_seeds.log")
+if [[ ${#FINALS[@]} -ne 2 ]]; then
+  echo "smoke_train: the two-seed job reported ${#FINALS[@]} final checkpoints, not 2" >&2
+  exit 1
+fi
+for seed in 0 1; do
+  SEED_DIR=$(dirname "$(dirname "${FINALS[$seed]}")")
+  if [[ "$SEED_DIR" != "$OUT_DIR"/ppo_seeds/ppo_hard_seeds0-1_*/seed$seed ]]; then
+    echo "smoke_train: seed $seed's run directory is $SEED_DIR" >&2
+    exit 1
+  fi
+  step "evaluate seed $seed's run with --run (analytic, 3 episodes)"
+  python recipes/evaluate.py --run "$SEED_DIR" --episodes 3 --policy "" \
+    --json "$OUT_DIR/eval_ppo_seed$seed.json" | tee "$OUT_DIR/eval_ppo_seed$seed.log"
+  python - "$SEED_DIR" "$seed" "$OUT_DIR/eval_ppo_seed$seed.json" "$EPOCHS" <<'PY'
+import json
+import sys
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from vbc_trl.evaluation.trained_run import final_checkpoint
+from vbc_trl.rl.checkpoint import read_checkpoint
+
+run_dir, seed = Path(sys.argv[1]), int(sys.argv[2])
+config = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+assert (config.seed, config.seeds) == (seed, None), (config.seed, config.seeds)
+info = read_checkpoint(final_checkpoint(run_dir))
+assert (info["config"]["seed"], info["progress"]["epoch"]) == (seed, int(sys.argv[4])), info["progress"]
+for name in ("state.json", "learning_curve.png", "logs/scalars/train/return.csv"):
+    assert (run_dir / name).stat().st_size > 0, name
+assert json.loads((run_dir / "state.json").read_text())["state"] == "finished"
+names = [m["method"] for m in json.loads(Path(sys.argv[3]).read_text())["methods"]]
+print(f"seed {seed}: run ok, evaluated as {names[0]}")
 PY
 done
 

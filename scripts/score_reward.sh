@@ -17,7 +17,8 @@
 # FRAMES (1000000), STD (0.3), ROBOTS (16), STEPS (64), RUNS (runs/score_reward/<time>), OUT (docs/learners),
 # NAME (score_reward), ACTION (mix_gain, or residual), SCALE (10: eq. 17's R; 0: no shaping,
 # the return is the score itself), FLUCTUATION (0: loss.w_fluctuation, the price of the
-# velocity fluctuation in cycles per unit).
+# velocity fluctuation in cycles per unit), BATCHED (0: one job per seed, a multirun; 1: the
+# seeds side by side in one job, seeds=[SEEDS]).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -41,6 +42,11 @@ name=${NAME:-score_reward}
 action=${ACTION:-mix_gain}
 scale=${SCALE:-10}
 fluctuation=${FLUCTUATION:-0}
+case "${BATCHED:-0}" in
+    0) seeding=(-m "seed=$seeds") ;;
+    1) seeding=("seeds=[$seeds]") ;;
+    *) echo "BATCHED=$BATCHED: expected 0 or 1" >&2; exit 2 ;;
+esac
 
 for scenario in $scenarios; do
     tuned="docs/results/ladder/$scenario/tuned.json"
@@ -49,7 +55,7 @@ for scenario in $scenarios; do
         base=$("$python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["best_adaptive"]["name"])' "$tuned")
     fi
     echo "== $scenario: $learner on the tuning score, action $action${base:+ around $base}, seeds $seeds =="
-    "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+    "$python" "recipes/$learner.py" "${seeding[@]}" "env.scenario=$scenario" "eval.scenario=$scenario" \
         "env.action=$action" "env.base='$base'" env.observation=full loss.step_cost=1 loss.failure_reward=-800 \
         "loss.reward_scale=$scale" "loss.w_fluctuation=$fluctuation" "policy.std=$std" \
         "env.batch_size=$robots" "collector.steps_per_batch=$steps" \

@@ -181,3 +181,32 @@ def test_a_local_collector_rebuilt_after_a_dead_worker_numbers_new_trajectories(
     assert after[after >= 0].min() > before.max()
     err = capsys.readouterr().err
     assert f"warning: collector worker 1 (pid {victim}) died: killed by SIGKILL; restarting the collector (1/1)" in err
+
+
+def test_each_seed_of_a_batched_job_collects_what_its_one_seed_run_collects(tmp_path):
+    """Two workers, three seeds: seed k's part of the job's first batch (observations,
+    exploration, sampled actions, rewards, done flags) is bit for bit the first batch of the
+    one-seed run of seed k, its robots seeded from ``(seed k, epoch)`` and its networks those
+    of ``torch.manual_seed(seed k)``."""
+    from vbc_trl.rl.learners import make_seed_models
+    from vbc_trl.rl.seeds import seed_major
+
+    cfg = with_overrides(recipe_config("ppo"), **{**TINY, "collector.num_workers": 2})
+    seeds, keys = [4, 9, 2], ["observation", "exploration", "action", "action_log_prob", ("next", "reward"),
+                             ("next", "done"), ("next", "observation")]
+    job = start_collector(cfg, make_seed_models(cfg, "ppo", seeds).actor, tmp_path, Progress(epoch=5),
+                          seeds=seeds)
+    try:
+        batch = seed_major(next(job), len(seeds))
+    finally:
+        job.shutdown()
+    for k, seed in enumerate(seeds):
+        alone = start_collector(with_overrides(cfg, seed=seed), make_seed_models(cfg, "ppo", [seed]).actor,
+                                tmp_path / f"seed{seed}", Progress(epoch=5))
+        try:
+            expected = seed_major(next(alone), 1)[0]
+        finally:
+            alone.shutdown()
+        assert batch[k].shape == expected.shape == (2, 2, 5)
+        for key in keys:
+            assert torch.equal(batch[k][key], expected[key]), (seed, key)

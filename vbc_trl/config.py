@@ -63,6 +63,9 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.integer("checkpoint.keep_last", cfg["checkpoint"]["keep_last"], minimum=0)
     _check_run_root(str(cfg["checkpoint"]["dir"]))
     _check_logger(cfg["logger"])
+    if num_seeds(cfg) > 1 and cfg["logger"]["backend"] in ONE_RUN_PER_PROCESS:
+        raise OptionError(f"logger.backend={cfg['logger']['backend']!r} is not allowed with several seeds: its "
+                          "client logs one run per process; use csv or tensorboard, or one job per seed (-m seed=...)")
     ev = cfg["eval"]
     options.integer("eval.every", ev["every"], minimum=0)
     options.integer("eval.episodes", ev["episodes"], minimum=1)
@@ -95,6 +98,11 @@ def _check_seeds(seeds, learner: str) -> None:
     repeated = sorted({s for s in seeds if list(seeds).count(s) > 1})
     if repeated:
         raise OptionError(f"{shown} is not allowed: seed {repeated[0]} is given twice; the seeds must differ")
+
+
+#: Loggers whose client holds one active run per process, so that a job of several seeds
+#: cannot give each seed its own.
+ONE_RUN_PER_PROCESS = ("wandb", "mlflow")
 
 
 def num_seeds(cfg: Mapping) -> int:

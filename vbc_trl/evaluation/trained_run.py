@@ -42,6 +42,10 @@ def read_run(path: str | Path) -> TrainedRun:
         if not config_file.is_file():
             raise ValueError(f"--run {path}: no .hydra/config.yaml, not a training run's directory")
         checkpoint = final_checkpoint(path)
+        seeds = sorted(p.name for p in path.glob("seed*") if (p / ".hydra" / "config.yaml").is_file())
+        if checkpoint is None and seeds:
+            raise ValueError(f"--run {path}: a job of several seeds; give one of its seeds' run directories "
+                             f"({', '.join(str(path / name) for name in seeds)})")
         if checkpoint is None:
             raise ValueError(f"--run {path}: no checkpoints/epoch_*.ckpt in the run")
         from omegaconf import OmegaConf

@@ -1,0 +1,149 @@
+"""Seeds as a batch, through the real command line (``python recipes/ppo.py seeds=[...]``):
+a one-seed job is the one-seed run bit for bit; a job of two seeds writes one run directory
+per seed with what a one-seed run writes, which ``compare_learners``'s run finder, ``resume=``
+and the evaluation take as they take one-seed runs; a signal writes every seed's checkpoint;
+a multirun of batched jobs gives one job per point (bad ``seeds``: ``tests/test_bad_config.py``).
+
+Every run is tiny (4 robots a seed, 8 steps a batch); the runs start together when the
+fixture is first used."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import time
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from recipe_runs import ROOT, Runs, checkpoints, read_scalar
+from torchrl.checkpoint import Checkpoint
+
+from vbc_trl.evaluation.sweeps import find_runs
+from vbc_trl.rl.checkpoint import read_checkpoint
+
+EPOCHS, FRAMES = 3, 32   # frames per epoch and seed: one worker x 4 robots x 8 steps
+TINY = [f"collector.total_frames={EPOCHS * FRAMES}", "env.batch_size=4", "collector.steps_per_batch=8",
+        "loss.mini_batch_size=16", "loss.ppo_epochs=2", "eval.every=0", "env.max_steps=12",
+        "logger.backend=csv", "checkpoint.every=1"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("seed_batches")
+    r = Runs(root, ROOT / "recipes" / "ppo.py")
+    r.start("alone", [*TINY, "collector.num_workers=1", "seed=3"])
+    r.start("one_seed_job", [*TINY, "collector.num_workers=1", "seeds=[3]"])
+    r.start("two_seeds", [*TINY, "collector.num_workers=2", "seeds=[5,2]"])
+    r.start("sweep", ["-m", *TINY, "collector.num_workers=1", "collector.total_frames=32", "loss.w_fluctuation=0,1",
+                      "seeds=[0,1]"])
+    yield r
+    r.kill_all()
+
+
+def _tensors(path, component: str) -> dict:
+    """The tensors of a checkpoint's component, by their dotted names."""
+    def flat(value, prefix=""):
+        if isinstance(value, torch.Tensor):
+            return {prefix: value}
+        if isinstance(value, dict):
+            return {k: v for key, item in value.items() for k, v in flat(item, f"{prefix}.{key}").items()}
+        if isinstance(value, (list, tuple)):
+            return {k: v for i, item in enumerate(value) for k, v in flat(item, f"{prefix}.{i}").items()}
+        return {}
+
+    return flat(Checkpoint.read_component(path, component))
+
+
+def test_a_one_seed_job_is_the_one_seed_run(runs):
+    """``seeds=[3]`` writes ``<job>/seed3/``, whose checkpoints are those of ``seed=3`` bit
+    for bit: networks, optimiser, scheduler and RNG states, progress and training metrics."""
+    alone = runs.wait("alone").check().run_dir
+    job = runs.wait("one_seed_job").check().run_dir
+    assert job.name.startswith("ppo_hard_seeds3_")
+    seed_dir = job / "seed3"
+    ours, theirs = checkpoints(seed_dir), checkpoints(alone)
+    assert sorted(ours) == sorted(theirs) == [1, 2, 3]
+    for epoch in (1, 3):
+        for component in ("policy", "value", "optimizer", "scheduler", "rng"):
+            a, b = _tensors(ours[epoch], component), _tensors(theirs[epoch], component)
+            assert a.keys() == b.keys(), component
+            for key in a:
+                assert torch.equal(a[key], b[key]), (epoch, component, key)
+        a, b = read_checkpoint(ours[epoch]), read_checkpoint(theirs[epoch])
+        assert a["progress"] == b["progress"]
+        assert {k: v for k, v in a["metrics"].items() if not k.startswith("time/")} == \
+            {k: v for k, v in b["metrics"].items() if not k.startswith("time/")}
+        assert a["config"]["seed"] == 3 and a["config"]["seeds"] is None
+
+
+def test_each_seed_writes_a_one_seed_runs_directory(runs):
+    """Two seeds, two workers: ``<job>/seed5/`` and ``<job>/seed2/`` each hold their config
+    (its own seed, no seeds), log, checkpoints, ``state.json`` and curve, and the run finder
+    of ``compare_learners`` takes them as two runs of one arm."""
+    job = runs.wait("two_seeds").check().run_dir
+    assert job.name.startswith("ppo_hard_seeds5-2_")
+    for seed in (5, 2):
+        seed_dir = job / f"seed{seed}"
+        config = OmegaConf.load(seed_dir / ".hydra" / "config.yaml")
+        assert (config.seed, config.seeds) == (seed, None)
+        assert sorted(checkpoints(seed_dir)) == [1, 2, 3]
+        final = read_checkpoint(checkpoints(seed_dir)[3])
+        assert final["config"]["seed"] == seed and final["progress"]["frames"] == EPOCHS * 2 * FRAMES
+        assert [step for step, _ in read_scalar(seed_dir, "train/return")] == \
+            [2 * FRAMES * (k + 1) for k in range(EPOCHS)]
+        state = json.loads((seed_dir / "state.json").read_text())
+        assert (state["state"], state["checkpoint"]) == ("finished", str(checkpoints(seed_dir)[3]))
+        assert (seed_dir / "learning_curve.png").stat().st_size > 1000
+    found = find_runs([job])
+    assert sorted(run.seed for run in found) == [2, 5]
+    assert len({run.arm for run in found}) == 1
+    losses = [read_scalar(job / f"seed{seed}", "train/loss_critic") for seed in (5, 2)]
+    assert losses[0] != losses[1]  # each seed learns on its own
+
+
+def test_a_seeds_checkpoint_resumes_as_a_one_seed_run(runs, tmp_path):
+    job = runs.wait("two_seeds").check().run_dir
+    resumed = Runs(tmp_path, ROOT / "recipes" / "ppo.py")
+    resumed.start("resumed", [f"resume={checkpoints(job / 'seed2')[1]}"])
+    result = resumed.wait("resumed").check()
+    final = read_checkpoint(checkpoints(result.run_dir)[3])
+    assert final["config"]["seed"] == 2 and [h["epoch"] for h in final["progress"]["history"]] == [1, 2, 3]
+
+
+def test_a_sweep_of_batched_jobs_is_one_job_per_point(runs):
+    """``-m loss.w_fluctuation=0,1 seeds=[0,1]``: two jobs, each of both seeds."""
+    sweep = runs.wait("sweep").check()
+    (folder,) = [p for p in sweep.checkpoint_dir.iterdir() if p.is_dir()]
+    jobs = sorted(p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert jobs == ["seeds0-1_0", "seeds0-1_1"]
+    found = find_runs([folder])
+    assert sorted((run.w_fluctuation, run.seed) for run in found) == [(0.0, 0), (0.0, 1), (1.0, 0), (1.0, 1)]
+
+
+def test_a_signal_writes_every_seeds_checkpoint(tmp_path):
+    """SIGTERM to a job of two seeds on two workers: one line naming both checkpoints of the
+    last complete epoch, exit 143, each seed's ``state.json`` interrupted at that epoch."""
+    runs = Runs(tmp_path, ROOT / "recipes" / "ppo.py")
+    try:
+        proc = runs.start("run", [*TINY, "collector.num_workers=2", "seeds=[0,1]", "collector.total_frames=3200000",
+                                  "checkpoint.every=2"])
+        deadline = time.monotonic() + 180
+        while not list((tmp_path / "run").glob("*/seed1/checkpoints/epoch_000002.ckpt")):
+            assert proc.poll() is None and time.monotonic() < deadline, runs.wait("run").stderr[-2000:]
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGTERM)
+        result = runs.wait("run")
+    finally:
+        runs.kill_all()
+    assert result.returncode == 128 + signal.SIGTERM, result.stderr[-2000:]
+    (line,) = re.findall(r"interrupted by SIGTERM: checkpoints (\S+), (\S+) \(epoch (\d+)\)", result.stderr)
+    assert "Traceback" not in result.stderr
+    epoch = int(line[2])
+    for seed, path in enumerate(line[:2]):
+        assert f"/seed{seed}/checkpoints/epoch_{epoch:06d}.ckpt" in path
+        assert read_checkpoint(path)["progress"]["epoch"] == epoch
+        state = json.loads((result.run_dir / f"seed{seed}" / "state.json").read_text())
+        assert (state["state"], state["checkpoint"], state["epoch"]) == ("interrupted", path, epoch)
