@@ -12,7 +12,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from vbc_trl.control.law import control_law, point_servo_direction, servo_direction
+from vbc_trl.control.law import control_law, servo_direction
 from vbc_trl.deploy.controller import ServoController
 from vbc_trl.deploy.spec import ONNX_FILE, ControllerSpec
 from vbc_trl.sim.camera import CameraIntrinsics
@@ -114,18 +114,51 @@ def test_full_observation_holds_the_last_command_and_the_executed_twist(tmp_path
         controller.step(s, depth)
 
 
-def test_free_camera_and_gain_action(tmp_path):
+def _visp_point_law(s, depth, depth_star, x, gain):
+    """ViSP's law for N points written out: normalised points ``((u - cx) / fx, (v - cy) / fy)``,
+    ``vpFeaturePoint::interaction`` ``Lx = [-1/Z, 0, x/Z, x y, -(1 + x^2), y]``,
+    ``Ly = [0, -1/Z, y/Z, 1 + y^2, -x y, -x]`` at the current points and depths (CURRENT) and at
+    the desired ones (DESIRED), ``e = s - s*``, and ``v = -lambda pinv(J) e`` with ``J`` the
+    current matrix (x = 1), the desired one (x = 0) or their mean (x = 0.5, ViSP's MEAN: one
+    pseudo-inverse of ``(L + L*) / 2``)."""
+    centre = np.array([CAMERA["cx"], CAMERA["cy"]])
+    focal = np.array([CAMERA["fx"], CAMERA["fy"]])
+
+    def matrix(points, depths):
+        rows = []
+        for (px, py), z in zip(points, np.broadcast_to(depths, len(points)), strict=True):
+            rows.append([-1 / z, 0, px / z, px * py, -(1 + px**2), py])
+            rows.append([0, -1 / z, py / z, 1 + py**2, -px * py, -px])
+        return np.array(rows)
+
+    current, desired = (s - centre) / focal, (S_STAR - centre) / focal
+    J = x * matrix(current, depth) + (1 - x) * matrix(desired, depth_star)
+    return -gain * np.linalg.pinv(J) @ (current - desired).ravel()
+
+
+@pytest.mark.parametrize("mix", [1.0, 0.0, 0.5])  # CURRENT, DESIRED, MEAN
+def test_free_camera_and_gain_action(tmp_path, mix):
     depth_star = [0.5, 0.55, 0.6, 0.5]
-    spec = _spec(motion="free_camera", action="gain", action_dim=1, mix=0.5, twist_dim=6,
+    spec = _spec(motion="free_camera", action="gain", action_dim=1, mix=mix, twist_dim=6,
                  depth_star=depth_star)
     controller = _controller(tmp_path, spec, W4[:, :1], np.zeros(1))
-    s = S_STAR + 5.0
-    command = controller.step(s, 0.52)
+    s = S_STAR + np.array([[5.0, -3.0], [8.0, 2.0], [-4.0, 6.0], [1.0, -7.0]])
+    depth = np.array([0.52, 0.57, 0.61, 0.49])
+    command = controller.step(s, depth)
     gain = _eq16(command.action[0], 0.05, 8.0)
-    expected = -gain * point_servo_direction(s, S_STAR, 0.52, CameraIntrinsics(**CAMERA), 0.5,
-                                             depth_star=np.array(depth_star))
-    assert command.twist.shape == (6,) and command.mix == 0.5
-    np.testing.assert_allclose(command.twist, expected, rtol=1e-12, atol=1e-15)
+    assert command.twist.shape == (6,)
+    assert command.mix == mix
+    np.testing.assert_allclose(command.twist, _visp_point_law(s, depth, np.array(depth_star), mix, gain),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_the_three_matrices_give_three_twists():
+    """CURRENT, DESIRED and MEAN differ on this error, so the law above tells them apart."""
+    s = S_STAR + np.array([[5.0, -3.0], [8.0, 2.0], [-4.0, 6.0], [1.0, -7.0]])
+    twists = [_visp_point_law(s, 0.52, 0.6, x, 1.0) for x in (1.0, 0.0, 0.5)]
+    for a in range(3):
+        for b in range(a):
+            assert np.abs(twists[a] - twists[b]).max() > 1e-3 * np.abs(twists[a]).max()
 
 
 def test_a_missing_feature_commands_no_motion(tmp_path):

@@ -14,6 +14,7 @@ from vbc_trl.evaluation.plots import (
     SMOOTHING_EPOCHS,
     fig4_figure,
     learning_curve_figure,
+    mix_figure,
     pareto_figure,
     plot_fig4,
     plot_learning_curve,
@@ -55,6 +56,18 @@ def test_plot_mix(tmp_path):
     assert {p.name for p in paths} == {"mix.png", "mix.svg"}
     assert_png_and_svg(paths)
     assert_only_files(tmp_path, paths)
+
+
+def test_mix_figure_draws_the_records_mix_as_steps():
+    mix = np.array([0.0, 0.9, 0.25, 1.0, 0.6, 0.1, 0.75])
+    record = make_record(len(mix), method="VBC-DSPG", mix=mix)
+    (ax,) = mix_figure(record).axes
+    (line,) = ax.get_lines()
+    np.testing.assert_array_equal(line.get_xdata(), np.arange(len(mix)))
+    np.testing.assert_array_equal(line.get_ydata(), mix)
+    assert line.get_drawstyle() == "steps-post"  # x(t) held over cycle t
+    assert ax.get_title() == "VBC-DSPG: x(t)"
+    assert ax.get_ylim() == (-0.02, 1.02)
 
 
 def test_the_same_figure_gives_the_same_bytes(tmp_path):

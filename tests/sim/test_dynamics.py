@@ -53,9 +53,12 @@ def test_sensor_delays_by_the_latency_and_adds_noise():
 
     noise = CycleNoise.from_rows(np.ones((1, CycleNoise.width(n))), n)
     s0, d0 = sensor.reset(np.array([0]), *frame(0), noise)
-    np.testing.assert_allclose(s0, 0.5) and np.testing.assert_allclose(d0, 2.01)
-    seen = [sensor(*frame(k), noise)[0][0, 0, 0] for k in range(1, 6)]
-    assert seen == pytest.approx([0.5, 0.5, 1.5, 2.5, 3.5])  # frames 0, 0, 1, 2, 3 plus 0.5
+    np.testing.assert_allclose(s0, 0.5)  # frame 0 plus 0.5 px of noise
+    np.testing.assert_allclose(d0, 2.01)  # its depth 2 m plus 0.01 m
+    seen = [sensor(*frame(k), noise) for k in range(1, 6)]
+    # frames 0, 0, 1, 2, 3: pixels plus 0.5, depths 2 + k plus 0.01
+    assert [s[0, 0, 0] for s, _, _ in seen] == pytest.approx([0.5, 0.5, 1.5, 2.5, 3.5])
+    assert [d[0, 0] for _, d, _ in seen] == pytest.approx([2.01, 2.01, 3.01, 4.01, 5.01])
 
 
 def test_lag_is_a_first_order_filter():

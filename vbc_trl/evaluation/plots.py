@@ -3,8 +3,8 @@ policy chose, the cycles-vs-fluctuation trade-off and the learning curves.
 
 Figures are built on ``matplotlib.figure.Figure`` without pyplot, so no GUI backend is
 selected, no global figure list grows and nothing needs closing; PNG renders with Agg. Fig. 4,
-the trade-off and the learning curve are built by a ``*_figure`` function (what the tests
-inspect). Every ``plot_*`` function writes its figure as PNG and SVG, each atomically
+the mix, the trade-off and the learning curve are built by a ``*_figure`` function (what the
+tests inspect). Every ``plot_*`` function writes its figure as PNG and SVG, each atomically
 (``vbc_trl.files.atomic_output``) and without a date or random ids, so the same figure gives
 the same bytes, and returns the paths written.
 """
@@ -189,13 +189,19 @@ def plot_fig4(
     return _save(fig4_figure(records_by_method), Path(out_dir) / "fig4")
 
 
-def plot_mix(record: EpisodeRecord, out_path: str | os.PathLike) -> list[Path]:
-    """The Jacobian mix ``x(t)`` the controller used (1 = current, 0 = desired Jacobian)."""
+def mix_figure(record: EpisodeRecord) -> Figure:
+    """The Jacobian mix ``x(t)`` the controller used (1 = current, 0 = desired Jacobian), a
+    step held over each cycle."""
     fig = Figure(figsize=(6, 3), layout="constrained")
     ax = fig.subplots()
     ax.step(np.arange(record.cycles), record.mix, where="post")
     ax.set(xlabel="cycle", ylabel="mix x", ylim=(-0.02, 1.02), title=f"{record.method}: x(t)")
-    return _save(fig, out_path)
+    return fig
+
+
+def plot_mix(record: EpisodeRecord, out_path: str | os.PathLike) -> list[Path]:
+    """``mix_figure`` of ``record``, written to ``out_path`` (``.png`` and ``.svg``)."""
+    return _save(mix_figure(record), out_path)
 
 
 def _bars(point: Mapping[str, float]) -> tuple[list, list]:
