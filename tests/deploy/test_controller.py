@@ -166,7 +166,8 @@ def test_a_missing_feature_commands_no_motion(tmp_path):
     s = S_STAR + 3.0
     s[2] = np.nan
     command = controller.step(s, 2.0)
-    assert np.array_equal(command.twist, np.zeros(3)) and np.isnan(command.gain)
+    assert np.array_equal(command.twist, np.zeros(3))
+    assert np.isnan(command.gain)
     # the observation averages the found markers
     np.testing.assert_allclose(command.observation[[0, 2]], [3.0 / 320, 3.0 / 240], rtol=1e-6)
     with pytest.raises(ValueError, match=r"s has shape \(3, 2\): expected \(4, 2\)"):

@@ -33,7 +33,8 @@ def assert_png_and_svg(paths):
         if path.suffix == ".png":
             assert data.startswith(PNG_MAGIC)
         else:
-            assert b"<svg" in data[:2000] and data.rstrip().endswith(b"</svg>")
+            assert b"<svg" in data[:2000]
+            assert data.rstrip().endswith(b"</svg>")
 
 
 def assert_only_files(directory, paths):
@@ -140,7 +141,8 @@ def test_fig4_draws_the_mean_over_episodes_with_a_band_in_the_papers_order():
     np.testing.assert_allclose(_line(twist_ax, "$v_x$ (m/s)").get_ydata(), twist[:, :, 0].mean(0))
     vx, sd = twist[:, :, 0].mean(0), twist[:, :, 0].std(0)
     edges = twist_ax.collections[0].get_paths()[0].vertices[:, 1]  # the band of v_x: mean -+ 1 sd
-    assert np.isclose(edges.max(), (vx + sd).max()) and np.isclose(edges.min(), (vx - sd).min())
+    assert np.isclose(edges.max(), (vx + sd).max())
+    assert np.isclose(edges.min(), (vx - sd).min())
     assert len(error_ax.collections) == 2 * 2  # a band per marker and axis
     assert {"start (mean)", "goal $s^*$"} <= {t.get_text() for t in paths_ax.get_legend().get_texts()}
     for column in range(3):  # every column shares its limits
@@ -178,7 +180,8 @@ def test_pareto_has_error_bars_units_and_no_hidden_markers():
     assert learned.get_xydata().tolist() == baseline.get_xydata().tolist()
     assert learned.get_markerfacecolor() == baseline.get_markerfacecolor() == "none"
     assert learned.get_markersize() != baseline.get_markersize()
-    assert "(control cycles" in ax.get_xlabel() and "(m/s + rad/s" in ax.get_ylabel()
+    assert "(control cycles" in ax.get_xlabel()
+    assert "(m/s + rad/s" in ax.get_ylabel()
 
 
 def test_learning_curve_is_smoothed_and_bands_several_runs():
@@ -198,4 +201,5 @@ def test_learning_curve_is_smoothed_and_bands_several_runs():
     np.testing.assert_allclose(mean.get_ydata(), curves.mean(0))
     (band,) = ax_success.collections
     edges = band.get_paths()[0].vertices[:, 1]
-    assert np.isclose(edges.min(), curves.min()) and np.isclose(edges.max(), curves.max())
+    assert np.isclose(edges.min(), curves.min())
+    assert np.isclose(edges.max(), curves.max())

@@ -85,7 +85,8 @@ def test_cycle_noise_splits_one_row_into_its_draws():
     n = 3
     rows = np.arange(CycleNoise.width(n), dtype=float)[None]
     noise = CycleNoise.from_rows(rows, n)
-    assert CycleNoise.width(n) == 18 and CycleNoise.width(n, twist_dim=6) == 21
+    assert CycleNoise.width(n) == 18
+    assert CycleNoise.width(n, twist_dim=6) == 21
     np.testing.assert_array_equal(noise.slip, [[0, 1, 2]])
     np.testing.assert_array_equal(noise.extractor.ravel(), np.arange(3, 9))
     np.testing.assert_array_equal(noise.pixel.ravel(), np.arange(9, 15))
