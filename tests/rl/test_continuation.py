@@ -13,8 +13,6 @@ import torch
 from recipe_runs import ROOT, Runs, checkpoints
 from torchrl.checkpoint import Checkpoint
 
-from vbc_trl.rl.continuation import _WorldUnpickler
-
 EPOCHS = 6
 COMMON = ["collector.num_workers=1", "env.batch_size=4", "logger.backend=csv", "checkpoint.every=1",
           "checkpoint.keep_last=0", "seed=3"]
@@ -62,12 +60,3 @@ def test_a_resumed_run_ends_bit_identical(finished, learner, epoch):
     # the learning curve too: the same returns, epoch by epoch
     history = [Checkpoint.read_component(p, "progress")["history"] for p in (whole, resumed)]
     assert history[0] == history[1] and len(history[0]) == EPOCHS
-
-
-def test_the_saved_world_names_only_numpy_and_vbc_trl():
-    import io
-    import pickle
-
-    with pytest.raises(pickle.UnpicklingError, match="is not in numpy, vbc_trl"):
-        _WorldUnpickler(io.BytesIO(pickle.dumps(print))).load()
-    assert _WorldUnpickler(io.BytesIO(pickle.dumps({"a": [1, 2.5]}))).load() == {"a": [1, 2.5]}

@@ -45,7 +45,7 @@ def test_slip_multiplies_each_axis():
 
 
 def test_sensor_delays_by_the_latency_and_adds_noise():
-    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01), 1)
+    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01), 1, 4)
     n = 4
 
     def frame(k):
@@ -69,7 +69,7 @@ def test_lag_is_a_first_order_filter():
 
 
 def test_depth_error_scales_the_depth_the_controller_gets():
-    sensor = SensorStage(_config(depth_error=0.3), 2)
+    sensor = SensorStage(_config(depth_error=0.3), 2, 2)
     n = 2
     s, depth, found = np.zeros((2, n, 2)), np.full((2, n), 2.0), np.ones((2, n), bool)
     noise = CycleNoise.from_rows(np.zeros((2, CycleNoise.width(n))), n)

@@ -69,14 +69,33 @@ def test_block_rows_are_the_per_cycle_draws_of_a_second_code_path():
         np.testing.assert_array_equal(rows, expected)
 
 
-def test_a_pickled_stream_goes_on_with_the_same_rows_across_its_block_ends():
-    """A resumed run restores its streams from a pickle: the copy must read the blocks it
+def test_a_restored_stream_goes_on_with_the_same_rows_across_its_block_ends():
+    """A resumed run restores its streams from their state: the copy must read the blocks it
     draws after the restore, not a stale copy of the block it was saved in."""
-    import pickle
-
     streams = RobotStreams([4, 8], 3)
     for _ in range(BLOCK_ROWS // 2):
         streams.noise(np.array([0, 1]))
-    restored = pickle.loads(pickle.dumps(streams))
+    restored = RobotStreams([0, 0], 3)
+    restored.load_state_dict(streams.state_dict())
+    np.testing.assert_array_equal(restored.seeds, [4, 8])
     for _ in range(2 * BLOCK_ROWS):
         np.testing.assert_array_equal(restored.noise(np.array([0, 1])), streams.noise(np.array([0, 1])))
+
+
+def test_the_generators_state_round_trips_exactly():
+    """Every PCG64 state, a buffered half-word too, comes back as it was, as 64-bit words."""
+    streams = RobotStreams([2**40, 0], 5)
+    streams.episode_generator(0).integers(0, 2**31, dtype=np.uint32)  # leaves a uint32 buffered
+    streams.start_generator(1).random(7)
+    state = streams.state_dict()
+    assert state["generators"].dtype == np.int64
+    assert state["generators"].shape == (2, 3, 6)
+    restored = RobotStreams([1, 1], 5)
+    restored.load_state_dict(state)
+    np.testing.assert_array_equal(restored.state_dict()["generators"], state["generators"])
+    for r in range(2):
+        for draw in (RobotStreams.start_generator, RobotStreams.episode_generator):
+            assert draw(restored, r).bit_generator.state == draw(streams, r).bit_generator.state
+    assert streams.episode_generator(0).bit_generator.state["has_uint32"] == 1
+    assert restored.episode_generator(0).integers(0, 2**31, dtype=np.uint32) == \
+        streams.episode_generator(0).integers(0, 2**31, dtype=np.uint32)

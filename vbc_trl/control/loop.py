@@ -4,19 +4,23 @@ the simulator moves the robots, and the cycle's eq. 15 observation and eq. 17 re
 computed (``vbc_trl.control.signals``).
 
 ``ServoLoop`` is the one episode layer: the TorchRL env, the Gymnasium env, the numpy
-rollouts (``vbc_trl.control.rollout``), the oracle and the bench all step it.
+rollouts (``vbc_trl.control.rollout``), the oracle and the bench all step it. A loop without
+PyBullet scenes gives its state as arrays and JSON scalars and goes on from them
+(``ServoLoop.state_dict``; ``vbc_trl.sim.state`` cuts and joins the states of robots), which
+is how a resumed run takes up its collector's robots.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from .. import options
 from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
+from ..sim.state import array, check_state, part, prefixed
 from .law import DIRECTIONS, check_gain
-from .signals import RewardTerms, Scheduling, ServoSignals
+from .signals import RewardTerms, Scheduling, ServoSignals, observation_size
 
 #: The ``make_loop`` options that belong to the loop (the rest are simulator options).
 LOOP_FIELDS = frozenset({"gain", "reward_scale", "failure_reward", "w_fluctuation", "w_fluctuation_max",
@@ -166,6 +170,63 @@ class ServoLoop:
                                         self._describe(m, m.twist, command))
         self.cycle = Cycle(m, obs, mix, reward, lam, self.signals.terms)
         return self.cycle
+
+    # -- state -----------------------------------------------------------------------------
+    def state_spec(self) -> dict:
+        """The entries of ``state_dict``: the loop's own (``e1_initial``, the first command of
+        each robot's episode; ``cycle.*``, the last cycle's output, ``cycle.stepped`` whether
+        it was a step), its signals' (``signals.*``) and its simulator's (``sim.*``)."""
+        B, D = self.batch_size, self.sim.motion.twist_dim
+        per_robot = array(np.float64, B)
+        spec = {
+            "e1_initial": array(np.float64, B, D),
+            "cycle.observation": array(np.float64, B, observation_size(self.signals.observation, D)),
+            "cycle.mix": per_robot, "cycle.stepped": array(np.bool_, B), "cycle.reward": per_robot,
+            "cycle.gain": per_robot, "cycle.terms": array(np.float64, B, len(fields(RewardTerms))),
+        }
+        spec.update(prefixed("signals", self.signals.state_spec(B, D if self._scheduling else None)))
+        spec.update(prefixed("sim", self.sim.state_spec()))
+        return spec
+
+    def state_dict(self) -> dict:
+        """The loop's state (``vbc_trl.sim.state``): numpy arrays with the robot as their leading
+        axis and JSON scalars, from which a loop of the same options goes on bit-identically.
+        Only after the first reset, and only for a simulator without PyBullet scenes."""
+        if self.cycle is None:
+            raise ValueError("a loop has no state before its first reset: reset it first")
+        c, B = self.cycle, self.batch_size
+        stepped = c.reward is not None
+        unset = np.full(B, np.nan)
+        state = {
+            "e1_initial": self._e1_initial.copy(), "cycle.observation": c.observation.copy(),
+            "cycle.mix": c.mix.copy(), "cycle.stepped": np.full(B, stepped),
+            "cycle.reward": c.reward.copy() if stepped else unset, "cycle.gain": c.gain.copy() if stepped else unset,
+            "cycle.terms": np.stack([getattr(c.terms, f.name) for f in fields(RewardTerms)], axis=-1) if stepped
+            else np.full((B, len(fields(RewardTerms))), np.nan),
+        }
+        state.update(prefixed("sim", self.sim.state_dict()))
+        state.update(prefixed("signals", self.signals.state_dict()))
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` of a loop of the same options and batch size;
+        raises ``ValueError`` naming the first entry whose name, dtype, shape or values are
+        not this loop's, before anything changes."""
+        check_state(state, self.state_spec(), "loop state")
+        stepped = state["cycle.stepped"]
+        if stepped.any() != stepped.all():
+            raise ValueError("loop state entry 'cycle.stepped' mixes steps and resets: the last cycle of a loop "
+                             "is one or the other for every robot")
+        self.sim.load_state_dict(part(state, "sim"))
+        self.signals.load_state_dict(part(state, "signals"))
+        self._e1_initial = state["e1_initial"].copy()
+        terms = None
+        if stepped.all():
+            terms = RewardTerms(*(column.copy() for column in state["cycle.terms"].T))
+        self.signals.terms = terms
+        self.cycle = Cycle(self.sim.measurement, state["cycle.observation"].copy(), state["cycle.mix"].copy(),
+                           None if terms is None else state["cycle.reward"].copy(),
+                           None if terms is None else state["cycle.gain"].copy(), terms)
 
     def close(self) -> None:
         self.sim.close()

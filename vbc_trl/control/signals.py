@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.reductions import axis_all, axis_norm, axis_sum
+from ..sim.state import array
 
 
 def observation_size(observation: str, twist_dim: int) -> int:
@@ -113,6 +114,35 @@ class ServoSignals:
         self._previous_s: np.ndarray | None = None
         self._previous_twist: np.ndarray | None = None  # NaN: no twist yet this episode
         self.terms: RewardTerms | None = None
+
+    def state_spec(self, batch_size: int, twist_dim: int | None) -> dict:
+        """The entries of ``state_dict`` for B robots: the previous cycle's features and mean
+        error, each robot's fluctuation weight, and its previous twist when the signals are
+        given the steps' twists (``twist_dim``; ``None``: they are not)."""
+        B = batch_size
+        spec = {"previous_s": array(np.float64, B, *self.s_star.shape),
+                "previous_mean_error": array(np.float64, B, 2), "weights": array(np.float64, B)}
+        if twist_dim is not None:
+            spec["previous_twist"] = array(np.float64, B, twist_dim)
+        return spec
+
+    def state_dict(self) -> dict:
+        """What the next cycle's signals depend on (after the first ``reset``)."""
+        if self._previous_s is None:
+            raise ValueError("servo signals have no state before their first reset")
+        state = {"previous_s": self._previous_s.copy(), "previous_mean_error": self._previous_mean_error.copy(),
+                 "weights": self.weights.copy()}
+        if self._previous_twist is not None:
+            state["previous_twist"] = self._previous_twist.copy()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self._previous_s = state["previous_s"].copy()
+        self._previous_mean_error = state["previous_mean_error"].copy()
+        self.weights = state["weights"].copy()
+        twist = state.get("previous_twist")
+        self._previous_twist = None if twist is None else twist.copy()
 
     def reset(self, s: np.ndarray, found: np.ndarray, mask: np.ndarray,
               scheduling: Scheduling | None = None, weights: np.ndarray | None = None) -> np.ndarray:

@@ -11,42 +11,96 @@ fixed seed a run resumed at any epoch ends bit-identical to the run never stoppe
 With two or more workers (``MultiSyncCollector``, Ray) the envs live in other processes and
 are not captured: such a run resumes with the checkpoint's weights, optimiser, schedule and
 RNG, and its collector seeded from ``(seed, epoch)`` (``vbc_trl.session.start_collector``),
-so it goes on with fresh streams and new episodes.
+so it goes on with fresh streams and new episodes. Nor is a rendered run's: its PyBullet
+scenes have no state as data.
 
-The env is saved as a pickle of its servo loop (numpy and ``vbc_trl`` objects only; PyBullet
-scenes are not picklable, so a rendered run is refused). ``_WorldUnpickler`` admits only the
-names of numpy and of ``vbc_trl``; as with any checkpoint, resume runs you trust. Evaluation
-and export never read this component.
+The env is saved as its servo loop's state (``vbc_trl.control.loop.ServoLoop.state_dict``):
+its arrays as plain tensors under ``world``, its few scalars as JSON text in
+``world_scalars`` (UTF-8 bytes in a uint8 tensor). Reading them back runs nothing: every
+tensor's type and dtype, the JSON's size and nesting, and then every entry's name, dtype,
+shape and bounds against the live loop (``vbc_trl.sim.state``) are checked before the loop
+changes; a state that does not fit is a ``ValueError`` naming the entry, which
+``vbc_trl.rl.checkpoint`` reports as a ``CheckpointDamaged`` naming the file. Evaluation and
+export never read this component.
 """
 
 from __future__ import annotations
 
-import io
-import pickle
+import json
+from collections.abc import Mapping
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from .checkpoint import restore_collection
 
-#: The modules whose names a saved world may hold.
-_WORLD_MODULES = ("numpy", "vbc_trl", "collections")
-
-
-class _WorldUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str):
-        if module.split(".")[0] not in _WORLD_MODULES:
-            raise pickle.UnpicklingError(f"the saved collector state names {module}.{name}, "
-                                         f"which is not in {', '.join(_WORLD_MODULES)}")
-        return super().find_class(module, name)
+#: The dtypes of the loop state's arrays, as numpy and torch name them.
+_DTYPES = {torch.float64: np.float64, torch.int64: np.int64, torch.bool: np.bool_}
+#: The longest ``world_scalars`` JSON text read (the loop writes a few dozen bytes).
+MAX_SCALARS_BYTES = 4096
 
 
 def captures_collection(collector) -> bool:
     """Whether ``Collection`` can capture the state of ``collector``: a single in-process
-    ``Collector`` whose env pickles (analytic features)."""
-    return isinstance(collector, Collector) and getattr(collector.env, "sim", None) is not None \
-        and collector.env.config.features == "analytic"
+    ``Collector`` whose env's simulator has a state as data (analytic features)."""
+    sim = getattr(collector.env, "sim", None) if isinstance(collector, Collector) else None
+    return sim is not None and sim.capturable
+
+
+def world_tensors(state: dict) -> dict:
+    """A loop's state (``ServoLoop.state_dict``) as the checkpoint holds it: ``world``, its
+    arrays as tensors by name, and ``world_scalars``, the JSON text of its scalars."""
+    arrays = {name: torch.from_numpy(value.copy()) for name, value in state.items() if isinstance(value, np.ndarray)}
+    scalars = {name: value for name, value in state.items() if not isinstance(value, np.ndarray)}
+    text = json.dumps(scalars, sort_keys=True, allow_nan=False).encode()
+    return {"world": arrays, "world_scalars": torch.frombuffer(bytearray(text), dtype=torch.uint8)}
+
+
+def world_state(world, scalars) -> dict:
+    """The loop state that ``world_tensors`` wrote, from what a checkpoint read back; raises
+    ``ValueError`` naming the entry for anything but tensors of the loop's dtypes and a
+    short flat JSON object of scalars. The entries are checked against the live loop by
+    ``ServoLoop.load_state_dict``."""
+    if not isinstance(world, Mapping):
+        old = isinstance(world, torch.Tensor) and world.dtype == torch.uint8
+        raise ValueError("collection entry 'world' is a pickle of an older vbc-trl, which is no longer read: resume "
+                         "from a checkpoint of this version" if old else
+                         f"collection entry 'world' is a {type(world).__name__}: must be a mapping of names to tensors")
+    state = {}
+    for name, tensor in world.items():
+        where = f"collection entry 'world/{str(name)[:80]}'"
+        if not isinstance(name, str) or not isinstance(tensor, torch.Tensor) or tensor.dtype not in _DTYPES:
+            kind = f"a {tensor.dtype} tensor" if isinstance(tensor, torch.Tensor) else f"a {type(tensor).__name__}"
+            raise ValueError(f"{where} is {kind}: must be a float64, int64 or bool tensor under a name")
+        state[name] = tensor.detach().cpu().numpy().astype(_DTYPES[tensor.dtype], copy=True)
+    for name, value in _scalars(scalars).items():
+        if name in state:
+            raise ValueError(f"collection entry 'world_scalars' names {name[:80]!r}, an array of 'world' too")
+        state[name] = value
+    return state
+
+
+def _scalars(scalars) -> dict:
+    where = "collection entry 'world_scalars'"
+    if not isinstance(scalars, torch.Tensor) or scalars.dtype != torch.uint8 or scalars.ndim != 1:
+        raise ValueError(f"{where} must be a 1-D uint8 tensor of JSON text")
+    if scalars.numel() > MAX_SCALARS_BYTES:
+        raise ValueError(f"{where} holds {scalars.numel()} bytes: at most {MAX_SCALARS_BYTES} are read")
+
+    def refuse_constant(name):
+        raise ValueError(f"{where} holds {name}: only finite numbers are allowed")
+
+    try:
+        value = json.loads(scalars.numpy().tobytes().decode("utf-8"), parse_constant=refuse_constant)
+    except RecursionError:
+        raise ValueError(f"{where} nests too deep: must be a flat JSON object of scalars") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{where} is not JSON text: {err}") from None
+    if not isinstance(value, dict) or any(isinstance(v, (dict, list)) for v in value.values()):
+        raise ValueError(f"{where} must be a flat JSON object of scalars")
+    return value
 
 
 class Collection:
@@ -59,9 +113,8 @@ class Collection:
 
     def state_dict(self) -> dict:
         c = self.collector
-        world = pickle.dumps(c.env.loop, protocol=pickle.HIGHEST_PROTOCOL)
         return {
-            "world": torch.frombuffer(bytearray(world), dtype=torch.uint8),
+            **world_tensors(c.env.loop.state_dict()),
             "carrier": c._carrier.to_dict(),
             "traj_pool": c._traj_pool.state_dict(),
             "frames": int(c._frames),
@@ -71,10 +124,7 @@ class Collection:
 
     def load_state_dict(self, state: dict) -> None:
         c = self.collector
-        env = c.env
-        env.loop.close()
-        env.loop = _WorldUnpickler(io.BytesIO(state["world"].numpy().tobytes())).load()
-        env.sim = env.loop.sim
+        c.env.loop.load_state_dict(world_state(state.get("world"), state.get("world_scalars")))
         c._carrier = TensorDict(state["carrier"], batch_size=c._carrier.batch_size, device=c._carrier.device)
         c._traj_pool.load_state_dict(state["traj_pool"])
         c._frames, c._iter = int(state["frames"]), int(state["iter"])

@@ -6,6 +6,8 @@ Defaults follow a KUKA youBot omnidirectional base and a Kinect-class RGB-D came
 sources and the choices they left open are listed in ``docs/dynamics.md``. The stages draw no
 random numbers themselves: each cycle hands them standard normals (``CycleNoise``) from the
 robots' own streams (``vbc_trl.sim.streams``), so their output is a function of their input.
+What they carry from one cycle to the next is their state (``state_dict``, arrays with the
+robot as their leading axis; ``vbc_trl.sim.state``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..options import dynamics_switch
+from .state import array
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,17 @@ class ActuationStage:
     def reset(self, mask: np.ndarray) -> None:
         self.previous[mask] = 0.0
 
+    def state_spec(self) -> dict:
+        """The entries of ``state_dict``: the last executed twist ``(B, D)``, before slip."""
+        return {"previous": array(np.float64, *self.previous.shape)}
+
+    def state_dict(self) -> dict:
+        return {"previous": self.previous.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self.previous = state["previous"].copy()
+
     def __call__(self, command: np.ndarray, slip_normals: np.ndarray) -> np.ndarray:
         """Executed twists for ``command`` ``(B, D)``; ``slip_normals`` ``(B, D)``."""
         c = self.config
@@ -140,13 +154,42 @@ class ActuationStage:
 
 
 class SensorStage:
-    """Delays measurements by ``latency_cycles``, scales the depths by each robot's depth
-    error of the episode, and adds pixel and depth noise."""
+    """Delays the measurements of B robots of ``num_markers`` markers by ``latency_cycles``,
+    scales the depths by each robot's depth error of the episode, and adds pixel and depth
+    noise."""
 
-    def __init__(self, config: DynamicsConfig, batch_size: int) -> None:
+    def __init__(self, config: DynamicsConfig, batch_size: int, num_markers: int) -> None:
         self.config = config
+        self.num_markers = int(num_markers)
         self._queue: deque | None = None
         self.depth_scale = np.ones(batch_size)
+
+    def state_spec(self) -> dict:
+        """The entries of ``state_dict``: the delay line, oldest first, as ``queue_s``
+        ``(B, latency, N, 2)``, ``queue_depth`` and ``queue_found`` ``(B, latency, N)``; and
+        each robot's depth scale of the episode ``(B,)``."""
+        B, L, N = len(self.depth_scale), int(self.config.latency_cycles), self.num_markers
+        return {"queue_s": array(np.float64, B, L, N, 2), "queue_depth": array(np.float64, B, L, N),
+                "queue_found": array(np.bool_, B, L, N), "depth_scale": array(np.float64, B)}
+
+    def state_dict(self) -> dict:
+        """The state after the first ``reset`` (before it there is no delay line)."""
+        if self._queue is None:
+            raise ValueError("a sensor stage has no state before its first reset")
+        spec = self.state_spec()
+        lines = {}
+        for k, name in enumerate(("queue_s", "queue_depth", "queue_found")):
+            line = np.empty(spec[name].shape, dtype=spec[name].dtype)
+            for age, entry in enumerate(self._queue):
+                line[:, age] = entry[k]
+            lines[name] = line
+        return {**lines, "depth_scale": self.depth_scale.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self._queue = deque(tuple(state[name][:, age].copy() for name in ("queue_s", "queue_depth", "queue_found"))
+                            for age in range(int(self.config.latency_cycles)))
+        self.depth_scale = state["depth_scale"].copy()
 
     def reset(self, robots: np.ndarray, s, depth, found, noise: CycleNoise, depth_scale=None):
         """Fill the delay line of ``robots`` with their first measurement (no older one

@@ -7,7 +7,8 @@ the image. The world frame is the target's (object) frame, so a camera pose ``wM
 ``oMc``, the inverse of ViSP's ``cMo``. A pose vector is ``(tx, ty, tz, tux, tuy, tuz)`` of
 ``wMc`` (``vbc_trl.sim.se3``). Each period the pose moves by the SE(3) exponential map of the
 executed twist, ``wMc <- wMc exp(v dt)``, as ``vpSimulatorCamera::setVelocity`` does; the
-state is kept as matrices, so no pose vector is converted back.
+state is kept as matrices, so no pose vector is converted back (and ``state_dict`` gives them
+as they are).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .se3 import exp_twist, homogeneous, inverse, pose_vector
+from .state import array
 
 
 def saturate_whole(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
@@ -61,6 +63,16 @@ class FreeCameraMotion:
 
     def camera_points(self, robots) -> np.ndarray:
         return points_in_camera(self.wMc[robots], self.points)
+
+    def state_spec(self) -> dict:
+        return {"wMc": array(np.float64, *self.wMc.shape)}
+
+    def state_dict(self) -> dict:
+        return {"wMc": self.wMc.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self.wMc = state["wMc"].copy()
 
     def close(self) -> None:
         pass

@@ -5,7 +5,9 @@ Every model keeps its own state and has the same small interface: ``pose_dim`` a
 ``twist_dim``; ``place(robots, poses)`` puts robots at rest at pose vectors; ``advance(twists)``
 moves every robot for one period and returns the new pose vectors; ``camera_points(robots)``
 gives the target's points in those robots' camera frames; ``saturate(twists, linear, angular)``
-applies the speed limits the way that platform does.
+applies the speed limits the way that platform does. The numpy models also keep their state
+as arrays (``state_spec``, ``state_dict``, ``load_state_dict``; ``vbc_trl.sim.state``); a
+PyBullet scene has none to give.
 
 * ``KinematicMotion``: planar holonomic bases, ``(x, y, yaw)``, the vectorised numpy twin of
   the PyBullet base's integration (the body twist re-expressed in the world frame at each
@@ -21,6 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .state import array
 from .target import TargetGeometry, camera_frame_points
 
 
@@ -92,6 +95,16 @@ class KinematicMotion(_PlanarBase):
 
     def camera_points(self, robots) -> np.ndarray:
         return self.points_at(self.pose[robots])
+
+    def state_spec(self) -> dict:
+        return {"pose": array(np.float64, *self.pose.shape)}
+
+    def state_dict(self) -> dict:
+        return {"pose": self.pose.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self.pose = state["pose"].copy()
 
     def close(self) -> None:
         pass

@@ -11,7 +11,8 @@ robot) and ``kinematic`` (the numpy twin of the same integration) for the planar
 ``free_camera`` for the free-camera ones; by default the scenario's kind and the feature mode
 choose (``options.DEFAULT_MOTION``), so analytic features never open PyBullet. A scenario file
 may set the simulator's defaults (its ``sim:`` block); ``make_sim`` builds a simulator from
-option values.
+option values. A simulator without PyBullet scenes gives its state as arrays and resumes from
+them (``vbc_trl.sim.simulator_state``).
 """
 
 from __future__ import annotations
@@ -25,10 +26,12 @@ from .camera import CameraModel
 from .dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from .features import AnalyticProjector, Features
 from .free_camera import FreeCameraMotion
+from .measurement import Measurement
 from .motion import KinematicMotion, PyBulletMotion
 from .reductions import axis_all, axis_mean, axis_norm
 from .robot import camera_height
 from .scenarios import CameraScenario, Scenario, load_scenario
+from .simulator_state import SimulatorState
 from .streams import RobotStreams, robot_seeds
 from .target import MARKER_COLOURS
 from .visibility import StartNotVisibleError, describe_start, visible_with_margin
@@ -117,33 +120,7 @@ class SimConfig:
         return CameraModel(width=self.width, height=self.height, fov_deg=self.fov_deg)
 
 
-@dataclass
-class Measurement:
-    """What the controller knows after a reset or a step, for all B robots."""
-
-    s: np.ndarray  # (B, N, 2) measured (delayed, noisy) features
-    depth: np.ndarray  # (B, N)
-    found: np.ndarray  # (B, N) markers visible in the newest image
-    pose: np.ndarray  # (B, 3)
-    twist: np.ndarray  # (B, 3) executed body twist of the last cycle
-    error_px: np.ndarray  # (B,) mean over markers of |s_i - s*_i|
-    cycle: np.ndarray  # (B,)
-    #: (B,) a marker left the image or was not found, or a depth the controller gets is not
-    #: finite and > 0 (sensor noise), so that the servo law always has what it needs
-    lost: np.ndarray
-    success: np.ndarray  # (B,) error under threshold for hold_cycles cycles
-    truncated: np.ndarray  # (B,) max_steps reached without success or loss
-
-    @property
-    def measured(self) -> np.ndarray:
-        """``(B,)`` whether every feature and depth is a number: the servo law can run."""
-        finite_s, finite_depth = np.isfinite(self.s), np.isfinite(self.depth)
-        if finite_s.all() and finite_depth.all():
-            return np.ones(len(finite_depth), dtype=bool)
-        return axis_all(axis_all(finite_s, -1) & finite_depth, -1)
-
-
-class ServoSimulator:
+class ServoSimulator(SimulatorState):
     """B robots (or free cameras) before the target of one scenario. Robot ``r`` draws its
     starts and noise from its own streams, seeded ``seed + r`` (``vbc_trl.sim.streams``)."""
 
@@ -166,7 +143,7 @@ class ServoSimulator:
         self.actuation = ActuationStage(config.dynamics, B, config.control_period,
                                         saturate=self.motion.saturate,
                                         linear_axes=self.motion.linear_axes)
-        self.sensor = SensorStage(config.dynamics, B)
+        self.sensor = SensorStage(config.dynamics, B, self.scenario.num_markers)
         self._num_markers = self.scenario.num_markers
         self._twist_dim = self.motion.twist_dim
         self.streams = RobotStreams(robot_seeds(seed, B), CycleNoise.width(self._num_markers, self._twist_dim))

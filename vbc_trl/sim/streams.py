@@ -8,6 +8,9 @@ cycle uses every column. So a batch-1 simulator seeded ``seed + r`` replays robo
 batch seeded ``seed`` draw for draw, an evaluation of 10 episodes is the prefix of one of 50,
 and a search can give many candidates exactly the noise of one episode by giving them all its
 seed. Rows are drawn per robot in blocks, so a batched step costs one gather, not B draws.
+
+The streams' state (``RobotStreams.state_dict``) is arrays: each robot's seed, the PCG64 state
+of its three generators as 64-bit words, its block of rows and how far it has read it.
 """
 
 from __future__ import annotations
@@ -16,8 +19,17 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .state import array
+
 #: Noise rows drawn at once per robot.
 BLOCK_ROWS = 64
+#: A PCG64 state as words: its 128-bit state and increment, each as two 64-bit halves (high
+#: first, held as int64 of the same bits), then ``has_uint32`` and ``uinteger``.
+GENERATOR_WORDS = 6
+_INT64 = np.iinfo(np.int64)
+_WORD_LOW = np.array([_INT64.min] * 4 + [0, 0])
+_WORD_HIGH = np.array([_INT64.max] * 4 + [1, 2**32 - 1])
+_HALF = 2**64 - 1
 
 
 def robot_seeds(seed: int | None, batch_size: int) -> np.ndarray:
@@ -53,6 +65,38 @@ class RobotStreams:
         self._rows = np.empty((self.batch_size, BLOCK_ROWS, self.noise_width))
         self._next_row = np.full(self.batch_size, BLOCK_ROWS)
 
+    def _generators(self) -> list[list[np.random.Generator]]:
+        """Each robot's generators: start, noise, episode."""
+        return [list(g) for g in zip(self._starts, self._noise, self._episodes, strict=True)]
+
+    def state_spec(self) -> dict:
+        """The entries of ``state_dict`` (``vbc_trl.sim.state``)."""
+        B = self.batch_size
+        return {
+            "seeds": array(np.int64, B, low=0),
+            "generators": array(np.int64, B, 3, GENERATOR_WORDS, low=_WORD_LOW, high=_WORD_HIGH),
+            "rows": array(np.float64, B, BLOCK_ROWS, self.noise_width),
+            "next_row": array(np.int64, B, low=0, high=BLOCK_ROWS),
+        }
+
+    def state_dict(self) -> dict:
+        """Where every robot's streams stand, as arrays (see the module doc)."""
+        words = [[_words(g.bit_generator.state) for g in robot] for robot in self._generators()]
+        return {"seeds": self.seeds.copy(), "generators": np.array(words, dtype=np.uint64).view(np.int64),
+                "rows": self._rows.copy(), "next_row": self._next_row.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        self.seeds = state["seeds"].copy()
+        for robot, words in zip(self._generators(), state["generators"].view(np.uint64), strict=True):
+            for generator, w in zip(robot, words.tolist(), strict=True):
+                generator.bit_generator.state = {
+                    "bit_generator": "PCG64", "state": {"state": w[0] << 64 | w[1], "inc": w[2] << 64 | w[3]},
+                    "has_uint32": w[4], "uinteger": w[5],
+                }
+        self._rows = np.array(state["rows"], order="C")
+        self._next_row = state["next_row"].copy()
+
     def start_generator(self, robot: int) -> np.random.Generator:
         """The generator robot ``robot`` draws its start poses from."""
         return self._starts[robot]
@@ -74,6 +118,14 @@ class RobotStreams:
             rows[used_up] = 0
         self._next_row[robots] = rows + 1
         # row r * BLOCK_ROWS + k of the flat view is robot r's row k; the view is taken here, not
-        # kept, so that a pickled and restored stream (a resumed run) still reads its own blocks
+        # kept, so that streams given a new block array (load_state_dict) read their own blocks
         flat = self._rows.reshape(-1, self.noise_width)
         return flat.take(robots * BLOCK_ROWS + rows, axis=0)
+
+
+def _words(state: dict) -> list[int]:
+    """A PCG64 state dict as ``GENERATOR_WORDS`` unsigned 64-bit words."""
+    if state["bit_generator"] != "PCG64":
+        raise ValueError(f"a robot stream is a {state['bit_generator']} generator: only PCG64 states are kept")
+    s, inc = state["state"]["state"], state["state"]["inc"]
+    return [s >> 64, s & _HALF, inc >> 64, inc & _HALF, state["has_uint32"], state["uinteger"]]
