@@ -65,8 +65,8 @@ def world_state(world, scalars) -> dict:
     ``ServoLoop.load_state_dict``."""
     if not isinstance(world, Mapping):
         old = isinstance(world, torch.Tensor) and world.dtype == torch.uint8
-        raise ValueError("collection entry 'world' is a pickle of an older vbc-trl, which is no longer read: resume "
-                         "from a checkpoint of this version" if old else
+        raise ValueError("collection entry 'world' is a uint8 tensor, an older vbc-trl's pickle of the env, which "
+                         "is no longer read: resume from a checkpoint of this version" if old else
                          f"collection entry 'world' is a {type(world).__name__}: must be a mapping of names to tensors")
     state = {}
     for name, tensor in world.items():
