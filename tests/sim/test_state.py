@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from vbc_trl.sim.state import (
+    ArraysState,
     array,
     check_state,
     merge_robots,
@@ -115,3 +116,23 @@ def test_a_part_must_hold_the_same_entries_in_the_rows_shape():
 def test_arrays_of_a_state_lead_with_the_same_robots():
     with pytest.raises(ValueError, match="the same number of robots, not \\[2, 3\\]"):
         select_robots({**_state(), "pose": np.zeros((2, 2))}, [0])
+
+
+def test_an_arrays_state_is_copies_of_its_arrays():
+    class Poses(ArraysState):
+        state_arrays = ("pose", "twist")
+
+        def __init__(self):
+            self.pose, self.twist = np.zeros((2, 3)), np.ones((2, 6))
+
+    poses = Poses()
+    spec = poses.state_spec()
+    assert spec == {"pose": array(np.float64, 2, 3), "twist": array(np.float64, 2, 6)}
+    state = poses.state_dict()
+    poses.pose[0, 0] = 5.0
+    assert state["pose"][0, 0] == 0.0
+    other = Poses()
+    given = {"pose": np.full((2, 3), 2.0), "twist": np.zeros((2, 6))}
+    other.load_state_dict(given)
+    given["pose"][:] = 9.0
+    np.testing.assert_array_equal(other.pose, np.full((2, 3), 2.0))

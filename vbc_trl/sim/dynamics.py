@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..options import dynamics_switch
-from .state import array
+from .state import ArraysState, array
 
 
 @dataclass(frozen=True)
@@ -108,11 +108,14 @@ class CycleNoise:
         )
 
 
-class ActuationStage:
+class ActuationStage(ArraysState):
     """Turns commanded twists ``(B, D)`` into executed ones: the platform's speed limits
     (``saturate(v, linear, angular)`` of its motion model), the actuator lag and the
     acceleration limits against the last executed twist, then multiplicative slip.
-    ``linear_axes`` ``(D,)`` marks the linear components (the others are angular)."""
+    ``linear_axes`` ``(D,)`` marks the linear components (the others are angular). Its state
+    is the last executed twist ``(B, D)``, before slip."""
+
+    state_arrays = ("previous",)
 
     def __init__(self, config: DynamicsConfig, batch_size: int, dt: float, *, saturate,
                  linear_axes: np.ndarray) -> None:
@@ -128,17 +131,6 @@ class ActuationStage:
 
     def reset(self, mask: np.ndarray) -> None:
         self.previous[mask] = 0.0
-
-    def state_spec(self) -> dict:
-        """The entries of ``state_dict``: the last executed twist ``(B, D)``, before slip."""
-        return {"previous": array(np.float64, *self.previous.shape)}
-
-    def state_dict(self) -> dict:
-        return {"previous": self.previous.copy()}
-
-    def load_state_dict(self, state: dict) -> None:
-        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
-        self.previous = state["previous"].copy()
 
     def __call__(self, command: np.ndarray, slip_normals: np.ndarray) -> np.ndarray:
         """Executed twists for ``command`` ``(B, D)``; ``slip_normals`` ``(B, D)``."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .se3 import exp_twist, homogeneous, inverse, pose_vector
-from .state import array
+from .state import ArraysState
 
 
 def saturate_whole(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
@@ -34,8 +34,11 @@ def points_in_camera(wMc: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,nj->...ni", cMw[..., :3, :3], points) + cMw[..., None, :3, 3]
 
 
-class FreeCameraMotion:
-    """B free-flying cameras before the world points ``points`` ``(N, 3)``."""
+class FreeCameraMotion(ArraysState):
+    """B free-flying cameras before the world points ``points`` ``(N, 3)``; the poses ``wMc``
+    are the state."""
+
+    state_arrays = ("wMc",)
 
     pose_dim = 6
     twist_dim = 6
@@ -63,16 +66,6 @@ class FreeCameraMotion:
 
     def camera_points(self, robots) -> np.ndarray:
         return points_in_camera(self.wMc[robots], self.points)
-
-    def state_spec(self) -> dict:
-        return {"wMc": array(np.float64, *self.wMc.shape)}
-
-    def state_dict(self) -> dict:
-        return {"wMc": self.wMc.copy()}
-
-    def load_state_dict(self, state: dict) -> None:
-        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
-        self.wMc = state["wMc"].copy()
 
     def close(self) -> None:
         pass

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .state import array
+from .state import ArraysState
 from .target import TargetGeometry, camera_frame_points
 
 
@@ -76,8 +76,10 @@ class _PlanarBase:
         return saturate_planar(v, linear, angular)
 
 
-class KinematicMotion(_PlanarBase):
-    """Planar holonomic bases integrated in numpy (``integrate_twist``)."""
+class KinematicMotion(_PlanarBase, ArraysState):
+    """Planar holonomic bases integrated in numpy (``integrate_twist``); the poses are the state."""
+
+    state_arrays = ("pose",)
 
     def __init__(self, batch_size: int, control_period: float, substeps: int,
                  target: TargetGeometry, camera_height: float) -> None:
@@ -95,16 +97,6 @@ class KinematicMotion(_PlanarBase):
 
     def camera_points(self, robots) -> np.ndarray:
         return self.points_at(self.pose[robots])
-
-    def state_spec(self) -> dict:
-        return {"pose": array(np.float64, *self.pose.shape)}
-
-    def state_dict(self) -> dict:
-        return {"pose": self.pose.copy()}
-
-    def load_state_dict(self, state: dict) -> None:
-        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
-        self.pose = state["pose"].copy()
 
     def close(self) -> None:
         pass

@@ -9,6 +9,7 @@ holds, computed from the live object's sizes; ``state_dict()``; and
 ``load_state_dict(state)``. The loop and the simulator check a state against their spec
 (``check_state``) before they change anything, so a state read from a file is data only: a
 name, dtype, shape or value other than the spec's is a ``ValueError`` naming the entry.
+``ArraysState`` gives the three methods to a part whose state is a few float arrays.
 
 Because every array leads with the robots, ``select_robots`` cuts the state of some robots
 out of a batch's and ``merge_robots`` puts such a part back into a batch's rows: one batch of
@@ -53,6 +54,24 @@ def scalar(kind: type, *, low=None, high=None) -> Entry:
     if kind not in SCALAR_TYPES:
         raise TypeError(f"a scalar entry holds one of {SCALAR_TYPES}, not {kind}")
     return Entry(kind, None, low, high)
+
+
+class ArraysState:
+    """``state_spec``, ``state_dict`` and ``load_state_dict`` of an object whose whole state is
+    its float64 arrays named in ``state_arrays``, each with the robot as its leading axis."""
+
+    state_arrays: tuple[str, ...] = ()
+
+    def state_spec(self) -> dict:
+        return {name: array(np.float64, *getattr(self, name).shape) for name in self.state_arrays}
+
+    def state_dict(self) -> dict:
+        return {name: getattr(self, name).copy() for name in self.state_arrays}
+
+    def load_state_dict(self, state: Mapping) -> None:
+        """Go on from ``state``, a ``state_dict`` checked against ``state_spec``."""
+        for name in self.state_arrays:
+            setattr(self, name, state[name].copy())
 
 
 def prefixed(prefix: str, entries: Mapping) -> dict:
