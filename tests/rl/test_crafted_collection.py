@@ -64,9 +64,11 @@ def _members(path: Path) -> dict[str, bytes]:
 
 def crafted(checkpoint: Path, out: Path, edit) -> Path:
     """A copy of ``checkpoint`` whose collection state is ``edit``ed (a function of the state
-    dict that changes it in place), written by torchrl and re-signed."""
+    dict that changes it in place, or returns the state to write instead), written by torchrl
+    and re-signed."""
     state = Checkpoint.read_component(checkpoint, "collection")
-    edit(state)
+    replaced = edit(state)
+    state = state if replaced is None else replaced
     alone = out.with_name(out.name + ".alone")
     Checkpoint(format="archive", collection=_Stored(state)).save(alone)
     new, old = _members(alone), _members(checkpoint)
@@ -152,7 +154,7 @@ def _set_world(key, value):
 
 CRAFTED = {
     "unknown_key": (_set_world("sim.payload", torch.zeros(2, dtype=torch.float64)), "'sim.payload' is not allowed"),
-    "missing_key": (lambda s: s["world"].pop("sim.streams.rows"), "'sim.streams.rows' is missing"),
+    "missing_key": (lambda s: s["world"].__delitem__("sim.streams.rows"), "'sim.streams.rows' is missing"),
     "wrong_dtype": (_set_world("sim.pose", lambda w: w["sim.pose"].long()), "'sim.pose' is an int64 array"),
     "uint8_array": (_set_world("sim.pose", _bytes(b"\x80\x04N.")), "'world/sim.pose' is a torch.uint8 tensor"),
     "wrong_shape": (_set_world("sim.pose", torch.zeros(3, 3, dtype=torch.float64)),
@@ -175,6 +177,12 @@ CRAFTED = {
     "scalars_float": (_set("world_scalars", torch.zeros(3, dtype=torch.float64)), "must be a 1-D uint8 tensor"),
     "world_a_list": (_set("world", [1, 2]), "'world' is a list: must be a mapping"),
 }
+
+
+def test_a_collection_that_is_no_mapping_is_refused(resumable, live, tmp_path):
+    path = crafted(resumable, tmp_path / "list.ckpt", lambda state: [1, 2])
+    with pytest.raises(CheckpointDamaged, match="the collection component is a list: must be a mapping"):
+        restore_collection(path, live)
 
 
 @pytest.mark.parametrize("case", sorted(CRAFTED))

@@ -123,6 +123,8 @@ class Collection:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        if not isinstance(state, Mapping):
+            raise ValueError(f"the collection component is a {type(state).__name__}: must be a mapping")
         c = self.collector
         c.env.loop.load_state_dict(world_state(state.get("world"), state.get("world_scalars")))
         c._carrier = TensorDict(state["carrier"], batch_size=c._carrier.batch_size, device=c._carrier.device)
