@@ -7,7 +7,8 @@ the image. The world frame is the target's (object) frame, so a camera pose ``wM
 ``oMc``, the inverse of ViSP's ``cMo``. A pose vector is ``(tx, ty, tz, tux, tuy, tuz)`` of
 ``wMc`` (``vbc_trl.sim.se3``). Each period the pose moves by the SE(3) exponential map of the
 executed twist, ``wMc <- wMc exp(v dt)``, as ``vpSimulatorCamera::setVelocity`` does; the
-state is kept as matrices, so no pose vector is converted back.
+state is kept as matrices, so no pose vector is converted back (and ``state_dict`` gives them
+as they are).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .se3 import exp_twist, homogeneous, inverse, pose_vector
+from .state import ArraysState
 
 
 def saturate_whole(v: np.ndarray, linear: float, angular: float) -> np.ndarray:
@@ -32,8 +34,11 @@ def points_in_camera(wMc: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,nj->...ni", cMw[..., :3, :3], points) + cMw[..., None, :3, 3]
 
 
-class FreeCameraMotion:
-    """B free-flying cameras before the world points ``points`` ``(N, 3)``."""
+class FreeCameraMotion(ArraysState):
+    """B free-flying cameras before the world points ``points`` ``(N, 3)``; the poses ``wMc``
+    are the state."""
+
+    state_arrays = ("wMc",)
 
     pose_dim = 6
     twist_dim = 6

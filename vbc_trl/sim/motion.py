@@ -5,7 +5,9 @@ Every model keeps its own state and has the same small interface: ``pose_dim`` a
 ``twist_dim``; ``place(robots, poses)`` puts robots at rest at pose vectors; ``advance(twists)``
 moves every robot for one period and returns the new pose vectors; ``camera_points(robots)``
 gives the target's points in those robots' camera frames; ``saturate(twists, linear, angular)``
-applies the speed limits the way that platform does.
+applies the speed limits the way that platform does. The numpy models also keep their state
+as arrays (``state_spec``, ``state_dict``, ``load_state_dict``; ``vbc_trl.sim.state``); a
+PyBullet scene has none to give.
 
 * ``KinematicMotion``: planar holonomic bases, ``(x, y, yaw)``, the vectorised numpy twin of
   the PyBullet base's integration (the body twist re-expressed in the world frame at each
@@ -21,6 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .state import ArraysState
 from .target import TargetGeometry, camera_frame_points
 
 
@@ -73,8 +76,10 @@ class _PlanarBase:
         return saturate_planar(v, linear, angular)
 
 
-class KinematicMotion(_PlanarBase):
-    """Planar holonomic bases integrated in numpy (``integrate_twist``)."""
+class KinematicMotion(_PlanarBase, ArraysState):
+    """Planar holonomic bases integrated in numpy (``integrate_twist``); the poses are the state."""
+
+    state_arrays = ("pose",)
 
     def __init__(self, batch_size: int, control_period: float, substeps: int,
                  target: TargetGeometry, camera_height: float) -> None:
