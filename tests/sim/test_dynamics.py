@@ -45,7 +45,7 @@ def test_slip_multiplies_each_axis():
 
 
 def test_sensor_delays_by_the_latency_and_adds_noise():
-    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01), 1)
+    sensor = SensorStage(_config(latency_cycles=2, pixel_noise_std=0.5, depth_noise_std=0.01), 1, 4)
     n = 4
 
     def frame(k):
@@ -53,9 +53,12 @@ def test_sensor_delays_by_the_latency_and_adds_noise():
 
     noise = CycleNoise.from_rows(np.ones((1, CycleNoise.width(n))), n)
     s0, d0 = sensor.reset(np.array([0]), *frame(0), noise)
-    np.testing.assert_allclose(s0, 0.5) and np.testing.assert_allclose(d0, 2.01)
-    seen = [sensor(*frame(k), noise)[0][0, 0, 0] for k in range(1, 6)]
-    assert seen == pytest.approx([0.5, 0.5, 1.5, 2.5, 3.5])  # frames 0, 0, 1, 2, 3 plus 0.5
+    np.testing.assert_allclose(s0, 0.5)  # frame 0 plus 0.5 px of noise
+    np.testing.assert_allclose(d0, 2.01)  # its depth 2 m plus 0.01 m
+    seen = [sensor(*frame(k), noise) for k in range(1, 6)]
+    # frames 0, 0, 1, 2, 3: pixels plus 0.5, depths 2 + k plus 0.01
+    assert [s[0, 0, 0] for s, _, _ in seen] == pytest.approx([0.5, 0.5, 1.5, 2.5, 3.5])
+    assert [d[0, 0] for _, d, _ in seen] == pytest.approx([2.01, 2.01, 3.01, 4.01, 5.01])
 
 
 def test_lag_is_a_first_order_filter():
@@ -69,7 +72,7 @@ def test_lag_is_a_first_order_filter():
 
 
 def test_depth_error_scales_the_depth_the_controller_gets():
-    sensor = SensorStage(_config(depth_error=0.3), 2)
+    sensor = SensorStage(_config(depth_error=0.3), 2, 2)
     n = 2
     s, depth, found = np.zeros((2, n, 2)), np.full((2, n), 2.0), np.ones((2, n), bool)
     noise = CycleNoise.from_rows(np.zeros((2, CycleNoise.width(n))), n)
@@ -82,7 +85,8 @@ def test_cycle_noise_splits_one_row_into_its_draws():
     n = 3
     rows = np.arange(CycleNoise.width(n), dtype=float)[None]
     noise = CycleNoise.from_rows(rows, n)
-    assert CycleNoise.width(n) == 18 and CycleNoise.width(n, twist_dim=6) == 21
+    assert CycleNoise.width(n) == 18
+    assert CycleNoise.width(n, twist_dim=6) == 21
     np.testing.assert_array_equal(noise.slip, [[0, 1, 2]])
     np.testing.assert_array_equal(noise.extractor.ravel(), np.arange(3, 9))
     np.testing.assert_array_equal(noise.pixel.ravel(), np.arange(9, 15))
