@@ -4,7 +4,11 @@ property test), e.g. ``HYPOTHESIS_PROFILE=long python -m pytest tests/sim/test_e
 
 import os
 
-from hypothesis import HealthCheck, settings
+# MKL's reproducible mode, as the training commands set it before torch loads (vbc_trl.recipes):
+# the in-process tests compare a seed's numbers in a batched job with its one-seed run's.
+os.environ.setdefault("MKL_CBWR", "AUTO,STRICT")
+
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 _COMMON = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow], "derandomize": True}
 settings.register_profile("ci", max_examples=100, **_COMMON)

@@ -90,17 +90,17 @@ class SeedCheckpointWriter:
 
 
 def make_seed_runs(config: Mapping, job_dir: Path, *, models, optimizer, scheduler, progresses,
-                   collection: Mapping) -> list[Run]:
+                   collections) -> list[Run]:
     """One ``Run`` per seed of ``models`` (``vbc_trl.rl.learners.SeedModels``): its run
     directory (its ``.hydra/config.yaml`` written for a batched job's seed), the progress of
-    ``progresses``, its logger and its checkpoint writer. ``collection``: the collection
-    state a one-seed run's checkpoints hold (``vbc_trl.rl.continuation``)."""
+    ``progresses``, its logger and its checkpoint writer. ``collections``: each seed's
+    collection state, the parts its checkpoints hold (``vbc_trl.rl.continuation``)."""
     from .rl.seeds import SeedOptimizerState
     from .rl.training import CheckpointWriter, make_logger
 
     runs = []
     dirs = seed_run_dirs(job_dir, config)
-    for index, (seed, run_dir) in enumerate(zip(models.seeds, dirs, strict=True)):
+    for index, (seed, run_dir, collection) in enumerate(zip(models.seeds, dirs, collections, strict=True)):
         own = seed_config(config, seed) if config.get("seeds") is not None else dict(config)
         if config.get("seeds") is not None:
             write_run_config(run_dir, own)

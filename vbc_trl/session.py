@@ -324,7 +324,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
 
     from .config import run_iterations
     from .evaluation.rollouts import eval_metrics
-    from .rl.continuation import continue_collection
+    from .rl.continuation import continue_collection, seed_collections
     from .rl.episodes import EpisodeTally
     from .rl.seeds import SeedOptimizerState, seed_major
     from .rl.training import (
@@ -349,14 +349,15 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     collector = start_collector(cfg, models.actor, run_dir, progresses[0], seed_run_dirs(run_dir, config),
                                 models.seeds)
     tallies = [EpisodeTally() for _ in range(S)]
-    collection = {}
-    if S == 1:  # a batched job's env holds every seed's robots: its state is no one-seed run's
+    if S == 1:
         with reading_checkpoint():
-            collection = continue_collection(cfg, collector.collector, tallies[0])
+            collections = [continue_collection(cfg, collector.collector, tallies[0])]
+    else:
+        collections = seed_collections(collector.collector, tallies)
     if cfg["resume"]:
         models.rng.capture(0)
     runs = make_seed_runs(config, run_dir, models=models, optimizer=optimizer, scheduler=scheduler,
-                          progresses=progresses, collection=collection)
+                          progresses=progresses, collections=collections)
     epochs = run_iterations(cfg)
     metrics: list[dict] = [{} for _ in runs]
     bar = ProgressBar(progresses[0].epoch, epochs, learner)

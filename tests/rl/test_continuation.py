@@ -60,3 +60,40 @@ def test_a_resumed_run_ends_bit_identical(finished, learner, epoch):
     # the learning curve too: the same returns, epoch by epoch
     history = [Checkpoint.read_component(p, "progress")["history"] for p in (whole, resumed)]
     assert history[0] == history[1] and len(history[0]) == EPOCHS
+
+
+def test_a_seeds_collection_is_its_one_seed_runs(tmp_path):
+    """One worker, two seeds: seed 1's collection state after a batch (its robots' rows of
+    the env's state, its carrier rows, its share of the frames) is that of the one-seed run
+    of seed 1 after its first batch, bit for bit."""
+    import numpy as np
+    from factories import recipe_config, with_overrides
+
+    from vbc_trl.rl.continuation import Collection, seed_collections
+    from vbc_trl.rl.episodes import EpisodeTally
+    from vbc_trl.rl.learners import make_seed_models
+    from vbc_trl.rl.training import Progress
+    from vbc_trl.session import start_collector
+
+    cfg = with_overrides(recipe_config("ppo"), **{"collector.num_workers": 1, "env.batch_size": 3,
+                                                   "collector.steps_per_batch": 6})
+    job = start_collector(cfg, make_seed_models(cfg, "ppo", [7, 8]).actor, tmp_path, Progress(), seeds=[7, 8])
+    alone = start_collector(with_overrides(cfg, seed=8), make_seed_models(cfg, "ppo", [8]).actor,
+                            tmp_path / "alone", Progress())
+    try:
+        next(job)
+        next(alone)
+        (_, ours), theirs = [part["collection"].state_dict() for part in
+                             seed_collections(job.collector, [EpisodeTally(), EpisodeTally()])], \
+            Collection(alone.collector, EpisodeTally()).state_dict()
+    finally:
+        job.shutdown()
+        alone.shutdown()
+    assert ours["world"].keys() == theirs["world"].keys()
+    for name, value in theirs["world"].items():
+        assert torch.equal(ours["world"][name], value), name
+    assert torch.equal(ours["world_scalars"], theirs["world_scalars"])
+    for key in ("observation", "exploration"):
+        assert torch.equal(ours["carrier"][key], theirs["carrier"][key]), key
+    assert ours["frames"] == theirs["frames"] == 18
+    assert np.array_equal(ours["world"]["sim.streams.seeds"].numpy(), theirs["world"]["sim.streams.seeds"].numpy())

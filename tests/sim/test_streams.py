@@ -89,7 +89,7 @@ def test_the_generators_state_round_trips_exactly():
     streams.start_generator(1).random(7)
     state = streams.state_dict()
     assert state["generators"].dtype == np.int64
-    assert state["generators"].shape == (2, 3, 6)
+    assert state["generators"].shape == (2, 4, 6)
     restored = RobotStreams([1, 1], 5)
     restored.load_state_dict(state)
     np.testing.assert_array_equal(restored.state_dict()["generators"], state["generators"])
@@ -99,3 +99,22 @@ def test_the_generators_state_round_trips_exactly():
     assert streams.episode_generator(0).bit_generator.state["has_uint32"] == 1
     assert restored.episode_generator(0).integers(0, 2**31, dtype=np.uint32) == \
         streams.episode_generator(0).integers(0, 2**31, dtype=np.uint32)
+
+
+def test_exploration_rows_are_the_robots_fourth_stream_and_round_trip():
+    """A robot's exploration rows come from the fourth child of its seed's ``SeedSequence``
+    (not from the other streams, nor from its batch), and a saved state goes on with the same
+    rows across the end of a block."""
+    streams = RobotStreams([11, 12], 3, exploration_width=2)
+    first = np.stack([streams.exploration(np.array([0, 1])) for _ in range(BLOCK_ROWS + 3)], 1)
+    for r, seed in enumerate((11, 12)):
+        own = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed).spawn(4)[3]))
+        np.testing.assert_array_equal(first[r], own.standard_normal((2 * BLOCK_ROWS, 2))[: BLOCK_ROWS + 3])
+    alone = RobotStreams([12], 3, exploration_width=2)
+    np.testing.assert_array_equal(alone.exploration(np.array([0])), first[1, :1])
+    restored = RobotStreams([0, 0], 3, exploration_width=2)
+    restored.load_state_dict(streams.state_dict())
+    for _ in range(BLOCK_ROWS):
+        np.testing.assert_array_equal(restored.exploration(np.array([1, 0])), streams.exploration(np.array([1, 0])))
+    restored.seed([5, 6])  # a new seeding keeps the width
+    assert restored.exploration(np.array([0, 1])).shape == (2, 2)

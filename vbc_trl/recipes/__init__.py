@@ -16,11 +16,12 @@ exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same
 same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
 copies the cache into each job of a multirun, so a sweep's jobs share one sweep folder.
 
-A training command sets TorchRL's ``WEIGHT_SYNC_TIMEOUT`` (unless the environment does) to
-``WEIGHT_SYNC_TIMEOUT_S`` before torch loads: a worker that dies while the trainer waits for
-its acknowledgement of the weights would otherwise hold the run for TorchRL's 60 s; with it,
-the wait ends, the next batch names the dead worker, and the run stops within 30 s. A live
-worker acknowledges within milliseconds of its next batch.
+A training command sets MKL's reproducible mode (``MKL_CBWR``) and TorchRL's
+``WEIGHT_SYNC_TIMEOUT`` (unless the environment sets them) before torch loads: a worker that
+dies while the trainer waits for its acknowledgement of the weights would otherwise hold the
+run for TorchRL's 60 s; with ``WEIGHT_SYNC_TIMEOUT_S``, the wait ends, the next batch names the
+dead worker, and the run stops within 30 s. A live worker acknowledges within milliseconds of
+its next batch.
 """
 
 import os
@@ -55,6 +56,13 @@ OmegaConf.register_new_resolver("vbc_seed_tag", seed_tag, replace=True)
 #: ``WEIGHT_SYNC_TIMEOUT``).
 WEIGHT_SYNC_TIMEOUT_S = 10
 
+#: MKL's conditional numerical reproducibility, set (unless the environment sets it) before
+#: torch loads in a training command and its workers: without it MKL's results depend on
+#: where in memory an operand starts, so a seed's slice of a batched product (at an offset
+#: that depends on the seed's index) could round otherwise than the same product alone
+#: (``vbc_trl.rl.ensemble``).
+MKL_CBWR = "AUTO,STRICT"
+
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 schema.register()
@@ -70,6 +78,7 @@ def training_command(main: Callable[[], None], config_name: str) -> Callable[[],
 
     def run() -> None:
         os.environ.setdefault("WEIGHT_SYNC_TIMEOUT", str(WEIGHT_SYNC_TIMEOUT_S))
+        os.environ.setdefault("MKL_CBWR", MKL_CBWR)
         sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
         load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
         main()

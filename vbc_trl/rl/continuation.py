@@ -34,6 +34,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
+from ..sim.state import select_robots
 from .checkpoint import restore_collection
 
 #: The dtypes of the loop state's arrays, as numpy and torch name them.
@@ -106,18 +107,26 @@ def _scalars(scalars) -> dict:
 class Collection:
     """The ``collection`` component of a checkpoint (``state_dict``/``load_state_dict``):
     ``collector``'s env, carrier, trajectory pool and counters, and ``bookkeeping``'s state
-    (an ``EpisodeAssembler`` or ``EpisodeTally``)."""
+    (an ``EpisodeAssembler`` or ``EpisodeTally``).
 
-    def __init__(self, collector: Collector, bookkeeping) -> None:
+    In a job of ``num_seeds`` seeds, a seed's collection is its robots ``rows`` of the env
+    and of the carrier (``vbc_trl.sim.state.select_robots``) and its share of the frames: the
+    collection of a one-seed run, which resumes that seed alone."""
+
+    def __init__(self, collector: Collector, bookkeeping, rows=None, num_seeds: int = 1) -> None:
         self.collector, self.bookkeeping = collector, bookkeeping
+        self.rows, self.num_seeds = (None if rows is None else np.asarray(rows, dtype=np.int64)), int(num_seeds)
 
     def state_dict(self) -> dict:
         c = self.collector
+        world, carrier = c.env.loop.state_dict(), c._carrier
+        if self.rows is not None:
+            world, carrier = select_robots(world, self.rows), carrier[torch.from_numpy(self.rows)]
         return {
-            **world_tensors(c.env.loop.state_dict()),
-            "carrier": c._carrier.to_dict(),
+            **world_tensors(world),
+            "carrier": carrier.to_dict(),
             "traj_pool": c._traj_pool.state_dict(),
-            "frames": int(c._frames),
+            "frames": int(c._frames) // self.num_seeds,
             "iter": int(c._iter),
             "bookkeeping": self.bookkeeping.state_dict(),
         }
@@ -125,6 +134,8 @@ class Collection:
     def load_state_dict(self, state: dict) -> None:
         if not isinstance(state, Mapping):
             raise ValueError(f"the collection component is a {type(state).__name__}: must be a mapping")
+        if self.rows is not None:
+            raise ValueError("a seed's collection resumes as a one-seed run's")
         c = self.collector
         c.env.loop.load_state_dict(world_state(state.get("world"), state.get("world_scalars")))
         c._carrier = TensorDict(state["carrier"], batch_size=c._carrier.batch_size, device=c._carrier.device)
@@ -143,3 +154,15 @@ def continue_collection(cfg, collector, bookkeeping) -> dict:
     if cfg["resume"]:
         restore_collection(cfg["resume"], collection)
     return {"collection": collection}
+
+
+def seed_collections(collector, bookkeepings) -> list[dict]:
+    """The ``collection`` part of each seed's checkpoints in a job whose collector's env
+    holds the seeds' robots in equal groups, in order (``Collection`` of the seed's rows);
+    none when ``captures_collection(collector)`` is false."""
+    if not captures_collection(collector):
+        return [{} for _ in bookkeepings]
+    S = len(bookkeepings)
+    per_seed = collector.env.batch_size[0] // S
+    return [{"collection": Collection(collector, tally, rows=np.arange(k * per_seed, (k + 1) * per_seed), num_seeds=S)}
+            for k, tally in enumerate(bookkeepings)]

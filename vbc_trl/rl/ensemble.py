@@ -10,10 +10,10 @@ module it was stacked from (``write_into`` copies it back into such a module, ``
 the other way), so that each seed's checkpoint holds an ordinary actor or critic.
 
 A seed's numbers do not depend on how many seeds run: the slice of a seed in a job of S
-seeds is bit for bit the one-seed job's. Batched matrix products are, except where a layer
-has one output: there a batch of one is a matrix-vector product, with other rounding than the
-batch of many, so such layers run as a product and a sum over the inputs (``_OneOutput``),
-whose rounding does not depend on the batch.
+seeds is bit for bit the one-seed job's. Batched matrix products round every batch of two or
+more alike, slice by slice, but a batch of one otherwise (PyTorch hands it to another kernel,
+a matrix-vector product for a one-output layer), so a job of one seed runs its networks beside
+an idle copy of them: a batch of two, of which only the first slice is used and trained.
 
 Inputs are seed-major: their first dimension is ``S * M`` (seed ``k``'s rows ``k*M`` to
 ``(k+1)*M - 1``, as a collector's env of S groups of robots gives them) or ``S`` (a batch laid
@@ -28,30 +28,6 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
-
-
-class _OneOutput(nn.Module):
-    """``nn.Linear(in, 1)`` as ``sum(x * weight) + bias``, the same parameters by the same
-    names (see the module doc)."""
-
-    def __init__(self, layer: nn.Linear) -> None:
-        super().__init__()
-        self.weight, self.bias = layer.weight, layer.bias
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out = (x * self.weight).sum(-1, keepdim=True)
-        return out if self.bias is None else out + self.bias
-
-
-def _template(module: nn.Module) -> nn.Module:
-    """A copy of ``module`` to run with stacked parameters: its one-output linear layers as
-    ``_OneOutput``."""
-    template = copy.deepcopy(module)
-    for child in list(template.modules()):
-        for key, grandchild in list(child.named_children()):
-            if isinstance(grandchild, nn.Linear) and grandchild.out_features == 1:
-                setattr(child, key, _OneOutput(grandchild))
-    return template
 
 
 def _attribute(name: str) -> str:
@@ -71,7 +47,7 @@ class SeedEnsemble(nn.Module):
         self.num_seeds = len(modules)
         params, buffers = torch.func.stack_module_state(modules)
         # the architecture, kept out of the registered modules: its own tensors are never used
-        object.__setattr__(self, "_template", _template(modules[0]))
+        object.__setattr__(self, "_template", copy.deepcopy(modules[0]))
         self._param_names = list(params)
         self._buffer_names = list(buffers)
         for name, value in params.items():
@@ -92,10 +68,14 @@ class SeedEnsemble(nn.Module):
         lead = inputs[0].shape[:-1]
         shaped = [x.reshape(S, -1, x.shape[-1]) for x in inputs]
         params, buffers = self.stacked()
+        if S == 1:  # beside an idle copy (the module doc): no gradient reaches the copy
+            params = {name: torch.cat([p, p.detach()]) for name, p in params.items()}
+            buffers = {name: torch.cat([b, b]) for name, b in buffers.items()}
+            shaped = [torch.cat([x, x]) for x in shaped]
         out = torch.func.vmap(self._one, in_dims=(0, 0, *[0] * len(shaped)))(params, buffers, *shaped)
         if isinstance(out, tuple):
-            return tuple(y.reshape(*lead, *y.shape[2:]) for y in out)
-        return out.reshape(*lead, *out.shape[2:])
+            return tuple(y[:S].reshape(*lead, *y.shape[2:]) for y in out)
+        return out[:S].reshape(*lead, *out.shape[2:])
 
     def seed_parameters(self, seed: int) -> dict[str, torch.Tensor]:
         """Seed ``seed``'s parameters and buffers (views), by the stacked module's names."""

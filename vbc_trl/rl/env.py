@@ -115,6 +115,7 @@ class VisualServoEnv(EnvBase):
         self._no_gain = np.full(B, np.nan)  # the gain and reward terms of a reset
         self._no_terms = np.zeros((B, 4))
         self._make_specs()
+        self.sim.streams.set_exploration_width(self.actions.size)
         self.set_seed(seed)
 
     # -- specs -----------------------------------------------------------------------------
@@ -182,12 +183,12 @@ class VisualServoEnv(EnvBase):
     def _exploration(self, mask: np.ndarray | None) -> np.ndarray:
         """The next exploration rows of the robots in ``mask`` (all: ``None``), zeros in the
         others' rows."""
-        B, width = self.batch_size[0], self.actions.size
+        B = self.batch_size[0]
         robots = np.arange(B) if mask is None else np.flatnonzero(mask)
         if mask is None:
-            return self.sim.streams.exploration(robots, width)
-        rows = np.zeros((B, width))
-        rows[robots] = self.sim.streams.exploration(robots, width)
+            return self.sim.streams.exploration(robots)
+        rows = np.zeros((B, self.actions.size))
+        rows[robots] = self.sim.streams.exploration(robots)
         return rows
 
     # -- output ------------------------------------------------------------------------------

@@ -87,8 +87,11 @@ class _Blocks:
 class RobotStreams:
     """The start, noise, episode and exploration generators of B robots; see the module doc."""
 
-    def __init__(self, seeds: Sequence[int], noise_width: int) -> None:
+    def __init__(self, seeds: Sequence[int], noise_width: int, exploration_width: int = 0) -> None:
         self.noise_width = int(noise_width)
+        #: the width of an exploration row: the size of the action of the policy that drives
+        #: the robots (``VisualServoEnv`` sets it; 0: no exploration rows)
+        self.exploration_width = int(exploration_width)
         self.seed(seeds)
 
     @property
@@ -104,8 +107,8 @@ class RobotStreams:
         self._starts = [np.random.Generator(np.random.PCG64(c[0])) for c in children]
         self._episodes = [np.random.Generator(np.random.PCG64(c[2])) for c in children]
         self._noise = _Blocks([np.random.Generator(np.random.PCG64(c[1])) for c in children], self.noise_width)
-        # width 0 until the first draw fixes it (the policy's action size)
-        self._exploration = _Blocks([np.random.Generator(np.random.PCG64(c[3])) for c in children], 0)
+        self._exploration = _Blocks([np.random.Generator(np.random.PCG64(c[3])) for c in children],
+                                    self.exploration_width)
 
     def _generators(self) -> list[list[np.random.Generator]]:
         """Each robot's generators: start, noise, episode, exploration."""
@@ -153,16 +156,17 @@ class RobotStreams:
         ``(len(robots), noise_width)``."""
         return self._noise.next(robots)
 
-    def exploration(self, robots: np.ndarray, width: int) -> np.ndarray:
-        """The next exploration row of each robot in ``robots``: ``(len(robots), width)``
-        standard normals from the fourth stream of the robot's seed, which a policy turns into
-        its sampled action (``vbc_trl.rl.actors``), so that what a robot explores depends on
-        its seed alone, not on the process, worker or batch it runs in. The first call after
-        a seeding fixes the width."""
-        if self._exploration.width == 0:
-            self._exploration = _Blocks(self._exploration.generators, width)
-        elif self._exploration.width != int(width):
-            raise ValueError(f"exploration rows of width {width} asked of streams drawing {self._exploration.width}")
+    def set_exploration_width(self, width: int) -> None:
+        """Draw exploration rows of ``width`` (the action's size) from now on."""
+        self.exploration_width = int(width)
+        self._exploration = _Blocks(self._exploration.generators, self.exploration_width)
+
+    def exploration(self, robots: np.ndarray) -> np.ndarray:
+        """The next exploration row of each robot in ``robots``: ``(len(robots),
+        exploration_width)`` standard normals from the fourth stream of the robot's seed,
+        which a policy turns into its sampled action (``vbc_trl.rl.actors``), so that what a
+        robot explores depends on its seed alone, not on the process, worker or batch it runs
+        in."""
         return self._exploration.next(robots)
 
 
