@@ -20,9 +20,9 @@ from recipe_runs import ROOT, checkpoints, load_recipe, run_recipe_main
 from vbc_trl.checkpoint_archive import (
     INTEGRITY_MEMBER,
     CheckpointDamaged,
+    add_integrity_record,
     read_json_part,
     remove_leftovers,
-    sign,
     verify,
 )
 
@@ -60,7 +60,7 @@ def rebuild(path: Path, out: Path, changes: dict[str, bytes | None], *, resign: 
             if data is not None:
                 archive.writestr(name, data)
     if resign:
-        sign(out)
+        add_integrity_record(out)
     return out
 
 
@@ -123,7 +123,7 @@ DAMAGE = {
     "policy_removed": (lambda p, o: rebuild(p, o, drop_component(p, "policy"), resign=True),
                        "has no policy component"),
     "tensor_entry_removed": (lambda p, o: rebuild(p, o, drop_tensor(p), resign=True),
-                             "do not load into the network"),
+                             "and its file holds 0"),
     "flipped_byte": (flip_byte, "is damaged (Bad CRC-32"),
     "progress_epoch_removed": (
         lambda p, o: rebuild(p, o, {f"{component(p, 'progress')}/value.json": edit_json(

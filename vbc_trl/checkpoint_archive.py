@@ -1,14 +1,21 @@
-"""A checkpoint archive as files: its integrity record, the check of every member against it,
-its JSON parts, and the leftovers of writes that were killed. The standard library only, so
-the command lines read and check a checkpoint before torch is imported.
+"""A checkpoint archive as files: its integrity record, the check of every member against it
+and against the layout the writer writes, its optional signature, its JSON parts, and the
+leftovers of writes that were killed. The standard library only, so the command lines read
+and check a checkpoint before torch is imported.
 
 A checkpoint (``vbc_trl.rl.checkpoint``) is the ZIP archive ``torchrl.checkpoint`` writes:
 ``manifest.json`` lists the components, each a folder of files (``value.json`` for a JSON
-part; ``state.json`` and a tensor folder for a state dict). ``sign`` adds the member
-``INTEGRITY_MEMBER``: the SHA-256 and size of every other member. ZIP's own CRC-32 catches a
-flipped byte; the hashes also catch an archive rebuilt around a changed, truncated or missing
-file, which the CRC of the rebuilt archive would not. ``verify`` checks all of it before any
-component is used, and names the file and what is wrong.
+part; ``state.json`` and a tensor folder for a state dict). ``add_integrity_record`` adds the
+member ``INTEGRITY_MEMBER``: the SHA-256 and size of every other member. ZIP's own CRC-32
+catches a flipped byte; the hashes also catch an archive rebuilt around a changed, truncated
+or missing file, which the CRC of the rebuilt archive would not. That is an integrity check,
+not a signature: whoever edits an archive can recompute it. ``add_signature`` adds, with a
+key, an HMAC of the record (``vbc_trl.signing``), which only a key holder can make.
+
+``verify`` checks all of it before any component is used: the ZIP's entries and every
+member's name, size and type (``vbc_trl.archive_layout``: nothing the writer does not write,
+so no tensordict entry that would be unpickled), the hashes, the manifest and each state's
+layout, and, given a key, the signature. It names the file and what is wrong.
 """
 
 from __future__ import annotations
@@ -20,9 +27,8 @@ import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 
-#: The archive member holding ``{"sha256": {member: hex digest}, "size": {member: bytes}}``.
-INTEGRITY_MEMBER = "vbc_integrity.json"
-MANIFEST_MEMBER = "manifest.json"
+from . import archive_layout, signing
+from .archive_layout import INTEGRITY_MEMBER, MANIFEST_MEMBER, SIGNATURE_MEMBER, LayoutError
 
 #: The parts of every checkpoint: the policy and the four JSON parts.
 REQUIRED_COMPONENTS = ("policy", "progress", "config", "env", "metrics")
@@ -43,11 +49,11 @@ def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def sign(path: str | Path) -> None:
+def add_integrity_record(path: str | Path) -> None:
     """Add the integrity record of every member to the archive at ``path`` (a file no reader
     sees yet: the writer renames it into place afterwards)."""
     with zipfile.ZipFile(path, "a") as archive:
-        members = [name for name in archive.namelist() if name != INTEGRITY_MEMBER]
+        members = [name for name in archive.namelist() if name not in (INTEGRITY_MEMBER, SIGNATURE_MEMBER)]
         record = {"sha256": {}, "size": {}}
         for name in members:
             data = archive.read(name)
@@ -56,9 +62,33 @@ def sign(path: str | Path) -> None:
         archive.writestr(INTEGRITY_MEMBER, json.dumps(record, indent=1, sort_keys=True))
 
 
-def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS) -> dict:
-    """Check the archive at ``path`` member by member against its integrity record, and that
-    its manifest lists ``components``; returns the manifest. Raises ``CheckpointDamaged``."""
+def add_signature(path: str | Path, key: bytes) -> None:
+    """Add the signature under ``key`` to the archive at ``path``, which has its integrity
+    record and no signature yet (a file no reader sees yet)."""
+    with zipfile.ZipFile(path, "a") as archive:
+        if SIGNATURE_MEMBER in archive.namelist():
+            raise CheckpointDamaged(f"checkpoint {str(path)!r} is signed already")
+        archive.writestr(SIGNATURE_MEMBER, signing.signature(archive.read(INTEGRITY_MEMBER), key))
+
+
+def sign_existing(path: str | Path, key: bytes) -> None:
+    """Sign the checkpoint at ``path`` with ``key`` in place, replacing a signature it has:
+    it is verified first, and the signed copy takes its place atomically."""
+    from .files import atomic_output
+
+    verify(path, ())
+    with zipfile.ZipFile(path) as source, atomic_output(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as copy:
+            for info in source.infolist():
+                if info.filename != SIGNATURE_MEMBER:
+                    copy.writestr(info, source.read(info))
+        add_signature(tmp, key)
+
+
+def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *, key: bytes | None = None) -> dict:
+    """Check the archive at ``path``: its layout (``archive_layout``), every member against
+    its integrity record, that its manifest lists ``components``, and with ``key`` its
+    signature; returns the manifest. Raises ``CheckpointDamaged``."""
     path = Path(path)
     where = f"checkpoint {str(path)!r}"
     if not path.exists():
@@ -67,40 +97,71 @@ def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS) ->
         raise CheckpointDamaged(f"{where} is not a readable vbc-trl checkpoint (not a ZIP archive)")
     try:
         with zipfile.ZipFile(path) as archive:
-            names = set(archive.namelist())
+            names = set(archive_layout.check_entries(archive, path.stat().st_size))
             if INTEGRITY_MEMBER not in names:
                 raise CheckpointDamaged(f"{where} has no integrity record ({INTEGRITY_MEMBER}): it was not "
                                         "written by vbc-trl, or was rebuilt since")
-            record = json.loads(_read(archive, INTEGRITY_MEMBER, where))
-            listed = set(record["sha256"])
-            for name in sorted(names - listed - {INTEGRITY_MEMBER}):
-                raise CheckpointDamaged(f"{where}: member {name} is not in the integrity record (added since)")
-            for name in sorted(listed):
-                if name not in names:
-                    raise CheckpointDamaged(f"{where}: member {name} is missing (removed since it was written)")
-                data = _read(archive, name, where)
-                if len(data) != record["size"][name]:
-                    raise CheckpointDamaged(f"{where}: member {name} has {len(data)} bytes, "
-                                            f"{record['size'][name]} were written (truncated or altered)")
-                if _digest(data) != record["sha256"][name]:
-                    raise CheckpointDamaged(f"{where}: member {name} does not match its SHA-256 (altered since)")
-            manifest = json.loads(_read(archive, MANIFEST_MEMBER, where))
+            record_bytes = _read(archive, INTEGRITY_MEMBER, where)
+            record = archive_layout.load_json(record_bytes, "its integrity record")
+            members = _check_record(archive, names, record, where)
+            manifest = archive_layout.load_json(members[MANIFEST_MEMBER], "its manifest")
+            held = archive_layout.check_manifest(manifest, names)
+            _check_states(held, members)
+            if key is not None:
+                signed = _read(archive, SIGNATURE_MEMBER, where) if SIGNATURE_MEMBER in names else None
+                signing.check(record_bytes, signed, key)
     except zipfile.BadZipFile as err:
         raise CheckpointDamaged(f"{where} is a damaged archive: {err}") from None
+    except (LayoutError, signing.SignatureError) as err:
+        raise CheckpointDamaged(f"{where}: {err}" if isinstance(err, LayoutError) else f"{where} {err}") from None
     except (KeyError, TypeError, ValueError) as err:
         if isinstance(err, CheckpointDamaged):
             raise
         raise CheckpointDamaged(f"{where}: its integrity record or manifest is malformed ({err})") from None
-    held = manifest.get("components", {})
     for name in components:
         if name not in held:
             raise CheckpointDamaged(f"{where} has no {name} component (it holds {', '.join(sorted(held))})")
-    for name, record in held.items():
-        for file in record.get("files", []):
-            if f"{record['path']}/{file}" not in names:
-                raise CheckpointDamaged(f"{where}: member {record['path']}/{file} of the {name} component "
-                                        "is missing")
     return manifest
+
+
+def _check_record(archive: zipfile.ZipFile, names: set[str], record: object, where: str) -> dict[str, bytes]:
+    """Every member but the record and the signature, read and checked against the integrity
+    ``record``; returns them by name."""
+    if not (isinstance(record, dict) and set(record) == {"sha256", "size"}
+            and all(isinstance(record[k], dict) for k in record)):
+        raise CheckpointDamaged(f"{where}: its integrity record is malformed")
+    listed = set(record["sha256"])
+    for name in sorted(names - listed - {INTEGRITY_MEMBER, SIGNATURE_MEMBER}):
+        raise CheckpointDamaged(f"{where}: member {name} is not in the integrity record (added since)")
+    members = {}
+    for name in sorted(listed):
+        if name not in names:
+            raise CheckpointDamaged(f"{where}: member {name} is missing (removed since it was written)")
+        data = _read(archive, name, where)
+        if len(data) != record["size"].get(name):
+            raise CheckpointDamaged(f"{where}: member {name} has {len(data)} bytes, "
+                                    f"{record['size'].get(name)} were written (truncated or altered)")
+        if _digest(data) != record["sha256"][name]:
+            raise CheckpointDamaged(f"{where}: member {name} does not match its SHA-256 (altered since)")
+        members[name] = data
+    if MANIFEST_MEMBER not in members:
+        raise CheckpointDamaged(f"{where}: member {MANIFEST_MEMBER} is missing")
+    return members
+
+
+def _check_states(held: dict, members: dict[str, bytes]) -> None:
+    """Each state component's layout (``archive_layout.check_state``), and every JSON member
+    within the bounds of ``archive_layout.load_json``."""
+    for name, record in held.items():
+        folder = record["path"]
+        if record["adapter"] == "torchrl.json":
+            archive_layout.load_json(members[f"{folder}/value.json"], f"the {name} part")
+            continue
+        sizes = {f[len("state/"):-len(".memmap")]: len(members[f"{folder}/{f}"])
+                 for f in record["files"] if f.endswith(".memmap")}
+        meta = archive_layout.load_json(members[f"{folder}/state/meta.json"], f"the {name} component's meta.json")
+        schema = archive_layout.load_json(members[f"{folder}/state.json"], f"the {name} component's state.json")
+        archive_layout.check_state(name, meta, schema, sizes)
 
 
 def _read(archive: zipfile.ZipFile, name: str, where: str) -> bytes:
@@ -161,7 +222,7 @@ def read_json_part(path: str | Path, name: str) -> object:
     manifest = verify(path, (name,))
     record = manifest["components"][name]
     with zipfile.ZipFile(path) as archive:
-        return json.loads(archive.read(f"{record['path']}/value.json"))
+        return archive_layout.load_json(archive.read(f"{record['path']}/value.json"), f"the {name} part")
 
 
 def remove_leftovers(directory: str | Path) -> list[Path]:

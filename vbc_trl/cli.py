@@ -45,6 +45,30 @@ def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Pat
     return out
 
 
+def add_signature_flags(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE`` and ``--require-signature``, of the commands that read checkpoints."""
+    parser.add_argument("--signing-key", default="", metavar="FILE",
+                        help="the key file (vbc-sign --new-key) checkpoints' signatures are checked with")
+    parser.add_argument("--require-signature", action="store_true",
+                        help="read only checkpoints signed with --signing-key (HMAC-SHA256; docs/security.md); "
+                             "without it a checkpoint is still only data, its integrity checked")
+
+
+def check_signatures(args, checkpoints) -> None:
+    """With ``--require-signature``, each of ``checkpoints`` checked against ``--signing-key``
+    before anything reads it; one line naming the file and exit 2 for the first refused."""
+    from . import options
+    from .checkpoint_archive import CheckpointDamaged, verify
+
+    try:
+        key = options.required_key(args.signing_key, args.require_signature,
+                                   ("--signing-key", "--require-signature"))
+        for path in checkpoints if key is not None else ():
+            verify(path, (), key=key)
+    except (options.OptionError, CheckpointDamaged) as err:
+        fail(str(err))
+
+
 def write_result_set(out: str | Path, write) -> None:
     """The result set ``write(folder)`` writes, written whole into ``out`` (checked before by
     ``check_out_dir``; ``vbc_trl.files.write_folder``), and a line naming its files."""

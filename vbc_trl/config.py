@@ -61,6 +61,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
     options.integer("checkpoint.keep_last", cfg["checkpoint"]["keep_last"], minimum=0)
     _check_run_root(str(cfg["checkpoint"]["dir"]))
+    key = options.required_key(cfg["checkpoint"]["signing_key"], cfg["checkpoint"]["require_signature"])
     _check_logger(cfg["logger"])
     ev = cfg["eval"]
     options.integer("eval.every", ev["every"], minimum=0)
@@ -68,7 +69,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.choice("eval.features", ev["features"], options.FEATURE_MODES)
     options.choice("eval.scenario", ev["scenario"], options.scenario_names())
     if cfg["resume"]:
-        _check_resume(str(cfg["resume"]), learner, cfg)
+        _check_resume(str(cfg["resume"]), learner, cfg, key)
 
 
 def _check_env(env: Mapping) -> None:
@@ -175,14 +176,17 @@ RUN_LENGTH_KEYS = {"dspg": ("optim", "epochs"), "reinforce": ("collector", "tota
                    "ppo": ("collector", "total_frames")}
 
 
-def _check_resume(resume: str, learner: str, cfg: Mapping) -> None:
+def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
     """A resume path must be a readable checkpoint of the same learner, of a run of the same
-    length (the LR schedule's), with epochs left to train."""
+    length (the LR schedule's), with epochs left to train, signed with ``key`` if given
+    (``checkpoint.require_signature``)."""
     if not Path(resume).exists():
         raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file")
+    from .checkpoint_archive import verify
     from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
 
     try:
+        verify(resume, (), key=key)
         info = read_checkpoint(resume)
     except ValueError as err:
         raise OptionError(f"resume={resume!r} is not allowed: {err}") from None

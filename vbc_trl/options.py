@@ -185,3 +185,27 @@ def logger_backend(value, key: str = "logger.backend") -> str:
         raise OptionError(f"{key}={backend!r} is not allowed: the {package} package is not installed "
                           f'(pip install "vbc-trl[{backend}]")')
     return backend
+
+
+def signing_key(path, key: str = "checkpoint.signing_key") -> bytes | None:
+    """The key in the key file ``path`` (``vbc_trl.signing``); ``None`` for an empty path."""
+    if not path:
+        return None
+    from .signing import SignatureError, read_key
+
+    try:
+        return read_key(str(path))
+    except SignatureError as err:
+        raise OptionError(f"{key}={str(path)!r} is not allowed: {err}") from None
+
+
+def required_key(path, require, flags: tuple[str, str] = ("checkpoint.signing_key",
+                                                          "checkpoint.require_signature")) -> bytes | None:
+    """The key a checkpoint's signature is checked with when ``require`` (the key file
+    ``path``, which must then be given; ``flags``: the names of both settings), else ``None``."""
+    key = signing_key(path, flags[0])
+    if not boolean(flags[1], require):
+        return None
+    if key is None:
+        raise OptionError(f"{flags[1]} needs {flags[0]}: the key file the signature is checked with")
+    return key

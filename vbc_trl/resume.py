@@ -1,11 +1,22 @@
-"""A resumed run is the run it continues: its config is the one its checkpoint stored.
+"""A resumed run is the run it continues: its config is the one its checkpoint stored, but for
+where it writes, what it connects to and what it trusts, which come from the user.
 
 ``resume=CKPT`` on a training recipe's command line means the checkpoint's config, with only
 the overrides of ``RESUME_OVERRIDES`` taken from the command line: those that cannot change
 the model, the optimiser or the data a run collects. Any other override is refused in one
 line naming it and the allowed ones (exit code 2), and so is a checkpoint that fails its
-integrity check or lacks what resuming needs. The run length stays the checkpoint's too
-(``optim.epochs``, ``collector.total_frames``): it fixes the LR schedule.
+checks (``checkpoint_archive.verify``; with ``checkpoint.require_signature``, its signature)
+or lacks what resuming needs. The run length stays the checkpoint's too (``optim.epochs``,
+``collector.total_frames``): it fixes the LR schedule.
+
+The keys of ``USER_KEYS`` (``checkpoint.dir``, the signing settings, ``logger.*``,
+``collector.ray_address``) never come from the checkpoint: a file from elsewhere does not
+choose where the run folder goes, where logs are sent or which cluster is joined. They come
+from the command line, else from the recipe's YAML defaults; what the checkpoint stored for
+them is kept in the new run's config under ``resumed_from`` (for reference; never used). A
+stored config is resolved, so a stored string holding an interpolation (``${...}``, which
+Hydra would resolve, ``vbc_unique_dir`` making a folder) is refused, and so is a stored
+``env.scenario`` with a ``..`` part (the run folder's name holds it).
 
 Hydra composes the recipe's config itself, so ``continued_argv`` rewrites the command line
 into the overrides that turn the YAML defaults into the stored config (then the allowed
@@ -20,7 +31,9 @@ import json
 import math
 import re
 from collections.abc import Mapping, Sequence
+from pathlib import PurePath
 
+from . import options
 from .checkpoint_archive import (
     REQUIRED_COMPONENTS,
     RESUME_COMPONENTS,
@@ -32,14 +45,30 @@ from .checkpoint_archive import (
 from .cli import fail
 
 #: The keys a resumed run may take from its command line (``group.*``: every key of the
-#: group): where checkpoints and logs go, how often checkpoints are written and kept.
-RESUME_OVERRIDES = ("resume", "checkpoint.*", "logger.*")
+#: group): where checkpoints and logs go, how often checkpoints are written and kept, which
+#: cluster runs the workers.
+RESUME_OVERRIDES = ("resume", "checkpoint.*", "logger.*", "collector.ray_address")
+#: The keys a resumed run takes from its command line or the local defaults, never from its
+#: checkpoint: where it writes and connects, what it trusts.
+USER_KEYS = ("checkpoint.dir", "checkpoint.signing_key", "checkpoint.require_signature", "logger.*",
+             "collector.ray_address")
+#: Where the stored values of ``USER_KEYS`` are kept in a resumed run's config.
+RECORD_GROUP = "resumed_from"
+
+
+def _matches(key: str, patterns: Sequence[str]) -> bool:
+    return any(key == p or (p.endswith(".*") and key.startswith(p[:-1])) for p in patterns)
 
 
 def resumable(key: str) -> bool:
     """Whether a resumed run may take ``key`` from the command line (``RESUME_OVERRIDES``)."""
-    return any(key == allowed or (allowed.endswith(".*") and key.startswith(allowed[:-1]))
-               for allowed in RESUME_OVERRIDES)
+    return _matches(key, RESUME_OVERRIDES)
+
+
+def from_user(key: str) -> bool:
+    """Whether a resumed run takes ``key`` from the user, never from the checkpoint
+    (``USER_KEYS``, and the record of them, ``resumed_from``)."""
+    return _matches(key, (*USER_KEYS, f"{RECORD_GROUP}.*")) or key == RECORD_GROUP
 
 
 def components_to_resume(learner: str, config: Mapping) -> tuple[str, ...]:
@@ -55,7 +84,8 @@ def components_to_resume(learner: str, config: Mapping) -> tuple[str, ...]:
 
 def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> list[str]:
     """``argv`` as it is without ``resume=``; with it, Hydra's flags, the overrides that give
-    the checkpoint's config, and the allowed overrides of ``argv``."""
+    the checkpoint's config (``USER_KEYS`` aside), the record of the stored ``USER_KEYS``
+    values, and the allowed overrides of ``argv``."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
@@ -69,29 +99,63 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
         return list(argv)
     if {"-m", "--multirun"} & set(flags):
         fail(f"resume={resume!r} is not allowed with -m/--multirun: a sweep does not continue one run")
-    try:
-        env = read_json_part(resume, "env")
-        stored = read_json_part(resume, "config")
-    except CheckpointDamaged as err:
-        fail(f"resume={resume!r} is not allowed: {err}")
-    trained = env.get("learner", "dspg")
-    if trained != config_name:
-        fail(f"resume={resume!r} is not allowed: it is a {trained} checkpoint, and this is the {config_name} "
-             f"recipe (recipes/{trained}.py resumes it)")
     refused = [o.input_line for o in parsed if not resumable(o.key_or_group)]
     if refused:
         fail(f"{refused[0]} is not allowed with resume={resume!r}: a resumed run keeps its checkpoint's "
              f"config; the command line may set only {', '.join(RESUME_OVERRIDES)}")
+    defaults = leaves(_compose(config_dir, config_name, []))
+    own = {o.key_or_group: o.value() for o in parsed}
+    try:
+        key = options.required_key(*(own.get(k, defaults[k]) for k in ("checkpoint.signing_key",
+                                                                       "checkpoint.require_signature")))
+    except options.OptionError as err:
+        fail(str(err))
+    try:
+        verify(resume, (), key=key)
+        env = read_json_part(resume, "env")
+        stored = read_json_part(resume, "config")
+    except CheckpointDamaged as err:
+        fail(f"resume={resume!r} is not allowed: {err}")
+    if not isinstance(env, Mapping) or not isinstance(stored, Mapping):
+        fail(f"resume={resume!r} is not allowed: its env and config parts are not mappings")
+    trained = env.get("learner", "dspg")
+    if trained != config_name:
+        fail(f"resume={resume!r} is not allowed: it is a {trained} checkpoint, and this is the {config_name} "
+             f"recipe (recipes/{trained}.py resumes it)")
+    _check_stored(resume, stored)
     try:
         verify(resume, components_to_resume(trained, stored))
         parts = {"config": stored, "env": env, "progress": read_json_part(resume, "progress")}
         check_parts(resume, parts, ("progress", "resume", "env"))
-    except CheckpointDamaged as err:
+    except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
-    own = [o.input_line for o in parsed]
-    overrides = stored_overrides(config_dir, config_name, stored, {o.key_or_group for o in parsed}) + own
+    overrides = [*stored_overrides(defaults, config_name, stored, set(own)), _record(stored),
+                 *(o.input_line for o in parsed)]
     _check_round_trip(config_dir, config_name, overrides, stored, resume)
     return [*flags, *overrides]
+
+
+def _check_stored(resume: str, stored: Mapping) -> None:
+    """Refuse a stored config that would make Hydra act: a string holding an interpolation,
+    or an ``env.scenario`` that would take the run folder out of ``checkpoint.dir``."""
+    for key, value in leaves(stored).items():
+        if isinstance(value, str) and "${" in value:
+            fail(f"resume={resume!r} is not allowed: the checkpoint's {key}={value!r} holds an interpolation "
+                 "(a stored config is resolved, so it was edited)")
+    scenario = stored.get("env", {}).get("scenario") if isinstance(stored.get("env"), Mapping) else None
+    if isinstance(scenario, str) and ".." in PurePath(scenario).parts:
+        fail(f"resume={resume!r} is not allowed: the checkpoint's env.scenario={scenario!r} has a '..' part, "
+             "which would put the run folder outside checkpoint.dir")
+
+
+def _record(stored: Mapping) -> str:
+    """The override that keeps the stored values of ``USER_KEYS`` under ``resumed_from``."""
+    record: dict = {"checkpoint": {}, "logger": {}, "collector": {}}
+    for key, value in leaves(stored).items():
+        group, _, rest = key.partition(".")
+        if group in record and not key.startswith(f"{RECORD_GROUP}.") and from_user(key):
+            record[group][rest] = value
+    return f"++{RECORD_GROUP}={hydra_value(record)}"
 
 
 def _compose(config_dir: str, config_name: str, overrides: Sequence[str]) -> dict:
@@ -114,13 +178,13 @@ def leaves(config: Mapping, prefix: str = "") -> dict:
     return out
 
 
-def stored_overrides(config_dir: str, config_name: str, stored: Mapping, skip) -> list[str]:
-    """The Hydra overrides that turn ``config_name``'s defaults into the ``stored`` config,
-    but for the keys in ``skip`` (set on the command line)."""
-    defaults = leaves(_compose(config_dir, config_name, []))
+def stored_overrides(defaults: Mapping, config_name: str, stored: Mapping, skip) -> list[str]:
+    """The Hydra overrides that turn ``config_name``'s defaults (``defaults``, as ``leaves``)
+    into the ``stored`` config, but for the keys in ``skip`` (set on the command line) and
+    those the user gives (``from_user``)."""
     out = []
     for key, value in leaves(stored).items():
-        if key in skip or key.startswith("hydra."):
+        if key in skip or key.startswith("hydra.") or from_user(key):
             continue
         if key not in defaults:
             fail(f"the checkpoint's config has {key}, which the {config_name} recipe does not know")
@@ -150,9 +214,10 @@ def hydra_value(value: object) -> str:
 
 def _check_round_trip(config_dir: str, config_name: str, overrides: Sequence[str], stored: Mapping,
                       resume: str) -> None:
-    """Hydra must compose the stored config from ``overrides``, the resumable keys aside."""
+    """Hydra must compose the stored config from ``overrides``, the resumable keys and those
+    from the user aside."""
     composed = leaves(_compose(config_dir, config_name, overrides))
     for key, value in leaves(stored).items():
-        if not resumable(key) and json.dumps(composed.get(key)) != json.dumps(value):
+        if not (resumable(key) or from_user(key)) and json.dumps(composed.get(key)) != json.dumps(value):
             fail(f"resume={resume!r}: the checkpoint's {key}={value!r} cannot be given back to Hydra "
                  f"(it composes {composed.get(key)!r})")

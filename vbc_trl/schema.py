@@ -215,6 +215,10 @@ class CheckpointConfig:
     """epochs between checkpoints (and one at the end)"""
     keep_last: int = MISSING
     """checkpoints kept: the last ``keep_last`` and the best; 0 keeps all"""
+    signing_key: str = MISSING
+    """a key file (vbc-sign --new-key): checkpoints are signed with it; empty: integrity record only"""
+    require_signature: bool = MISSING
+    """resume= only a checkpoint signed with checkpoint.signing_key"""
 
 
 @dataclass
@@ -246,6 +250,20 @@ class EvalConfig:
 
 
 @dataclass
+class ResumedFromConfig:
+    """What the checkpoint of ``resume=`` stored for the keys a resumed run takes from its own
+    command line or the local defaults (``vbc_trl.resume.USER_KEYS``: where it writes, what it
+    connects to, what it trusts), kept for reference and never used; empty in a fresh run."""
+
+    checkpoint: dict[str, Any] = MISSING
+    """the stored checkpoint.* of USER_KEYS"""
+    logger: dict[str, Any] = MISSING
+    """the stored logger.*"""
+    collector: dict[str, Any] = MISSING
+    """the stored collector.* of USER_KEYS"""
+
+
+@dataclass
 class TrainingConfig:
     """What every learner's config holds."""
 
@@ -259,6 +277,7 @@ class TrainingConfig:
     checkpoint: CheckpointConfig = _group(CheckpointConfig)
     logger: LoggerConfig = _group(LoggerConfig)
     eval: EvalConfig = _group(EvalConfig)
+    resumed_from: ResumedFromConfig = _group(ResumedFromConfig)
 
 
 @dataclass

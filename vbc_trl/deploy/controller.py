@@ -11,7 +11,7 @@ the Jacobian mix and the gain (eq. 16) and returns the twist of eq. 3::
 
 It is the TorchRL env's controller without TorchRL: fed the measurements the env gave its
 policy, it commands the env's twists cycle for cycle (``tests/rl/test_policy_export.py``).
-numpy and onnxruntime only.
+numpy, onnx (the model's check, ``model_check``) and onnxruntime only.
 
     controller = ServoController.load("exported/")
     controller.reset()
@@ -33,7 +33,8 @@ from ..control.law import DIRECTIONS
 from ..control.mix import action_to_mix
 from ..control.signals import Scheduling, ServoSignals
 from ..sim.camera import CameraIntrinsics
-from .spec import ControllerSpec
+from .model_check import check_model, inside
+from .spec import SPEC_FILE, ControllerSpec
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class ServoController:
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = 1  # networks of a few thousand weights: threads only cost
         options.inter_op_num_threads = 1
+        check_model(policy_path)  # before onnxruntime reads it: what the exporter writes, nothing else
         self._session = onnxruntime.InferenceSession(str(policy_path), options,
                                                      providers=["CPUExecutionProvider"])
         self._input = self._session.get_inputs()[0].name
@@ -80,9 +82,16 @@ class ServoController:
     @classmethod
     def load(cls, folder: str | Path) -> ServoController:
         """The controller ``vbc-export`` wrote into ``folder`` (``controller.json`` and the
-        ONNX policy it names)."""
+        ONNX policy it names, both files inside ``folder``: ``model_check.inside``)."""
+        where = f"{str(Path(folder) / SPEC_FILE)!r}"
+        inside(folder, SPEC_FILE, "controller.json")
         spec = ControllerSpec.read(folder)
-        return cls(spec, Path(folder) / spec.policy)
+        policy = inside(folder, spec.policy, f"{where}: policy")
+        try:
+            return cls(spec, policy)
+        except (TypeError, ValueError, IndexError) as err:  # settings that do not fit together
+            message = " ".join(str(err).split())
+            raise ValueError(message if str(folder) in message else f"{where}: {message}") from None
 
     def reset(self, weight: float | None = None) -> None:
         """Start an episode; ``weight``: its fluctuation weight, what a ``preference`` policy

@@ -6,20 +6,27 @@ and action kinds, gain bounds, the fixed mix or gain of the part it does not cho
 classical controller a residual action corrects), the
 servo law's settings (motion model, camera intrinsics, desired features and depths, the
 control period that turns error differences into rates) and where the numbers came from.
+It is data: read within bounds (``MAX_SPEC_BYTES``, ``archive_layout.load_json``'s depth), its
+fields checked, and its ``policy`` a file name inside the export folder
+(``vbc_trl.deploy.model_check.inside``); ``source`` is a record, never opened.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from .. import options
+from ..archive_layout import LayoutError, load_json
 
 SPEC_FILE = "controller.json"
 ONNX_FILE = "policy.onnx"
 #: The version of ``controller.json``'s fields; a reader refuses another one.
 SPEC_VERSION = 1
+#: The largest ``controller.json`` read.
+MAX_SPEC_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,7 @@ class ControllerSpec:
             raise options.OptionError(
                 f"version={self.version!r} is not allowed: this vbc-trl reads version {SPEC_VERSION}"
             )
+        _check_types(self)
 
     def write(self, folder: str | Path) -> Path:
         """Write ``controller.json`` into ``folder``; returns its path."""
@@ -68,8 +76,12 @@ class ControllerSpec:
         missing, not JSON, or has unknown, missing or bad fields."""
         path = Path(folder) / SPEC_FILE
         try:
-            data = json.loads(path.read_text())
-        except (OSError, ValueError) as err:
+            with path.open("rb") as file:
+                text = file.read(MAX_SPEC_BYTES + 1)
+            if len(text) > MAX_SPEC_BYTES:
+                raise LayoutError(f"it has more than {MAX_SPEC_BYTES} bytes")
+            data = load_json(text, "it")
+        except (OSError, LayoutError) as err:
             raise ValueError(f"{str(path)!r} is not a readable controller description: {err}") from None
         known = {f.name for f in fields(cls)}
         if not isinstance(data, dict) or set(data) - known:
@@ -79,3 +91,33 @@ class ControllerSpec:
             return cls(**data)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{str(path)!r}: {err}") from None
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_types(spec: ControllerSpec) -> None:
+    """Each field of ``spec`` of the type the controller uses (the reader's check of a file
+    from elsewhere: a wrong type is refused here, not met later as a crash)."""
+    for name in ("control_period", "gain", "gain_min", "gain_max", "mix", "w_fluctuation", "residual_scale"):
+        if not _is_number(getattr(spec, name)):
+            raise options.OptionError(f"{name}={getattr(spec, name)!r} is not allowed: must be a finite number")
+    for name in ("observation_dim", "action_dim", "twist_dim"):
+        options.integer(name, getattr(spec, name), minimum=1)
+    camera = spec.camera
+    keys = ("width", "height", "fx", "fy", "cx", "cy")
+    if not (isinstance(camera, dict) and set(camera) == set(keys) and all(_is_number(camera[k]) for k in keys)):
+        raise options.OptionError(f"camera={camera!r} is not allowed: must hold the numbers {', '.join(keys)}")
+    points = spec.s_star
+    if not (isinstance(points, list) and points and all(isinstance(p, list) and len(p) == 2
+                                                        and all(map(_is_number, p)) for p in points)):
+        raise options.OptionError(f"s_star={points!r} is not allowed: must be a list of [u, v] pixel pairs")
+    depth = spec.depth_star
+    if not (_is_number(depth) or (isinstance(depth, list) and len(depth) == len(points)
+                                  and all(map(_is_number, depth)))):
+        raise options.OptionError(f"depth_star={depth!r} is not allowed: must be a number, or one per point of s_star")
+    for name, kind in (("base", str), ("policy", str), ("source", dict)):
+        if not isinstance(getattr(spec, name), kind):
+            raise options.OptionError(f"{name}={getattr(spec, name)!r} is not allowed: must be "
+                                      + ("a mapping" if kind is dict else "a string"))

@@ -46,7 +46,15 @@ import shutil
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import ArgumentParser, check_out_dir, command_line, fail, int_at_least
+from vbc_trl.cli import (
+    ArgumentParser,
+    add_signature_flags,
+    check_out_dir,
+    check_signatures,
+    command_line,
+    fail,
+    int_at_least,
+)
 from vbc_trl.control.controllers import controller_from_name
 from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
 from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
@@ -137,6 +145,7 @@ def make_parser(defaults: dict) -> ArgumentParser:
     p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
     p.add_argument("--json", default=None, metavar="FILE.json",
                    help="write the summaries to this JSON file (replaced whole if it exists)")
+    add_signature_flags(p)
     return p
 
 
@@ -147,6 +156,7 @@ def parse_args(argv):
     args = make_parser(defaults).parse_args(argv)
     if args.retune and not args.tune_baselines:
         fail("--retune needs --tune-baselines FILE.json: the tuning file to make anew")
+    check_signatures(args, [*args.checkpoint, *([args.run] if args.run and Path(args.run).is_file() else [])])
     try:
         run = read_run(args.run) if args.run else None
     except ValueError as err:  # not a run, no checkpoint, a config without the settings
@@ -156,6 +166,7 @@ def parse_args(argv):
         if getattr(args, key) is None:
             setattr(args, key, given[key])
     if run:
+        check_signatures(args, [run.checkpoint])
         args.checkpoint = [str(run.checkpoint), *args.checkpoint]
     return args
 

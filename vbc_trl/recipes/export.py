@@ -8,8 +8,10 @@ runs them with numpy and onnxruntime only (``vbc_trl.rl.policy_export``)::
     vbc-export runs/<run>/checkpoints/epoch_001000.ckpt exported/
     python -m vbc_trl.recipes.export CKPT exported/ --overwrite
 
-A checkpoint that cannot be read, or an OUT_DIR that exists and is not an empty folder
-(without ``--overwrite``), is one line on stderr and exit code 2, before anything is written.
+A checkpoint that cannot be read (damaged, or holding anything the writer does not write:
+``vbc_trl.checkpoint_archive.verify``), one not signed with ``--signing-key`` under
+``--require-signature``, or an OUT_DIR that exists and is not an empty folder (without
+``--overwrite``), is one line on stderr and exit code 2, before anything is written.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..cli import ArgumentParser, check_out_dir, fail
+from ..cli import ArgumentParser, add_signature_flags, check_out_dir, check_signatures, fail
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -27,6 +29,7 @@ def parse_args(argv: Sequence[str] | None):
     p.add_argument("checkpoint", metavar="CKPT", help="a vbc-trl training checkpoint (.ckpt)")
     p.add_argument("out_dir", metavar="OUT_DIR", help="the folder to write (made if missing)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it holds files")
+    add_signature_flags(p)
     return p.parse_args(argv)
 
 
@@ -34,6 +37,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     out_dir = Path(args.out_dir)
     check_out_dir(out_dir, args.overwrite, flag="OUT_DIR")
+    check_signatures(args, [args.checkpoint])
     from ..rl.checkpoint import read_checkpoint
     from ..rl.policy_export import export_checkpoint
 

@@ -9,11 +9,13 @@ rebuild policy and env, and the ``learner`` that trained it) and ``metrics`` (th
 checkpoint also holds ``collection``: what the collector and the episode bookkeeping carry
 into the next epoch (``vbc_trl.rl.continuation``).
 
-TorchRL writes the archive under a temporary name; ``vbc_trl.checkpoint_archive.sign`` adds the
-SHA-256 of every member, and only then is it renamed into place, so a crash never leaves a
-half-written checkpoint behind. Every read verifies the archive first
-(``checkpoint_archive.verify``): a damaged checkpoint is a ``ValueError`` naming the file and
-what is wrong, before any component is used.
+TorchRL writes the archive under a temporary name; ``checkpoint_archive.add_integrity_record``
+adds the SHA-256 of every member (and, given a signing key, ``add_signature`` its HMAC), and
+only then is it renamed into place, so a crash never leaves a half-written checkpoint behind.
+Every read verifies the archive first (``checkpoint_archive.verify``: its layout, so that
+tensordict only ever reads plain tensors and nothing is unpickled, and its hashes): a damaged
+or crafted checkpoint is a ``ValueError`` naming the file and what is wrong, before any
+component is used.
 """
 
 from __future__ import annotations
@@ -51,10 +53,12 @@ def save_checkpoint(
     env: dict,
     metrics: dict,
     critic=None,
+    signing_key: bytes | None = None,
     **parts,
 ) -> Path:
-    """Write a signed checkpoint atomically; returns its path. ``parts`` adds live objects
-    with ``state_dict``/``load_state_dict`` (the collection state of a resumable run)."""
+    """Write a checkpoint with its integrity record atomically, signed with ``signing_key``
+    if given (``vbc_trl.signing``); returns its path. ``parts`` adds live objects with
+    ``state_dict``/``load_state_dict`` (the collection state of a resumable run)."""
     ckpt = _checkpoint(
         actor, optimizer, scheduler, critic=critic, progress=progress, config=config, env=env,
         metrics=metrics, **parts,
@@ -62,7 +66,9 @@ def save_checkpoint(
     path = Path(path)
     with atomic_output(path) as tmp:
         ckpt.save(tmp)
-        checkpoint_archive.sign(tmp)
+        checkpoint_archive.add_integrity_record(tmp)
+        if signing_key is not None:
+            checkpoint_archive.add_signature(tmp, signing_key)
     return path.absolute()
 
 
@@ -81,8 +87,11 @@ def read_checkpoint(path: str | Path, components=checkpoint_archive.REQUIRED_COM
 
 
 def _load(path: str | Path, ckpt: Checkpoint, components=None) -> None:
-    """``ckpt.load`` with a state that does not fit its live object (a network of another
-    shape, a missing entry) as ``CheckpointDamaged`` (a ``ValueError``) naming the file."""
+    """``ckpt.load`` of the archive verified right before (``checkpoint_archive.verify``:
+    nothing reaches tensordict unchecked), with a state that does not fit its live object (a
+    network of another shape, a missing entry) as ``CheckpointDamaged`` (a ``ValueError``)
+    naming the file."""
+    checkpoint_archive.verify(path, components or ())
     try:
         ckpt.load(path, components=components)
     except CheckpointError as err:

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
-from .. import options
+from .. import options, signing
 from ..checkpoint_archive import remove_leftovers
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
@@ -179,8 +179,8 @@ class CheckpointWriter:
     objects saved with each checkpoint (the run's ``collection`` state).
 
     ``torchrl.checkpoint.CheckpointRotation`` is not used: it names and writes the archives
-    itself, and these are named by epoch and signed (``checkpoint_archive.sign``) before they
-    take their name."""
+    itself, and these are named by epoch and get their integrity record (and, with
+    ``checkpoint.signing_key``, their signature) before they take their name."""
 
     def __init__(self, directory: Path, *, actor, optimizer, scheduler, config: dict, env: dict,
                  critic=None, **parts) -> None:
@@ -189,6 +189,8 @@ class CheckpointWriter:
             remove_leftovers(self.directory)
         self.states = {"actor": actor, "optimizer": optimizer, "scheduler": scheduler, "critic": critic, **parts}
         self.config, self.env = config, env
+        key_file = config["checkpoint"].get("signing_key")
+        self.signing_key = signing.read_key(key_file) if key_file else None
         self.keep_last = int(config["checkpoint"].get("keep_last", 0))
         self.ranking = BEST_BY["eval" if int(config["eval"]["every"]) else "train"]
         #: ``(score, path, metrics)`` of the best checkpoint written; ``None`` before one ranks.
@@ -198,6 +200,7 @@ class CheckpointWriter:
         path = save_checkpoint(
             self.directory / f"epoch_{progress.epoch:06d}.ckpt", **self.states,
             progress=progress.as_dict(), config=self.config, env=self.env, metrics=metrics,
+            signing_key=self.signing_key,
         )
         score = checkpoint_score(metrics, self.ranking)
         if score is not None and (self.best is None or score > self.best[0]):

@@ -43,6 +43,9 @@ checkpoint:
   dir: runs             # each run gets a directory under it (hydra.run.dir)
   every: 100            # epochs between checkpoints (and one at the end)
   keep_last: 5          # checkpoints kept: the last 5 and the best (BEST_BY); 0 keeps all
+  signing_key: ""       # a key file (vbc-sign --new-key FILE): checkpoints are signed with it
+                        # (HMAC-SHA256, docs/security.md); empty: the integrity record only
+  require_signature: false  # resume= only a checkpoint signed with checkpoint.signing_key
 
 logger:                 # TorchRL's loggers; none of them reaches the network unless told to
   backend: csv          # csv or tensorboard (<run>/logs), wandb (<run>/wandb), mlflow, or empty
@@ -53,6 +56,11 @@ logger:                 # TorchRL's loggers; none of them reaches the network un
                         # uploads them) or online (needs `wandb login`)
   mlflow_uri: ""        # mlflow: a tracking URI (http://host:5000, sqlite:///...); empty: the
                         # SQLite store <run>/mlflow.db (`mlflow ui --backend-store-uri sqlite:///<run>/mlflow.db`)
+
+resumed_from:           # set by resume=: the stored values of the keys a resumed run takes from
+  checkpoint: {}        # its own command line or these defaults (where it writes, what it connects
+  logger: {}            # to, what it trusts), kept for reference only; empty in a fresh run
+  collector: {}
 
 eval:
   every: 0              # epochs between evaluations on eval.scenario; 0 for none
