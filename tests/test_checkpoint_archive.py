@@ -3,7 +3,7 @@ way a checkpoint can be damaged is one line naming the file and what is wrong, e
 from every command that reads one (``evaluate --checkpoint``, ``vbc-export``, ``resume=``).
 
 The damaged checkpoints are copies of a real one, from a two-epoch DSPG run through its
-command line. "Re-signed" damage rebuilds the integrity record after the change, as a buggy
+command line. "Rehashed" damage rebuilds the integrity record after the change, as a buggy
 writer would: the hashes pass, and the part's own checks must catch it."""
 
 from __future__ import annotations

@@ -16,7 +16,14 @@ from omegaconf import OmegaConf
 from recipe_runs import ROOT, checkpoints
 
 from vbc_trl.recipes import CONFIG_DIR
-from vbc_trl.resume import RESUME_OVERRIDES, continued_argv, hydra_value, leaves, resumable
+from vbc_trl.resume import (
+    RESUME_OVERRIDES,
+    continued_argv,
+    from_user,
+    hydra_value,
+    leaves,
+    resumable,
+)
 
 SETTINGS = ["optim.name=adam", "loss.normalize_returns=true", "env.batch_size=4", "policy.hidden=[8,16]",
             "loss.gamma=0.9"]
@@ -49,12 +56,21 @@ def stored_config(root) -> dict:
 
 
 def test_resume_alone_composes_the_checkpoints_config(run):
+    """The stored config, but for the keys the user gives (``USER_KEYS``: the defaults' here),
+    whose stored values are kept under ``resumed_from``."""
     root, ckpts = run
     argv = continued_argv(CONFIG_DIR, "dspg", [f"resume={ckpts[1]}"])
     config = composed(argv)
-    expected = {**stored_config(root), "resume": str(ckpts[1])}
-    assert leaves(config) == leaves(expected)
-    assert config["optim"]["name"] == "adam" and config["env"]["batch_size"] == 4
+    stored, defaults = leaves(stored_config(root)), leaves(composed([]))
+    expected = {key: defaults[key] if from_user(key) else value for key, value in stored.items()}
+    record = {key: value for key, value in stored.items() if from_user(key) and not key.startswith("resumed_from")}
+    expected = {key: value for key, value in expected.items() if not key.startswith("resumed_from")}
+    expected.update({f"resumed_from.{key}": value for key, value in record.items()}, resume=str(ckpts[1]))
+    assert leaves(config) == expected
+    assert config["optim"]["name"] == "adam"
+    assert config["env"]["batch_size"] == 4
+    assert config["resumed_from"]["checkpoint"]["dir"] == str(root)
+    assert config["checkpoint"]["dir"] == "runs"
 
 
 def test_a_resumed_run_finishes_with_the_checkpoints_settings(run):
@@ -115,4 +131,14 @@ def test_hydra_reads_back_every_value_as_written(value):
 
 def test_resumable_keys():
     assert resumable("resume") and resumable("checkpoint.keep_last") and resumable("logger.backend")
+    assert resumable("collector.ray_address")
     assert not resumable("checkpointx.every") and not resumable("optim.epochs") and not resumable("logger")
+
+
+@pytest.mark.parametrize(("key", "user"), [("checkpoint.dir", True), ("logger.mlflow_uri", True),
+                                           ("collector.ray_address", True), ("checkpoint.signing_key", True),
+                                           ("checkpoint.require_signature", True), ("resumed_from.logger.backend", True),
+                                           ("checkpoint.every", False), ("collector.num_workers", False),
+                                           ("env.scenario", False)])
+def test_keys_from_the_user(key, user):
+    assert from_user(key) is user

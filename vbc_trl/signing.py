@@ -32,7 +32,7 @@ class SignatureError(ValueError):
 def new_key(path: str | Path) -> Path:
     """Write a fresh random key into ``path``, which must not exist (mode 0600: readable by
     its owner only); returns the path."""
-    path = Path(path)
+    path = Path(path).expanduser()
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
@@ -43,8 +43,9 @@ def new_key(path: str | Path) -> Path:
 
 
 def read_key(path: str | Path) -> bytes:
-    """The key in the file ``path`` (``KEY_BYTES`` bytes as hex, as ``new_key`` writes it)."""
-    path = Path(path)
+    """The key in the file ``path`` (``KEY_BYTES`` bytes as hex, as ``new_key`` writes it;
+    a leading ``~`` is the home folder)."""
+    path = Path(path).expanduser()
     try:
         with path.open("rb") as file:
             text = file.read(4 * KEY_BYTES + 2)

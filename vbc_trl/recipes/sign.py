@@ -1,8 +1,8 @@
 """``vbc-sign``: make a signing key, sign checkpoints with it, check their signatures.
 
-    vbc-sign --new-key ~/.config/vbc-trl/signing.key       # a fresh random key (mode 0600)
-    vbc-sign --key ~/.config/vbc-trl/signing.key runs/<run>/checkpoints/*.ckpt
-    vbc-sign --key ~/.config/vbc-trl/signing.key --check shared.ckpt
+    vbc-sign --new-key $HOME/.config/vbc-trl/signing.key       # a fresh random key (mode 0600)
+    vbc-sign --key $HOME/.config/vbc-trl/signing.key runs/<run>/checkpoints/*.ckpt
+    vbc-sign --key $HOME/.config/vbc-trl/signing.key --check shared.ckpt
 
 A signature is an HMAC-SHA256 of the checkpoint's integrity record under the key
 (``vbc_trl.signing``); training writes it itself with ``checkpoint.signing_key=FILE``, and
