@@ -163,36 +163,45 @@ def check_manifest(manifest: object, names: set[str]) -> dict:
         raise LayoutError("its manifest lists no components")
     expected, folders = set(), set()
     for name, record in components.items():
-        adapter = next((a for a, known in _ADAPTERS.items() if name in known), None)
-        if adapter is None:
-            raise LayoutError(f"component {name!r} is not one vbc-trl writes "
-                              f"({', '.join(JSON_COMPONENTS + STATE_COMPONENTS)})")
-        if not isinstance(record, dict) or set(record) != {"adapter", "adapter_version", "files", "path"}:
-            raise LayoutError(f"the {name} component's manifest entry is malformed")
-        if (record["adapter"], record["adapter_version"]) != (adapter, 1):
-            raise LayoutError(f"the {name} component is written by {record['adapter']!r}: {adapter} "
-                              "version 1 writes it")
-        folder = _COMPONENT_PATH.fullmatch(record["path"]) if isinstance(record["path"], str) else None
-        if folder is None or folder.group(1) != name or record["path"] in folders:
-            raise LayoutError(f"the {name} component's folder {record['path']!r} is not components/NNNN-{name}")
+        files = _component_files(name, record)
+        if record["path"] in folders:
+            raise LayoutError(f"the {name} component's folder {record['path']!r} is another component's too")
         folders.add(record["path"])
-        files = record["files"]
-        if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or len(set(files)) != len(files):
-            raise LayoutError(f"the {name} component's file list is malformed")
-        wanted = {"value.json"} if adapter == "torchrl.json" else {"state.json", "state/meta.json"}
-        tensors = {f for f in files if _TENSOR_FILE.fullmatch(f)} if adapter == "torchrl.state_dict" else set()
-        if set(files) != wanted | tensors:
-            raise LayoutError(f"the {name} component holds {sorted(set(files) - wanted - tensors) or 'too few files'}"
-                              f": {adapter} writes {', '.join(sorted(wanted))}"
-                              + (" and state/tensor_XXXXXXXX.memmap files" if tensors or adapter != "torchrl.json" else ""))
-        for file in files:
-            if f"{record['path']}/{file}" not in names:
-                raise LayoutError(f"member {record['path']}/{file} of the {name} component is missing")
-        expected |= {f"{record['path']}/{f}" for f in files}
+        missing = sorted(files - names)
+        if missing:
+            raise LayoutError(f"member {missing[0]} of the {name} component is missing")
+        expected |= files
     unlisted = sorted(names - expected - set(TOP_MEMBERS))
     if unlisted:
         raise LayoutError(f"member {unlisted[0]!r} belongs to no component of its manifest")
     return components
+
+
+def _component_files(name: str, record: object) -> set[str]:
+    """The members of the component ``name`` its manifest entry ``record`` lists, checked: a
+    component vbc-trl writes, with the adapter that writes it, in its own folder, with the
+    files that adapter writes."""
+    adapter = next((a for a, known in _ADAPTERS.items() if name in known), None)
+    if adapter is None:
+        raise LayoutError(f"component {name!r} is not one vbc-trl writes ({', '.join(JSON_COMPONENTS + STATE_COMPONENTS)})")
+    if not isinstance(record, dict) or set(record) != {"adapter", "adapter_version", "files", "path"}:
+        raise LayoutError(f"the {name} component's manifest entry is malformed")
+    if (record["adapter"], record["adapter_version"]) != (adapter, 1):
+        raise LayoutError(f"the {name} component is written by {record['adapter']!r}: {adapter} version 1 writes it")
+    folder = _COMPONENT_PATH.fullmatch(record["path"]) if isinstance(record["path"], str) else None
+    if folder is None or folder.group(1) != name:
+        raise LayoutError(f"the {name} component's folder {record['path']!r} is not components/NNNN-{name}")
+    files = record["files"]
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or len(set(files)) != len(files):
+        raise LayoutError(f"the {name} component's file list is malformed")
+    if adapter == "torchrl.json":
+        wanted, described = {"value.json"}, "value.json"
+    else:
+        wanted = {"state.json", "state/meta.json"} | {f for f in files if _TENSOR_FILE.fullmatch(f)}
+        described = "state.json, state/meta.json and state/tensor_XXXXXXXX.memmap files"
+    if set(files) != wanted:
+        raise LayoutError(f"the {name} component lists {sorted(files)}: {adapter} writes {described}")
+    return {f"{record['path']}/{f}" for f in files}
 
 
 def check_state(name: str, meta: object, schema: object, sizes: dict[str, int]) -> None:
