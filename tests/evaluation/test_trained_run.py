@@ -79,3 +79,28 @@ def test_what_is_not_a_run_is_refused_naming_it(tmp_path, make, message):
     with pytest.raises(ValueError, match="--run ") as err:
         read_run(path)
     assert str(err.value).startswith(f"--run {path}: ") and message in str(err.value)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("a: &a [x, x, x]\nb: &b [*a, *a, *a]\nc: [*b, *b, *b]\n", "holds a YAML alias"),
+    ("env:\n  scenario: ${oc.env:HOME}\n", "holds a resolver"),
+    ("env:\n  scenario: ${vbc_unique_dir:/tmp/x}\n", "holds a resolver"),
+    ("x: '" + "a" * (1 << 20) + "'\n", "has more than 1048576 bytes"),
+    ("a: [unclosed\n", "is unreadable"),
+])
+def test_a_crafted_run_config_is_refused_before_it_is_built(tmp_path, text, message):
+    """A run folder from elsewhere: its config is read as data, within bounds."""
+    write_run(tmp_path, recipe_config("dspg"), epochs=(1,))
+    (tmp_path / ".hydra" / "config.yaml").write_text(text)
+    with pytest.raises(ValueError) as err:
+        read_run(tmp_path)
+    assert str(err.value).startswith(f"--run {tmp_path}: .hydra/config.yaml ")
+    assert message in str(err.value)
+
+
+def test_interpolations_of_its_own_keys_are_resolved(tmp_path):
+    """An interpolation of the config's own keys, as Hydra writes PPO's ``eval.scenario:
+    ${env.scenario}``, is resolved as before."""
+    config = with_overrides(recipe_config("ppo"), **{"eval.scenario": "hard", "env.scenario": "${eval.scenario}"})
+    write_run(tmp_path, config, epochs=(1,))
+    assert read_run(tmp_path).settings["scenario"] == "hard"

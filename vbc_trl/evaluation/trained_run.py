@@ -9,6 +9,7 @@ checkpoint holds the same resolved config). Reading a directory loads no torch.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +33,35 @@ def final_checkpoint(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
+#: The largest ``.hydra/config.yaml`` read (a run's is some kilobytes).
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def _read_config(run: Path, config_file: Path) -> dict:
+    """The run's resolved ``.hydra/config.yaml``, read as data: at most ``MAX_CONFIG_BYTES``,
+    with no YAML alias (what Hydra writes has none; aliases nested in aliases would make the
+    config grow exponentially as it is built) and no resolver (Hydra writes interpolations of
+    the config's own keys only; a resolver such as ``oc.env`` or ``vbc_unique_dir`` would read
+    or make things)."""
+    import yaml
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    where = f"--run {run}: .hydra/config.yaml"
+    text = config_file.read_bytes()[: MAX_CONFIG_BYTES + 1]
+    if len(text) > MAX_CONFIG_BYTES:
+        raise ValueError(f"{where} has more than {MAX_CONFIG_BYTES} bytes")
+    try:
+        if any(isinstance(event, yaml.AliasEvent) for event in yaml.parse(text, Loader=yaml.SafeLoader)):
+            raise ValueError(f"{where} holds a YAML alias, which a run's config does not")
+        if re.search(r"\$\{(?![\w.]+\})", text.decode("utf-8")):
+            raise ValueError(f"{where} holds a resolver (${{name:...}}): a run's config refers only to its "
+                             "own keys (${group.key})")
+        return OmegaConf.to_container(OmegaConf.create(text.decode("utf-8")), resolve=True)
+    except (OmegaConfBaseException, yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ValueError(f"{where} is unreadable ({' '.join(str(err).split())[:200]})") from None
+
+
 def read_run(path: str | Path) -> TrainedRun:
     """The run at ``path`` (a run directory or a checkpoint file). Raises ``ValueError``
     naming ``path`` when it is neither, has no config or no checkpoint, or its config lacks
@@ -44,13 +74,7 @@ def read_run(path: str | Path) -> TrainedRun:
         checkpoint = final_checkpoint(path)
         if checkpoint is None:
             raise ValueError(f"--run {path}: no checkpoints/epoch_*.ckpt in the run")
-        from omegaconf import OmegaConf
-        from omegaconf.errors import OmegaConfBaseException
-
-        try:
-            config = OmegaConf.to_container(OmegaConf.load(config_file), resolve=True)
-        except (OmegaConfBaseException, ValueError) as err:
-            raise ValueError(f"--run {path}: unreadable .hydra/config.yaml ({err})") from None
+        config = _read_config(path, config_file)
     elif path.is_file():
         from ..rl.checkpoint import read_checkpoint
 
