@@ -49,17 +49,17 @@ def component(path: Path, name: str) -> str:
     return json.loads(members(path)["manifest.json"])["components"][name]["path"]
 
 
-def rebuild(path: Path, out: Path, changes: dict[str, bytes | None], *, resign: bool) -> Path:
+def rebuild(path: Path, out: Path, changes: dict[str, bytes | None], *, rehash: bool) -> Path:
     """A copy of the archive ``path`` with members replaced (bytes) or dropped (``None``); with
-    ``resign`` its integrity record rebuilt for the new members."""
+    ``rehash`` its integrity record rebuilt for the new members."""
     with zipfile.ZipFile(out, "w") as archive:
         for name, data in members(path).items():
-            if resign and name == INTEGRITY_MEMBER:
+            if rehash and name == INTEGRITY_MEMBER:
                 continue
             data = changes.get(name, data)
             if data is not None:
                 archive.writestr(name, data)
-    if resign:
+    if rehash:
         add_integrity_record(out)
     return out
 
@@ -120,24 +120,24 @@ def set_epoch_zero(path: Path) -> dict[str, bytes | None]:
 
 #: Each damage: how it is made from the trained checkpoint, and what the message must say.
 DAMAGE = {
-    "policy_removed": (lambda p, o: rebuild(p, o, drop_component(p, "policy"), resign=True),
+    "policy_removed": (lambda p, o: rebuild(p, o, drop_component(p, "policy"), rehash=True),
                        "has no policy component"),
-    "tensor_entry_removed": (lambda p, o: rebuild(p, o, drop_tensor(p), resign=True),
+    "tensor_entry_removed": (lambda p, o: rebuild(p, o, drop_tensor(p), rehash=True),
                              "and its file holds 0"),
     "flipped_byte": (flip_byte, "is damaged (Bad CRC-32"),
     "progress_epoch_removed": (
         lambda p, o: rebuild(p, o, {f"{component(p, 'progress')}/value.json": edit_json(
-            p, f"{component(p, 'progress')}/value.json", lambda v: v.pop("epoch"))}, resign=True),
+            p, f"{component(p, 'progress')}/value.json", lambda v: v.pop("epoch"))}, rehash=True),
         "progress.epoch is missing"),
     "wrong_env_hidden": (
         lambda p, o: rebuild(p, o, {f"{component(p, 'env')}/value.json": edit_json(
-            p, f"{component(p, 'env')}/value.json", lambda v: v.update(hidden=[20, 41]))}, resign=True),
+            p, f"{component(p, 'env')}/value.json", lambda v: v.update(hidden=[20, 41]))}, rehash=True),
         "env.hidden=[20, 41] is not the network its run trained"),
-    "truncated_tensor": (lambda p, o: rebuild(p, o, truncate_tensor(p), resign=False),
+    "truncated_tensor": (lambda p, o: rebuild(p, o, truncate_tensor(p), rehash=False),
                          "were written (truncated or altered)"),
-    "edited_not_resigned": (lambda p, o: rebuild(p, o, set_epoch_zero(p), resign=False),
+    "edited_not_rehashed": (lambda p, o: rebuild(p, o, set_epoch_zero(p), rehash=False),
                             "does not match its SHA-256"),
-    "integrity_record_removed": (lambda p, o: rebuild(p, o, {INTEGRITY_MEMBER: None}, resign=False),
+    "integrity_record_removed": (lambda p, o: rebuild(p, o, {INTEGRITY_MEMBER: None}, rehash=False),
                                  "has no integrity record"),
 }
 
@@ -209,8 +209,8 @@ def test_export_refuses_a_damaged_checkpoint_in_one_line(trained, tmp_path, caps
 
 
 RESUME_DAMAGE = {**DAMAGE, "optimizer_removed": (lambda p, o: rebuild(p, o, drop_component(p, "optimizer"),
-                                                                       resign=True), "has no optimizer component"),
-                 "collection_removed": (lambda p, o: rebuild(p, o, drop_component(p, "collection"), resign=True),
+                                                                       rehash=True), "has no optimizer component"),
+                 "collection_removed": (lambda p, o: rebuild(p, o, drop_component(p, "collection"), rehash=True),
                                         "has no collection component")}
 
 

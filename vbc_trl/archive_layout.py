@@ -70,8 +70,9 @@ class LayoutError(ValueError):
 def check_entries(archive: zipfile.ZipFile, file_size: int) -> list[str]:
     """The member names of ``archive`` (a file of ``file_size`` bytes), each entry checked
     from the ZIP directory alone, before any member is read: an allowed name, not repeated,
-    stored uncompressed and unencrypted, a regular file, at most ``MAX_MEMBER_BYTES``; all
-    of them fitting in the file (no entries sharing their bytes)."""
+    stored uncompressed and unencrypted, a regular file, at most ``MAX_MEMBER_BYTES`` (a
+    JSON member ``MAX_JSON_BYTES``); all of them fitting in the file (no entries sharing
+    their bytes)."""
     infos = archive.infolist()
     if len(infos) > MAX_MEMBERS:
         raise LayoutError(f"it has {len(infos)} members: at most {MAX_MEMBERS} are allowed")
@@ -92,9 +93,9 @@ def check_entries(archive: zipfile.ZipFile, file_size: int) -> list[str]:
             raise LayoutError(f"member {name!r} is encrypted")
         if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
             raise LayoutError(f"member {name!r} is compressed: vbc-trl stores members uncompressed")
-        if info.file_size > MAX_MEMBER_BYTES:
-            raise LayoutError(f"member {name!r} declares {info.file_size} bytes: at most {MAX_MEMBER_BYTES} "
-                              "are allowed")
+        limit = MAX_JSON_BYTES if name.endswith(".json") else MAX_MEMBER_BYTES
+        if info.file_size > limit:
+            raise LayoutError(f"member {name!r} declares {info.file_size} bytes: at most {limit} are allowed")
         stored += info.file_size
     if stored > file_size:
         raise LayoutError(f"its members declare {stored} bytes in a file of {file_size} (entries overlap)")

@@ -106,7 +106,7 @@ def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *,
             members = _check_record(archive, names, record, where)
             manifest = archive_layout.load_json(members[MANIFEST_MEMBER], "its manifest")
             held = archive_layout.check_manifest(manifest, names)
-            _check_states(held, members)
+            _check_states(held, members, record["size"])
             if key is not None:
                 signed = _read(archive, SIGNATURE_MEMBER, where) if SIGNATURE_MEMBER in names else None
                 signing.check(record_bytes, signed, key)
@@ -126,7 +126,7 @@ def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *,
 
 def _check_record(archive: zipfile.ZipFile, names: set[str], record: object, where: str) -> dict[str, bytes]:
     """Every member but the record and the signature, read and checked against the integrity
-    ``record``; returns them by name."""
+    ``record``; returns the JSON ones by name (the tensors' sizes are in ``record``)."""
     if not (isinstance(record, dict) and set(record) == {"sha256", "size"}
             and all(isinstance(record[k], dict) for k in record)):
         raise CheckpointDamaged(f"{where}: its integrity record is malformed")
@@ -143,25 +143,27 @@ def _check_record(archive: zipfile.ZipFile, names: set[str], record: object, whe
                                     f"{record['size'].get(name)} were written (truncated or altered)")
         if _digest(data) != record["sha256"][name]:
             raise CheckpointDamaged(f"{where}: member {name} does not match its SHA-256 (altered since)")
-        members[name] = data
+        if name.endswith(".json"):
+            members[name] = data
     if MANIFEST_MEMBER not in members:
         raise CheckpointDamaged(f"{where}: member {MANIFEST_MEMBER} is missing")
     return members
 
 
-def _check_states(held: dict, members: dict[str, bytes]) -> None:
-    """Each state component's layout (``archive_layout.check_state``), and every JSON member
-    within the bounds of ``archive_layout.load_json``."""
+def _check_states(held: dict, members: dict[str, bytes], sizes: dict[str, int]) -> None:
+    """Each state component's layout (``archive_layout.check_state``; ``sizes``: every
+    member's bytes), and every JSON member (``members``) within the bounds of
+    ``archive_layout.load_json``."""
     for name, record in held.items():
         folder = record["path"]
         if record["adapter"] == "torchrl.json":
             archive_layout.load_json(members[f"{folder}/value.json"], f"the {name} part")
             continue
-        sizes = {f[len("state/"):-len(".memmap")]: len(members[f"{folder}/{f}"])
-                 for f in record["files"] if f.endswith(".memmap")}
+        tensors = {f[len("state/"):-len(".memmap")]: sizes[f"{folder}/{f}"]
+                   for f in record["files"] if f.endswith(".memmap")}
         meta = archive_layout.load_json(members[f"{folder}/state/meta.json"], f"the {name} component's meta.json")
         schema = archive_layout.load_json(members[f"{folder}/state.json"], f"the {name} component's state.json")
-        archive_layout.check_state(name, meta, schema, sizes)
+        archive_layout.check_state(name, meta, schema, tensors)
 
 
 def _read(archive: zipfile.ZipFile, name: str, where: str) -> bytes:

@@ -23,6 +23,8 @@ from pathlib import Path
 ALGORITHM = "hmac-sha256"
 #: The bytes of a key (written as hex, one line).
 KEY_BYTES = 32
+#: The largest signature member read (one is some 150 bytes).
+MAX_SIGNATURE_BYTES = 4096
 
 
 class SignatureError(ValueError):
@@ -80,6 +82,8 @@ def check(record: bytes, signed: bytes | None, key: bytes) -> None:
         raise SignatureError("is not signed (it holds no signature): sign it with vbc-sign --key FILE, "
                              "or leave out the signature requirement")
     try:
+        if len(signed) > MAX_SIGNATURE_BYTES:
+            raise ValueError(f"{len(signed)} bytes")
         value = json.loads(signed)
         fields = (value["algorithm"], value["key_id"], value["hmac"])
     except (ValueError, TypeError, KeyError):
