@@ -161,7 +161,8 @@ def test_a_clean_checkpoint_still_loads_bit_identically(checkpoint):
 
 
 def test_json_depth_and_size_bounds():
-    assert archive_layout.json_depth({"a": [1, [2, {"b": []}]]}) == 5
+    assert archive_layout.json_depth({"a": [1, [2, {"b": []}]], "c": "[[[{"}) == 5
+    assert archive_layout.json_depth(3) == 0
     assert archive_layout.json_depth(archive_layout.load_json(b"[" * 64 + b"]" * 64, "x")) == 64
     with pytest.raises(archive_layout.LayoutError, match="nested deeper than 64"):
         archive_layout.load_json(b"[" * 65 + b"]" * 65, "x")

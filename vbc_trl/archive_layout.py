@@ -127,10 +127,10 @@ def load_json(data: bytes, what: str) -> object:
         raise LayoutError(f"{what} has {len(data)} bytes: at most {MAX_JSON_BYTES} are allowed")
     try:
         value = json.loads(data)
-    except RecursionError:
+    except RecursionError:  # nested deeper than the interpreter's recursion limit
         raise LayoutError(f"{what} is nested deeper than {MAX_JSON_DEPTH} levels") from None
     except (UnicodeDecodeError, ValueError) as err:
-        raise LayoutError(f"{what} is not JSON ({err})") from None
+        raise LayoutError(f"{what} is not JSON ({type(err).__name__}: {' '.join(str(err).split())[:120]})") from None
     if json_depth(value) > MAX_JSON_DEPTH:
         raise LayoutError(f"{what} is nested deeper than {MAX_JSON_DEPTH} levels")
     return value
