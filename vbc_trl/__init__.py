@@ -3,11 +3,14 @@
 The package follows the data, one room above the other (``docs/architecture.md``)::
 
     options  every option list and check (standard library only)
+    checkpoint_archive, archive_layout, signing   a checkpoint as files: what it may hold,
+                 its integrity record and optional signature (standard library only)
     sim/         the world without TorchRL: camera, target, scene, features, motion, dynamics,
                  streams, scenarios and the batched simulator
     control/     the servo law and the classical controllers, the closed loop, eq. 15/17 and
                  numpy rollouts to EpisodeRecord
-    deploy/      an exported policy's controller for a robot (numpy and onnxruntime)
+    deploy/      an exported policy's controller for a robot, its files checked first (numpy,
+                 onnx and onnxruntime)
     gymnasium_env/  the same env for Gymnasium (``vbc_trl/VisualServo-v0``), no torch
     rl/          TorchRL: the env, actors, losses, episodes, collectors, Ray, training,
                  checkpoints, the policy's export
