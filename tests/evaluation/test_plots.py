@@ -14,6 +14,7 @@ from vbc_trl.evaluation.plots import (
     SMOOTHING_EPOCHS,
     fig4_figure,
     learning_curve_figure,
+    mix_figure,
     pareto_figure,
     plot_fig4,
     plot_learning_curve,
@@ -32,7 +33,8 @@ def assert_png_and_svg(paths):
         if path.suffix == ".png":
             assert data.startswith(PNG_MAGIC)
         else:
-            assert b"<svg" in data[:2000] and data.rstrip().endswith(b"</svg>")
+            assert b"<svg" in data[:2000]
+            assert data.rstrip().endswith(b"</svg>")
 
 
 def assert_only_files(directory, paths):
@@ -55,6 +57,18 @@ def test_plot_mix(tmp_path):
     assert {p.name for p in paths} == {"mix.png", "mix.svg"}
     assert_png_and_svg(paths)
     assert_only_files(tmp_path, paths)
+
+
+def test_mix_figure_draws_the_records_mix_as_steps():
+    mix = np.array([0.0, 0.9, 0.25, 1.0, 0.6, 0.1, 0.75])
+    record = make_record(len(mix), method="VBC-DSPG", mix=mix)
+    (ax,) = mix_figure(record).axes
+    (line,) = ax.get_lines()
+    np.testing.assert_array_equal(line.get_xdata(), np.arange(len(mix)))
+    np.testing.assert_array_equal(line.get_ydata(), mix)
+    assert line.get_drawstyle() == "steps-post"  # x(t) held over cycle t
+    assert ax.get_title() == "VBC-DSPG: x(t)"
+    assert ax.get_ylim() == (-0.02, 1.02)
 
 
 def test_the_same_figure_gives_the_same_bytes(tmp_path):
@@ -127,7 +141,8 @@ def test_fig4_draws_the_mean_over_episodes_with_a_band_in_the_papers_order():
     np.testing.assert_allclose(_line(twist_ax, "$v_x$ (m/s)").get_ydata(), twist[:, :, 0].mean(0))
     vx, sd = twist[:, :, 0].mean(0), twist[:, :, 0].std(0)
     edges = twist_ax.collections[0].get_paths()[0].vertices[:, 1]  # the band of v_x: mean -+ 1 sd
-    assert np.isclose(edges.max(), (vx + sd).max()) and np.isclose(edges.min(), (vx - sd).min())
+    assert np.isclose(edges.max(), (vx + sd).max())
+    assert np.isclose(edges.min(), (vx - sd).min())
     assert len(error_ax.collections) == 2 * 2  # a band per marker and axis
     assert {"start (mean)", "goal $s^*$"} <= {t.get_text() for t in paths_ax.get_legend().get_texts()}
     for column in range(3):  # every column shares its limits
@@ -165,7 +180,8 @@ def test_pareto_has_error_bars_units_and_no_hidden_markers():
     assert learned.get_xydata().tolist() == baseline.get_xydata().tolist()
     assert learned.get_markerfacecolor() == baseline.get_markerfacecolor() == "none"
     assert learned.get_markersize() != baseline.get_markersize()
-    assert "(control cycles" in ax.get_xlabel() and "(m/s + rad/s" in ax.get_ylabel()
+    assert "(control cycles" in ax.get_xlabel()
+    assert "(m/s + rad/s" in ax.get_ylabel()
 
 
 def test_learning_curve_is_smoothed_and_bands_several_runs():
@@ -185,4 +201,5 @@ def test_learning_curve_is_smoothed_and_bands_several_runs():
     np.testing.assert_allclose(mean.get_ydata(), curves.mean(0))
     (band,) = ax_success.collections
     edges = band.get_paths()[0].vertices[:, 1]
-    assert np.isclose(edges.min(), curves.min()) and np.isclose(edges.max(), curves.max())
+    assert np.isclose(edges.min(), curves.min())
+    assert np.isclose(edges.max(), curves.max())
