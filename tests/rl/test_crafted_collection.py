@@ -1,4 +1,4 @@
-"""A checkpoint's ``collection`` component is data: a crafted one, re-signed as anyone can,
+"""A checkpoint's ``collection`` component is data: a crafted one, rehashed as anyone can,
 is refused with a ``CheckpointDamaged`` naming the file and the entry, and through
 ``resume=`` in one line with exit 2, before the collector changes; pickle bytes placed where
 the env's state lies never run (their canary file is never made), though ``pickle.loads``
@@ -6,7 +6,7 @@ of the same bytes runs them.
 
 The crafted files are a real resumable DSPG checkpoint whose collection component is
 rewritten (``torchrl.checkpoint`` writes the new one, spliced into the archive, which is then
-re-signed)."""
+rehashed)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,12 @@ from recipe_runs import ROOT, Runs, checkpoints
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl import make_env
-from vbc_trl.checkpoint_archive import INTEGRITY_MEMBER, MANIFEST_MEMBER, CheckpointDamaged, sign
+from vbc_trl.checkpoint_archive import (
+    INTEGRITY_MEMBER,
+    MANIFEST_MEMBER,
+    CheckpointDamaged,
+    add_integrity_record,
+)
 from vbc_trl.rl.checkpoint import actor_from_checkpoint, restore_collection
 from vbc_trl.rl.collectors import make_collector
 from vbc_trl.rl.continuation import MAX_SCALARS_BYTES, Collection, world_state, world_tensors
@@ -65,7 +70,7 @@ def _members(path: Path) -> dict[str, bytes]:
 def crafted(checkpoint: Path, out: Path, edit) -> Path:
     """A copy of ``checkpoint`` whose collection state is ``edit``ed (a function of the state
     dict that changes it in place, or returns the state to write instead), written by torchrl
-    and re-signed."""
+    and rehashed."""
     state = Checkpoint.read_component(checkpoint, "collection")
     replaced = edit(state)
     state = state if replaced is None else replaced
@@ -84,7 +89,7 @@ def crafted(checkpoint: Path, out: Path, edit) -> Path:
     with zipfile.ZipFile(out, "w") as archive:
         for name, data in members.items():
             archive.writestr(name, data)
-    sign(out)
+    add_integrity_record(out)
     return out
 
 
