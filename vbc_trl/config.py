@@ -62,6 +62,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.integer("checkpoint.every", cfg["checkpoint"]["every"], minimum=1)
     options.integer("checkpoint.keep_last", cfg["checkpoint"]["keep_last"], minimum=0)
     _check_run_root(str(cfg["checkpoint"]["dir"]))
+    key = options.required_key(cfg["checkpoint"]["signing_key"], cfg["checkpoint"]["require_signature"])
     _check_logger(cfg["logger"])
     if num_seeds(cfg) > 1 and cfg["logger"]["backend"] in ONE_RUN_PER_PROCESS:
         raise OptionError(f"logger.backend={cfg['logger']['backend']!r} is not allowed with several seeds: its "
@@ -72,7 +73,7 @@ def validate_config(cfg: Mapping, learner: str = "dspg") -> None:
     options.choice("eval.features", ev["features"], options.FEATURE_MODES)
     options.choice("eval.scenario", ev["scenario"], options.scenario_names())
     if cfg["resume"]:
-        _check_resume(str(cfg["resume"]), learner, cfg)
+        _check_resume(str(cfg["resume"]), learner, cfg, key)
 
 
 #: Seeds one batched job trains at most: each adds its robots to every worker's env and its
@@ -219,14 +220,17 @@ RUN_LENGTH_KEYS = {"dspg": ("optim", "epochs"), "reinforce": ("collector", "tota
                    "ppo": ("collector", "total_frames")}
 
 
-def _check_resume(resume: str, learner: str, cfg: Mapping) -> None:
+def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
     """A resume path must be a readable checkpoint of the same learner, of a run of the same
-    length (the LR schedule's), with epochs left to train."""
+    length (the LR schedule's), with epochs left to train, signed with ``key`` if given
+    (``checkpoint.require_signature``)."""
     if not Path(resume).exists():
         raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file")
+    from .checkpoint_archive import verify
     from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
 
     try:
+        verify(resume, (), key=key)
         info = read_checkpoint(resume)
     except ValueError as err:
         raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
