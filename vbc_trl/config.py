@@ -223,15 +223,27 @@ RUN_LENGTH_KEYS = {"dspg": ("optim", "epochs"), "reinforce": ("collector", "tota
 def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
     """A resume path must be a readable checkpoint of the same learner, of a run of the same
     length (the LR schedule's), with epochs left to train, signed with ``key`` if given
-    (``checkpoint.require_signature``)."""
+    (``checkpoint.require_signature``); or a batched job's folder whose seeds' checkpoints
+    of one epoch are each such a checkpoint (``vbc_trl.seed_runs.job_checkpoints``)."""
     if not Path(resume).exists():
-        raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file")
+        raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file or batched job's folder")
+    from .seed_runs import job_checkpoints
+
+    try:
+        paths = job_checkpoints(resume) if Path(resume).is_dir() else [resume]
+    except ValueError as err:
+        raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
+    for path in paths:
+        _check_resumed_checkpoint(str(path), resume, learner, cfg, key)
+
+
+def _check_resumed_checkpoint(path: str, resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
     from .checkpoint_archive import verify
     from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
 
     try:
-        verify(resume, (), key=key)
-        info = read_checkpoint(resume)
+        verify(path, (), key=key)
+        info = read_checkpoint(path)
     except ValueError as err:
         raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
     trained = info["env"].get("learner", "dspg")

@@ -31,7 +31,7 @@ import json
 import math
 import re
 from collections.abc import Mapping, Sequence
-from pathlib import PurePath
+from pathlib import Path, PurePath
 
 from . import options
 from .checkpoint_archive import (
@@ -43,6 +43,7 @@ from .checkpoint_archive import (
     verify,
 )
 from .cli import fail
+from .seed_runs import job_checkpoints
 
 #: The keys a resumed run may take from its command line (``group.*``: every key of the
 #: group): where checkpoints and logs go, how often checkpoints are written and kept, which
@@ -111,10 +112,12 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
     except options.OptionError as err:
         fail(str(err))
     try:
-        verify(resume, (), key=key)
-        env = read_json_part(resume, "env")
-        stored = read_json_part(resume, "config")
-    except CheckpointDamaged as err:
+        checkpoints = job_checkpoints(resume) if Path(resume).is_dir() else [resume]
+        for path in checkpoints:
+            verify(path, (), key=key)
+        env = read_json_part(checkpoints[0], "env")
+        stored = read_json_part(checkpoints[0], "config")
+    except (CheckpointDamaged, ValueError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
     if not isinstance(env, Mapping) or not isinstance(stored, Mapping):
         fail(f"resume={resume!r} is not allowed: its env and config parts are not mappings")
@@ -124,11 +127,15 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
              f"recipe (recipes/{trained}.py resumes it)")
     _check_stored(resume, stored)
     try:
-        verify(resume, components_to_resume(trained, stored))
-        parts = {"config": stored, "env": env, "progress": read_json_part(resume, "progress")}
-        check_parts(resume, parts, ("progress", "resume", "env"))
+        for path in checkpoints:
+            verify(path, components_to_resume(trained, stored))
+            parts = {"config": stored, "env": env, "progress": read_json_part(path, "progress")}
+            check_parts(path, parts, ("progress", "resume", "env"))
     except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
+    if len(checkpoints) > 1 or Path(resume).is_dir():  # a batched job: its seeds, in its order
+        seeds = [read_json_part(path, "config").get("seed") for path in checkpoints]
+        stored = {**stored, "seed": defaults["seed"], "seeds": seeds}
     overrides = [*stored_overrides(defaults, config_name, stored, set(own)), _record(stored),
                  *(o.input_line for o in parsed)]
     _check_round_trip(config_dir, config_name, overrides, stored, resume)

@@ -7,12 +7,15 @@ directory is the job's.
 
 A seed's config is the job's with ``seed`` set to it and ``seeds`` null: resuming one of its
 checkpoints continues that seed alone. Its checkpoints hold its own networks, its share of
-the optimiser's state and its random generator's state, so they are one-seed checkpoints.
+the optimiser's state, its random generator's state and, with one worker, its robots'
+collection state, so they are one-seed checkpoints. ``resume=<job>`` continues every seed of
+the job from their checkpoints of one epoch (``job_checkpoints``).
 """
 
 from __future__ import annotations
 
 import copy
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +49,32 @@ def seed_run_dirs(job_dir: Path, config: Mapping) -> list[Path]:
     if config.get("seeds") is None:
         return [Path(job_dir)]
     return [Path(job_dir) / f"seed{int(seed)}" for seed in config["seeds"]]
+
+
+def job_checkpoints(job_dir: str | Path) -> list[Path]:
+    """The checkpoints a batched job resumes from (``resume=<job>``): each seed's, in the
+    order of the job's ``seeds`` (its ``.hydra/config.yaml``, read as data), of the last
+    epoch every seed has a checkpoint of. Raises ``ValueError`` naming the folder when it is
+    no batched job's or its seeds share no epoch."""
+    from .evaluation.trained_run import read_run_config
+
+    job = Path(job_dir)
+    config_file = job / ".hydra" / "config.yaml"
+    if not config_file.is_file():
+        raise ValueError(f"{job} is no batched job's folder: it has no .hydra/config.yaml")
+    seeds = read_run_config(job, config_file).get("seeds")
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
+        raise ValueError(f"{job} is no batched job's folder: its config lists no seeds")
+    by_epoch = []
+    for seed in seeds:
+        found = {int(m.group(1)): path for path in (job / f"seed{seed}" / "checkpoints").glob("epoch_*.ckpt")
+                 if (m := re.fullmatch(r"epoch_(\d{6})\.ckpt", path.name))}
+        by_epoch.append(found)
+    common = set.intersection(*(set(found) for found in by_epoch))
+    if not common:
+        raise ValueError(f"{job}: its seeds {seeds} have no checkpoint of one epoch in common")
+    epoch = max(common)
+    return [found[epoch] for found in by_epoch]
 
 
 def write_run_config(run_dir: Path, config: Mapping) -> Path:

@@ -324,7 +324,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
 
     from .config import run_iterations
     from .evaluation.rollouts import eval_metrics
-    from .rl.continuation import continue_collection, seed_collections
+    from .rl.continuation import seed_collections
     from .rl.episodes import EpisodeTally
     from .rl.seeds import SeedOptimizerState, seed_major
     from .rl.training import (
@@ -336,26 +336,25 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
         eval_options,
         resume,
     )
-    from .seed_runs import make_seed_runs, seed_run_dirs
+    from .seed_runs import job_checkpoints, make_seed_runs, seed_run_dirs
 
     config = OmegaConf.to_container(cfg, resolve=True)
     S = models.num_seeds
     progresses = [Progress() for _ in range(S)]
-    if cfg["resume"]:  # a one-seed run's checkpoint: a seed's config has seeds null
+    # a one-seed run's checkpoint, or a batched job's folder: its seeds' checkpoints of one epoch
+    resumed = job_checkpoints(cfg["resume"]) if cfg["resume"] and Path(cfg["resume"]).is_dir() else \
+        [cfg["resume"]] if cfg["resume"] else []
+    for k, path in enumerate(resumed):
         with reading_checkpoint():
-            progresses = [resume(cfg, models.solo[0].actor, SeedOptimizerState(optimizer, 0, 1), scheduler,
-                                 critic=models.solo[0].critic)]
-        models.read_solo(0)
+            progresses[k] = resume(path, models.solo[k].actor, SeedOptimizerState(optimizer, k, S), scheduler,
+                                   critic=models.solo[k].critic)
+        models.read_solo(k)
+        models.rng.capture(k)
     collector = start_collector(cfg, models.actor, run_dir, progresses[0], seed_run_dirs(run_dir, config),
                                 models.seeds)
     tallies = [EpisodeTally() for _ in range(S)]
-    if S == 1:
-        with reading_checkpoint():
-            collections = [continue_collection(cfg, collector.collector, tallies[0])]
-    else:
-        collections = seed_collections(collector.collector, tallies)
-    if cfg["resume"]:
-        models.rng.capture(0)
+    with reading_checkpoint():  # the generator states each checkpoint restores are those captured above
+        collections = seed_collections(collector.collector, tallies, resumed)
     runs = make_seed_runs(config, run_dir, models=models, optimizer=optimizer, scheduler=scheduler,
                           progresses=progresses, collections=collections)
     epochs = run_iterations(cfg)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import time
 
@@ -24,8 +25,8 @@ from torchrl.checkpoint import Checkpoint
 from vbc_trl.evaluation.sweeps import find_runs
 from vbc_trl.rl.checkpoint import read_checkpoint
 
-EPOCHS, FRAMES = 3, 32   # frames per epoch and seed: one worker x 4 robots x 8 steps
-TINY = [f"collector.total_frames={EPOCHS * FRAMES}", "env.batch_size=4", "collector.steps_per_batch=8",
+EPOCHS, FRAMES = 3, 32   # frames per epoch, seed and worker: 4 robots x 8 steps
+TINY = ["env.batch_size=4", "collector.steps_per_batch=8",
         "loss.mini_batch_size=16", "loss.ppo_epochs=2", "eval.every=0", "env.max_steps=12",
         "logger.backend=csv", "checkpoint.every=1"]
 
@@ -34,17 +35,24 @@ TINY = [f"collector.total_frames={EPOCHS * FRAMES}", "env.batch_size=4", "collec
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("seed_batches")
     r = Runs(root, ROOT / "recipes" / "ppo.py")
-    r.start("alone", [*TINY, "collector.num_workers=1", "seed=3"])
-    r.start("one_seed_job", [*TINY, "collector.num_workers=1", "seeds=[3]"])
-    r.start("two_seeds", [*TINY, "collector.num_workers=2", "seeds=[5,2]"])
-    r.start("sweep", ["-m", *TINY, "collector.num_workers=1", "collector.total_frames=32", "loss.w_fluctuation=0,1",
-                      "seeds=[0,1]"])
+    one, two = [*TINY, "collector.num_workers=1"], [*TINY, "collector.num_workers=2"]
+    r.start("alone", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seed=3"])
+    r.start("one_seed_job", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seeds=[3]"])
+    r.start("two_seeds", [*two, f"collector.total_frames={EPOCHS * 2 * FRAMES}", "seeds=[5,2]"])
+    r.start("two_seeds_one_worker", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seeds=[5,2]",
+                                     "checkpoint.keep_last=0"])
+    r.start("sweep", ["-m", *one, f"collector.total_frames={FRAMES}", "loss.w_fluctuation=0,1", "seeds=[0,1]"])
     yield r
     r.kill_all()
 
 
-def _tensors(path, component: str) -> dict:
-    """The tensors of a checkpoint's component, by their dotted names."""
+#: What a checkpoint's ``rng`` component holds of torch's generator (``torchrl.checkpoint.GlobalRNGState``).
+TORCH_STATE = ".torch_cpu"
+
+
+def _tensors(path, component: str, rng_part: str) -> dict:
+    """The tensors of a checkpoint's component, by their dotted names (of its ``rng``, only
+    those under ``rng_part``)."""
     def flat(value, prefix=""):
         if isinstance(value, torch.Tensor):
             return {prefix: value}
@@ -54,12 +62,15 @@ def _tensors(path, component: str) -> dict:
             return {k: v for i, item in enumerate(value) for k, v in flat(item, f"{prefix}.{i}").items()}
         return {}
 
-    return flat(Checkpoint.read_component(path, component))
+    tensors = flat(Checkpoint.read_component(path, component))
+    return {k: v for k, v in tensors.items() if component != "rng" or k.startswith(rng_part)}
 
 
 def test_a_one_seed_job_is_the_one_seed_run(runs):
     """``seeds=[3]`` writes ``<job>/seed3/``, whose checkpoints are those of ``seed=3`` bit
-    for bit: networks, optimiser, scheduler and RNG states, progress and training metrics."""
+    for bit: networks, optimiser, scheduler and torch generator states, progress and training
+    metrics (numpy's and Python's global generators, which training does not draw from, start
+    from the system's entropy in every process)."""
     alone = runs.wait("alone").check().run_dir
     job = runs.wait("one_seed_job").check().run_dir
     assert job.name.startswith("ppo_hard_seeds3_")
@@ -68,7 +79,7 @@ def test_a_one_seed_job_is_the_one_seed_run(runs):
     assert sorted(ours) == sorted(theirs) == [1, 2, 3]
     for epoch in (1, 3):
         for component in ("policy", "value", "optimizer", "scheduler", "rng"):
-            a, b = _tensors(ours[epoch], component), _tensors(theirs[epoch], component)
+            a, b = _tensors(ours[epoch], component, TORCH_STATE), _tensors(theirs[epoch], component, TORCH_STATE)
             assert a.keys() == b.keys(), component
             for key in a:
                 assert torch.equal(a[key], b[key]), (epoch, component, key)
@@ -111,6 +122,33 @@ def test_a_seeds_checkpoint_resumes_as_a_one_seed_run(runs, tmp_path):
     result = resumed.wait("resumed").check()
     final = read_checkpoint(checkpoints(result.run_dir)[3])
     assert final["config"]["seed"] == 2 and [h["epoch"] for h in final["progress"]["history"]] == [1, 2, 3]
+
+
+def test_a_job_resumed_from_its_seeds_checkpoints_ends_as_the_job_never_stopped(runs, tmp_path):
+    """One worker, two seeds: the job's folder as it stood after epoch 1 (a copy without the
+    later checkpoints), resumed with ``resume=<job>``, ends with every seed's networks,
+    optimiser, scheduler and generator states bit for bit those of the job never stopped."""
+    job = runs.wait("two_seeds_one_worker").check().run_dir
+    stopped = tmp_path / job.name
+    shutil.copytree(job, stopped)
+    for late in stopped.glob("seed*/checkpoints/epoch_00000[23].ckpt"):
+        late.unlink()
+    resumed = Runs(tmp_path, ROOT / "recipes" / "ppo.py")
+    result = resumed.start("resumed", [f"resume={stopped}"], tmp_path / "resumed")
+    result = resumed.wait("resumed").check()
+    new_job = result.run_dir
+    assert new_job.name.startswith("ppo_hard_seeds5-2_")
+    for seed in (5, 2):
+        ours, theirs = checkpoints(new_job / f"seed{seed}"), checkpoints(job / f"seed{seed}")
+        assert sorted(ours) == [2, 3]
+        for component in ("policy", "value", "optimizer", "scheduler", "rng"):
+            a, b = _tensors(ours[3], component, TORCH_STATE), _tensors(theirs[3], component, TORCH_STATE)
+            assert a.keys() == b.keys(), component
+            for key in a:
+                assert torch.equal(a[key], b[key]), (seed, component, key)
+        final = read_checkpoint(ours[3])
+        assert final["config"]["seed"] == seed
+        assert [h["epoch"] for h in final["progress"]["history"]] == [1, 2, 3]
 
 
 def test_a_sweep_of_batched_jobs_is_one_job_per_point(runs):

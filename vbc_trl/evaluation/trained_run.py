@@ -37,7 +37,7 @@ def final_checkpoint(run_dir: Path) -> Path | None:
 MAX_CONFIG_BYTES = 1 << 20
 
 
-def _read_config(run: Path, config_file: Path) -> dict:
+def read_run_config(run: Path, config_file: Path) -> dict:
     """The run's resolved ``.hydra/config.yaml``, read as data: at most ``MAX_CONFIG_BYTES``,
     with no YAML alias (what Hydra writes has none; aliases nested in aliases would make the
     config grow exponentially as it is built) and no resolver (Hydra writes interpolations of
@@ -78,7 +78,7 @@ def read_run(path: str | Path) -> TrainedRun:
                              f"({', '.join(str(path / name) for name in seeds)})")
         if checkpoint is None:
             raise ValueError(f"--run {path}: no checkpoints/epoch_*.ckpt in the run")
-        config = _read_config(path, config_file)
+        config = read_run_config(path, config_file)
     elif path.is_file():
         from ..rl.checkpoint import read_checkpoint
 

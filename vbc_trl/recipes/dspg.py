@@ -58,7 +58,7 @@ def main(cfg: DictConfig) -> None:
     optimizer = make_optimizer(cfg, actor.parameters())
     scheduler = make_scheduler(cfg, optimizer)
     with reading_checkpoint():
-        progress = resume(cfg, actor, optimizer, scheduler)
+        progress = resume(cfg.resume, actor, optimizer, scheduler)
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
     # Collector and pending episodes: taken up from the checkpoint when it holds them -------

@@ -34,7 +34,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
-from ..sim.state import select_robots
+from ..sim.state import merge_robots, select_robots
 from .checkpoint import restore_collection
 
 #: The dtypes of the loop state's arrays, as numpy and torch name them.
@@ -148,21 +148,73 @@ def continue_collection(cfg, collector, bookkeeping) -> dict:
     """The parts a run's checkpoints hold for its collection: ``{"collection": Collection}``
     when ``captures_collection(collector)``, else none. With ``cfg.resume`` (a checkpoint that
     holds them), the collector, the bookkeeping and the global RNG are taken up from it."""
-    if not captures_collection(collector):
-        return {}
-    collection = Collection(collector, bookkeeping)
-    if cfg["resume"]:
-        restore_collection(cfg["resume"], collection)
-    return {"collection": collection}
+    return seed_collections(collector, [bookkeeping], [cfg["resume"]] if cfg["resume"] else [])[0]
 
 
-def seed_collections(collector, bookkeepings) -> list[dict]:
+def seed_collections(collector, bookkeepings, resumed=()) -> list[dict]:
     """The ``collection`` part of each seed's checkpoints in a job whose collector's env
-    holds the seeds' robots in equal groups, in order (``Collection`` of the seed's rows);
-    none when ``captures_collection(collector)`` is false."""
+    holds the seeds' robots in equal groups, in order (a one-seed run's ``Collection``; a
+    seed's rows of the env otherwise), none when ``captures_collection(collector)`` is false.
+    ``resumed``: each seed's checkpoint, whose collection states are taken up (merged into
+    the one env for several seeds: ``restore_seed_collections``)."""
     if not captures_collection(collector):
         return [{} for _ in bookkeepings]
     S = len(bookkeepings)
-    per_seed = collector.env.batch_size[0] // S
-    return [{"collection": Collection(collector, tally, rows=np.arange(k * per_seed, (k + 1) * per_seed), num_seeds=S)}
-            for k, tally in enumerate(bookkeepings)]
+    if S == 1:
+        collections = [Collection(collector, bookkeepings[0])]
+        if resumed:
+            restore_collection(resumed[0], collections[0])
+    else:
+        per_seed = collector.env.batch_size[0] // S
+        collections = [Collection(collector, tally, rows=np.arange(k * per_seed, (k + 1) * per_seed), num_seeds=S)
+                       for k, tally in enumerate(bookkeepings)]
+        if resumed:
+            restore_seed_collections(resumed, collections)
+    return [{"collection": collection} for collection in collections]
+
+
+class _Held:
+    """Receives a checkpoint's ``collection`` state as it is read."""
+
+    state: object = None
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state) -> None:
+        self.state = state
+
+
+def restore_seed_collections(paths, collections) -> None:
+    """Take up the collection states of a job's seeds (``paths``, their checkpoints, in the
+    seeds' order) into the one collector they share: each seed's robots into its rows of the
+    env, the carriers joined in order, the frames summed, the trajectory pool and counters of
+    the first (the job's), each seed's bookkeeping. A state that does not fit is a
+    ``CheckpointDamaged`` naming its file."""
+    from ..checkpoint_archive import CheckpointDamaged
+
+    c = collections[0].collector
+    world, carriers, states = c.env.loop.state_dict(), [], []
+    for path, collection in zip(paths, collections, strict=True):
+        held = _Held()
+        restore_collection(path, held)
+        try:
+            if not isinstance(held.state, Mapping):
+                raise ValueError(f"the collection component is a {type(held.state).__name__}: must be a mapping")
+            own = world_state(held.state.get("world"), held.state.get("world_scalars"))
+            world = merge_robots({**world, **{k: v for k, v in own.items() if not isinstance(v, np.ndarray)}},
+                                 collection.rows, own)
+            carriers.append(TensorDict(held.state["carrier"], batch_size=[len(collection.rows)]))
+        except (ValueError, KeyError, TypeError, RuntimeError) as err:
+            raise CheckpointDamaged(f"checkpoint {str(path)!r}: its collection does not fit the job's: {err}") from None
+        states.append(held.state)
+    try:
+        c.env.loop.load_state_dict(world)
+    except ValueError as err:
+        raise CheckpointDamaged(f"checkpoint {str(paths[0])!r}: its seeds' collections do not fit together: {err}") \
+            from None
+    c._carrier = torch.cat(carriers).to(c._carrier.device)
+    c._traj_pool.load_state_dict(states[0]["traj_pool"])
+    c._frames, c._iter = sum(int(state["frames"]) for state in states), int(states[0]["iter"])
+    for collection, state in zip(collections, states, strict=True):
+        collection.bookkeeping.load_state_dict(state["bookkeeping"])

@@ -146,12 +146,13 @@ class Progress:
                              "success_rate": metrics["train/success_rate"]})
 
 
-def resume(cfg: Mapping, actor, optimizer, scheduler, critic=None) -> Progress:
-    """The progress of the run ``cfg.resume`` names, its states loaded into the live objects;
-    a fresh ``Progress`` without one."""
-    if not cfg["resume"]:
+def resume(path, actor, optimizer, scheduler, critic=None) -> Progress:
+    """The progress of the run whose checkpoint is ``path`` (a recipe's ``resume``), its
+    states loaded into the live objects (the global RNG too); a fresh ``Progress`` without
+    one (an empty ``path``)."""
+    if not path:
         return Progress()
-    saved = restore_checkpoint(cfg["resume"], actor=actor, optimizer=optimizer, scheduler=scheduler,
+    saved = restore_checkpoint(path, actor=actor, optimizer=optimizer, scheduler=scheduler,
                                critic=critic)
     progress = saved["progress"]
     return Progress(int(progress["epoch"]), int(progress["frames"]), list(progress.get("history", [])))
