@@ -65,7 +65,7 @@ CASES = {
     "seeds_negative": ("reinforce", ["seeds=[0,-2]"], ["seeds"]),
     "seeds_word": ("ppo", ["seeds=[0,x]"], ["seeds"]),
     "seeds_memory": ("ppo", ["seeds=[0,1,2,3,4,5,6,7]", "env.batch_size=10_000", "collector.steps_per_batch=10_000"],
-                     ["8 seeds", "GiB"]),
+                     ["seeds", "8 seeds", "env.batch_size", "GiB"]),
     "seeds_dspg": ("dspg", ["seeds=[0,1]"], ["seeds", "dspg"]),
     "seeds_wandb": ("ppo", ["seeds=[0,1]", "logger.backend=wandb"], ["logger.backend", "seeds"]),
     "seeds_sweep": ("ppo", ["-m", "seed=0,1", "seeds=[2,3]"], ["seeds", "seed="]),

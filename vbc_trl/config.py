@@ -289,10 +289,11 @@ def _check_batch_memory(cfg: Mapping) -> None:
     available, needed = available_memory(MEMINFO), batch_memory(cfg)
     if available is not None and needed > available:
         col = cfg["collector"]
-        seeds = f" x {num_seeds(cfg)} seeds" if cfg.get("seeds") is not None else ""
+        seeds = f"seeds=[{','.join(str(s) for s in cfg['seeds'])}] ({num_seeds(cfg)} seeds) x " \
+            if cfg.get("seeds") is not None else ""
         raise OptionError(
-            f"env.batch_size={cfg['env']['batch_size']} x collector.num_workers={col['num_workers']} x "
-            f"collector.steps_per_batch={col['steps_per_batch']}{seeds} is not allowed: one collector batch needs "
+            f"{seeds}env.batch_size={cfg['env']['batch_size']} x collector.num_workers={col['num_workers']} x "
+            f"collector.steps_per_batch={col['steps_per_batch']} is not allowed: one collector batch needs "
             f"about {needed / 2**30:,.1f} GiB, and this machine has {available / 2**30:,.1f} GiB available"
         )
 

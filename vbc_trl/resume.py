@@ -100,10 +100,6 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
         return list(argv)
     if {"-m", "--multirun"} & set(flags):
         fail(f"resume={resume!r} is not allowed with -m/--multirun: a sweep does not continue one run")
-    refused = [o.input_line for o in parsed if not resumable(o.key_or_group)]
-    if refused:
-        fail(f"{refused[0]} is not allowed with resume={resume!r}: a resumed run keeps its checkpoint's "
-             f"config; the command line may set only {', '.join(RESUME_OVERRIDES)}")
     defaults = leaves(_compose(config_dir, config_name, []))
     own = {o.key_or_group: o.value() for o in parsed}
     try:
@@ -125,6 +121,10 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
     if trained != config_name:
         fail(f"resume={resume!r} is not allowed: it is a {trained} checkpoint, and this is the {config_name} "
              f"recipe (recipes/{trained}.py resumes it)")
+    refused = [o.input_line for o in parsed if not resumable(o.key_or_group)]
+    if refused:
+        fail(f"{refused[0]} is not allowed with resume={resume!r}: a resumed run keeps its checkpoint's "
+             f"config; the command line may set only {', '.join(RESUME_OVERRIDES)}")
     _check_stored(resume, stored)
     try:
         for path in checkpoints:

@@ -40,10 +40,10 @@ def test_floor_loss_and_gradients_are_clip_ppo_loss():
     keys = module.tensor_keys
     td = TensorDict({"observation": batch["observation"], keys.action: batch["action"],
                      keys.sample_log_prob: batch["log_prob"], keys.advantage: batch["advantage"][:, None],
-                     keys.value_target: batch["value_target"][:, None]}, batch_size=[n])
+                     keys.value_target: batch["value_target"][:, None]}, batch_size=[n]).reshape(1, n)
 
-    out = module(td)
-    theirs = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    out = module(td)  # a one-seed job's minibatch ([1, n]) and its per-frame losses, as the recipe takes them
+    theirs = out["loss_objective"].mean() + out["loss_critic"].mean() + out["loss_entropy"].mean()
     assert 0.05 < float(out["clip_fraction"]) < 0.95  # both branches of the clip are taken
     clip, coeff = float(cfg.loss.clip_epsilon), float(cfg.loss.critic_coeff)
     ours = ppo_floor.clipped_loss(actor, critic, log_std, batch, clip, coeff)

@@ -25,6 +25,9 @@ def _run(code: str) -> str:
     ("import vbc_trl, gymnasium", ENV_ID),
     ("import gymnasium, vbc_trl", ENV_ID),
     ("import gymnasium", f"vbc_trl:{ENV_ID}"),
+    # a look-up that imports nothing first, as importing TorchRL makes one
+    ("import vbc_trl, importlib.util; importlib.util.find_spec('gymnasium'); import gymnasium", ENV_ID),
+    ("import vbc_trl, torchrl, gymnasium", ENV_ID),
 ])
 def test_make_works_after_either_import_order(imports, env_id):
     assert _run(f"{imports}; {MAKE.format(id=env_id)}") == "VisualServoGymEnv (2,) (4,)"

@@ -38,20 +38,28 @@ def register_when_gymnasium_loads() -> None:
 
 
 class _RegisterAfterImport:
-    """A ``sys.meta_path`` finder that finds nothing itself: when ``gymnasium`` is about to be
-    imported it leaves the path, lets the other finders find Gymnasium, and makes the found
-    loader call ``register`` once the module has run."""
+    """A ``sys.meta_path`` finder that finds nothing itself: when ``gymnasium`` is looked up it
+    lets the other finders find Gymnasium and makes the found loader call ``register`` once
+    the module has run, and only then leaves the path. A look-up that imports nothing
+    (``importlib.util.find_spec("gymnasium")``, as TorchRL makes to see whether Gymnasium is
+    installed) leaves it waiting for the import that follows."""
 
     def find_spec(self, name, path=None, target=None):
         if name != "gymnasium":
             return None
+        index = sys.meta_path.index(self)
         sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            sys.meta_path.insert(index, self)
         if spec is not None and spec.loader is not None:
             run = spec.loader.exec_module
 
             def exec_module(module):
                 run(module)
+                if self in sys.meta_path:
+                    sys.meta_path.remove(self)
                 register()
 
             spec.loader.exec_module = exec_module
