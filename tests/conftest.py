@@ -33,3 +33,45 @@ def small_run(tmp_path_factory):
     subprocess.run([sys.executable, str(Path(__file__).parents[1] / "recipes" / "dspg.py"), *tiny,
                     f"checkpoint.dir={root}", f"hydra.run.dir={root}/run"], check=True, capture_output=True, cwd=root)
     return root / "run"
+
+
+class Mounts:
+    """Real tmpfs filesystems mounted by the tests of full, read-only and mounted folders:
+    ``mount(path, size)`` mounts one at ``path`` (made if missing), ``read_only(path)``
+    remounts it read-only. Every one is unmounted when the test ends, whatever it did; a
+    test is skipped, with the reason, where this user may not mount (mounting needs root,
+    which CI has)."""
+
+    def __init__(self) -> None:
+        self.mounted: list[Path] = []
+
+    def mount(self, path: Path, size: str = "3m") -> Path:
+        path.mkdir(parents=True, exist_ok=True)
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0755", "tmpfs", str(path)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here (needs root): {done.stderr.strip()}")
+        self.mounted.append(path)
+        return path
+
+    def read_only(self, path: Path) -> Path:
+        subprocess.run(["mount", "-o", "remount,ro", str(path)], check=True, capture_output=True)
+        return path
+
+    def unmount_all(self) -> None:
+        for path in reversed(self.mounted):
+            if subprocess.run(["umount", str(path)], capture_output=True).returncode != 0:
+                subprocess.run(["umount", "-l", str(path)], capture_output=True)  # a process still in it
+        self.mounted.clear()
+
+
+@pytest.fixture
+def tmpfs():
+    """A ``Mounts`` whose tmpfs mounts are all unmounted at the end of the test."""
+    if os.name != "posix" or os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root (CI has it)")
+    mounts = Mounts()
+    try:
+        yield mounts
+    finally:
+        mounts.unmount_all()

@@ -1,11 +1,15 @@
 """The shared command-line argument types: what they accept, and the one-line message that
-names the bad value and what is allowed."""
+names the bad value and what is allowed; ``show``, which prints a command's results on a
+narrow encoding and on a closed pipe without an error."""
 
 import argparse
+import io
+import os
+import sys
 
 import pytest
 
-from vbc_trl.cli import command_line, int_at_least, names_arg, positive_float
+from vbc_trl.cli import command_line, int_at_least, names_arg, positive_float, show
 
 
 def test_names_arg_splits_on_commas_and_spaces_and_expands_all():
@@ -48,3 +52,38 @@ def test_command_line_names_how_the_recipe_was_started(monkeypatch, argv0, head)
     monkeypatch.setattr("sys.argv", [argv0])
     assert command_line("compare_learners", ["runs/a b", "--out", "x"]) == f"{head} 'runs/a b' --out x"
 
+
+
+def _stdout_on(monkeypatch, encoding: str) -> tuple[io.TextIOWrapper, int]:
+    """``sys.stdout`` on the write end of a real pipe, in ``encoding``; and the read end."""
+    read, write = os.pipe()
+    stream = io.TextIOWrapper(os.fdopen(write, "wb"), encoding=encoding)
+    monkeypatch.setattr(sys, "stdout", stream)
+    return stream, read
+
+
+def test_show_falls_back_to_ascii_marks_where_the_encoding_cannot_hold_them(monkeypatch):
+    stream, read = _stdout_on(monkeypatch, "ascii")
+    show("| C-JM | [106.0, 114.0]\u2020 | \u00b11 sd | caf\u00e9 |")
+    stream.close()
+    with os.fdopen(read, "rb") as pipe:
+        assert pipe.read() == b"| C-JM | [106.0, 114.0]* | +/-1 sd | caf\\xe9 |\n"
+
+
+def test_show_keeps_the_marks_where_the_encoding_holds_them(monkeypatch):
+    stream, read = _stdout_on(monkeypatch, "utf-8")
+    show("[106.0, 114.0]\u2020")
+    stream.close()
+    with os.fdopen(read, "rb") as pipe:
+        assert pipe.read() == "[106.0, 114.0]\u2020\n".encode()
+
+
+def test_show_on_a_closed_pipe_ends_the_printing_quietly(monkeypatch):
+    """The reader gone (``| true``): no error, later prints go nowhere, and the stream's
+    descriptor now writes to the null device (so the flush at exit cannot fail either)."""
+    stream, read = _stdout_on(monkeypatch, "utf-8")
+    os.close(read)
+    show("the table")
+    show("wrote ...")
+    assert os.path.samestat(os.fstat(stream.fileno()), os.stat(os.devnull))
+    stream.close()

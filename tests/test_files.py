@@ -1,21 +1,33 @@
 """Atomic output: readers see the old file (or folder) or the new one, never a part, and no
 temporary is left behind, whether the write succeeds or fails; what a killed folder write
-leaves is recovered by the next one; unique folders are made exclusively."""
+leaves is recovered by the next one, beside the folder or, for a mount point (a real tmpfs),
+inside it; a folder that cannot take a set (read-only, forbidden, full) is named before any
+write; unique folders are made exclusively."""
 
+import contextlib
+import errno
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import pytest
 
 from vbc_trl.files import (
+    WriteError,
     atomic_folder,
     atomic_output,
+    is_mount_point,
     make_unique_dir,
     recover_folder,
     write_folder,
+    write_problem,
     write_texts,
 )
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_success_replaces_the_file_and_leaves_no_temporary(tmp_path):
@@ -141,3 +153,141 @@ def test_unique_dirs_add_a_number_to_a_name_taken(tmp_path):
     assert [p.name for p in made] == ["ppo_hard_seed0_20260101-000000", "ppo_hard_seed0_20260101-000000-2",
                                       "ppo_hard_seed0_20260101-000000-3"]
     assert all(p.is_dir() for p in made)
+
+
+OLD_SET = {"results.json": "old json", "results.md": "old md", "rollout_A.mcap": "old A", "shared/x.csv": "old x"}
+NEW_SET = {"results.json": "new json", "results.md": "new md", "rollout_B.mcap": "new B", "shared/x.csv": "new x"}
+NESTED = {"preference/results.md": "a nested set of its own"}
+
+
+def _fill(folder: Path, files: dict) -> None:
+    for name, text in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+
+
+def _files(folder: Path) -> dict:
+    """Every file under ``folder`` by relative path, with its text."""
+    return {str(p.relative_to(folder)): p.read_text() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_mount_point_gets_its_contents_swapped_and_keeps_its_nested_sets(tmp_path, tmpfs):
+    out = tmpfs.mount(tmp_path / "out")
+    _fill(out, {**OLD_SET, **NESTED})
+    assert is_mount_point(out)
+    with atomic_folder(out) as staging:
+        assert staging.parent == out  # staged on the mount's own filesystem
+        _fill(staging, NEW_SET)
+    assert _files(out) == {**NEW_SET, **NESTED}
+    assert is_mount_point(out)
+
+
+#: The writer killed by the test below: it swaps ``NEW_SET`` into the mount point ``argv[1]``
+#: and SIGKILLs itself at the ``argv[2]``-th rename of the swap (``fill``: while filling the
+#: set; ``rmtree``: while removing the old set).
+KILLED_WRITER = """
+import os, shutil, signal, sys
+from pathlib import Path
+from vbc_trl import files
+out, at = Path(sys.argv[1]), sys.argv[2]
+renames = [0]
+real_replace, real_rmtree = os.replace, shutil.rmtree
+def replace(src, dst):
+    if str(renames[0]) == at:
+        os.kill(os.getpid(), signal.SIGKILL)
+    renames[0] += 1
+    real_replace(src, dst)
+def rmtree(path, *args, **kwargs):
+    if at == "rmtree" and ".set.old-" in str(path):
+        real_rmtree(Path(path) / "shared")  # a part of the old set removed, then the kill
+        os.kill(os.getpid(), signal.SIGKILL)
+    real_rmtree(path, *args, **kwargs)
+os.replace, shutil.rmtree = replace, rmtree
+with files.atomic_folder(out) as staging:
+    for name, text in NEW_SET.items():
+        (staging / name).parent.mkdir(parents=True, exist_ok=True)
+        (staging / name).write_text(text)
+        if at == "fill":
+            os.kill(os.getpid(), signal.SIGKILL)
+print(renames[0])
+"""
+#: The renames of that swap: the commit, the 4 old entries aside, the aside folder's, the 4 new.
+SWAP_RENAMES = 10
+
+
+@pytest.mark.parametrize("at", ["fill", *map(str, range(SWAP_RENAMES)), "rmtree", "none"])
+def test_a_kill_at_each_step_of_a_swap_inside_a_mount_point_leaves_one_whole_set(at, tmp_path, tmpfs):
+    """SIGKILL of a real writer process before each rename of the swap inside a tmpfs mount
+    point, while it fills the set and while it removes the old one: the next recovery leaves
+    the old set (killed before the commit) or the new one (after), whole, the nested set
+    untouched, nothing of the swap's own."""
+    out = tmpfs.mount(tmp_path / "out")
+    _fill(out, {**OLD_SET, **NESTED})
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, "-c", f"NEW_SET = {NEW_SET!r}\n{KILLED_WRITER}", str(out), at],
+                          env=env, capture_output=True, text=True)
+    if at == "none":
+        assert (done.returncode, done.stdout.strip()) == (0, str(SWAP_RENAMES))
+    else:
+        assert done.returncode == -9, done.stderr
+    recover_folder(out)
+    expected = OLD_SET if at in ("fill", "0") else NEW_SET
+    assert _files(out) == {**expected, **NESTED}
+    assert sorted(p.name for p in out.iterdir()) == sorted({name.split("/")[0] for name in {**expected, **NESTED}})
+
+
+def test_write_problem_names_a_read_only_filesystem_and_too_little_room(tmp_path, tmpfs):
+    small = tmpfs.mount(tmp_path / "small", size="1m")
+    assert write_problem(small / "out", 100_000) is None
+    assert write_problem(small, 100_000) is None  # the mount point itself: checked inside it
+    problem = write_problem(small / "out", 5_000_000)
+    assert problem.startswith("needs about 5.0 MB and ") and problem.endswith(" has 1.0 MB free"), problem
+    (small / "old").mkdir()
+    (small / "old" / "kept.txt").write_text("a file of the old set")
+    read_only = tmpfs.read_only(small)
+    for target in (read_only, read_only / "out", read_only / "out.json", read_only / "a" / "b"):
+        assert write_problem(target, 0) == (f"cannot be written: {read_only} refuses new files: "
+                                            "Read-only file system (EROFS)")
+    assert _files(read_only) == {"old/kept.txt": "a file of the old set"}
+
+
+@contextlib.contextmanager
+def _as_another_user(folder: Path):
+    """Inside, this process writes as a user without permission on ``folder``: as root, with
+    the effective user ``nobody`` (the kernel checks permissions against it; root's own would
+    pass any mode bits); as another user, with ``folder`` made read-only to its owner."""
+    if os.geteuid() != 0:
+        folder.chmod(0o555)
+        try:
+            yield
+        finally:
+            folder.chmod(0o755)
+        return
+    os.seteuid(65534)
+    try:
+        yield
+    finally:
+        os.seteuid(0)
+
+
+def test_write_problem_names_a_folder_this_user_may_not_write():
+    """A real EACCES from the kernel: the folder belongs to another user (mode 0755)."""
+    folder = Path(tempfile.mkdtemp(prefix="vbc-eacces-"))  # not under pytest's 0700 folders
+    try:
+        folder.chmod(0o755)
+        with _as_another_user(folder):
+            problem = write_problem(folder / "out", 0)
+        assert problem == f"cannot be written: {folder} refuses new files: Permission denied (EACCES)"
+        assert list(folder.iterdir()) == []
+    finally:
+        shutil.rmtree(folder)
+
+
+def test_a_full_disk_is_a_write_error_naming_the_file_and_leaves_the_old_one(tmp_path, tmpfs):
+    full = tmpfs.mount(tmp_path / "full", size="1m")
+    (full / "state.json").write_text("the old state")
+    with pytest.raises(WriteError) as raised, atomic_output(full / "state.json") as tmp:
+        tmp.write_bytes(b"x" * 2_000_000)
+    assert raised.value.errno == errno.ENOSPC
+    assert str(raised.value) == f"cannot write {full / 'state.json'}: No space left on device (ENOSPC)"
+    assert _files(full) == {"state.json": "the old state"}

@@ -1,13 +1,16 @@
 """Command-line plumbing shared by the recipes: bad input becomes one line on stderr and
-exit code 2, before anything is written."""
+exit code 2, before anything is written; a result folder or file that cannot be written is
+refused the same way before any work; results are written whole, then printed (``show``)."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -29,11 +32,16 @@ class ArgumentParser(argparse.ArgumentParser):
         fail(f"{self.prog}: {message}")
 
 
-def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Path:
+#: The size assumed of a result set whose command gives no estimate: its tables and a figure.
+SMALL_SET_BYTES = 2_000_000
+
+
+def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out", size: int = SMALL_SET_BYTES) -> Path:
     """The result folder ``path`` of ``flag``, checked before anything runs: exit 2 if it is a
-    file, or a folder with files in it and not ``overwrite``. What a killed write left beside
-    it is recovered first (``vbc_trl.files.recover_folder``), so the check sees the set that
-    is really there."""
+    file, a folder with files in it and not ``overwrite``, or a place a set of about ``size``
+    bytes cannot be written (``vbc_trl.files.write_problem``: a read-only or forbidden
+    folder, too little room). What a killed write left beside or inside it is recovered first
+    (``vbc_trl.files.recover_folder``), so the check sees the set that is really there."""
     from .files import recover_folder
 
     out = Path(path)
@@ -42,7 +50,18 @@ def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out") -> Pat
         fail(f"{flag} {str(out)!r} is a file: give a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         fail(f"{flag} {str(out)!r} exists and is not empty: pass --overwrite to replace it")
+    check_writable(out, flag, size)
     return out
+
+
+def check_writable(path: str | Path, flag: str, size: int = SMALL_SET_BYTES) -> None:
+    """Exit 2 with one line naming ``flag`` and ``path`` if about ``size`` bytes cannot be
+    written as ``path`` (a folder or a file; ``vbc_trl.files.write_problem``)."""
+    from .files import write_problem
+
+    problem = write_problem(path, size)
+    if problem:
+        fail(f"{flag} {str(path)!r} {problem}")
 
 
 def add_signature_flags(parser: argparse.ArgumentParser) -> None:
@@ -69,13 +88,60 @@ def check_signatures(args, checkpoints) -> None:
         fail(str(err))
 
 
-def write_result_set(out: str | Path, write) -> None:
-    """The result set ``write(folder)`` writes, written whole into ``out`` (checked before by
-    ``check_out_dir``; ``vbc_trl.files.write_folder``), and a line naming its files."""
-    from .files import write_folder
+@contextlib.contextmanager
+def result_folder(out: str | Path | None) -> Iterator[Path | None]:
+    """The folder to fill with the result set of ``out`` (``vbc_trl.files.atomic_folder``),
+    or ``None`` without ``out``; a write the machine refuses inside (``WriteError``: a full
+    disk, a quota) is one line naming the file and the error, ``out`` left as it was, and exit
+    code 1."""
+    from .files import WriteError, atomic_folder, naming_writes
 
-    written = write_folder(out, write)
-    print(f"wrote {', '.join(str(p) for p in written)}")
+    try:
+        with naming_writes(out or "a file the system did not name"):
+            with atomic_folder(out) if out else contextlib.nullcontext() as staging:
+                yield staging
+    except WriteError as err:
+        kept = f"; {out} is as it was" if out else ""
+        print(f"error: {err}{kept}", file=sys.stderr)
+        sys.exit(1)
+
+
+def write_result_set(out: str | Path, write) -> str:
+    """The result set ``write(folder)`` writes, written whole into ``out`` (checked before by
+    ``check_out_dir``; ``result_folder``); the line naming its files, for the caller to
+    ``show`` after its report."""
+    with result_folder(out) as folder:
+        written = write(folder)
+    return f"wrote {', '.join(str(Path(out) / Path(p).relative_to(folder)) for p in written)}"
+
+
+#: ASCII stand-ins of the marks the reports print, for a stream whose encoding cannot hold them.
+ASCII_MARKS = str.maketrans({"\u2020": "*", "\u00b1": "+/-"})
+
+
+def show(text: str) -> None:
+    """Print ``text`` (a report, a ``wrote ...`` line) on stdout, as every command prints its
+    results, after it has written them. A stream whose encoding cannot hold a character
+    (``PYTHONIOENCODING=ascii``, a C locale) gets the report's marks as ``ASCII_MARKS`` and
+    any other character as a backslash escape. A closed stdout (``| head``) ends the printing
+    quietly, as Unix tools end: stdout is pointed at ``os.devnull`` (Python's "Note on
+    SIGPIPE"), so no later print and no flush at exit fails, and the command goes on to its
+    own exit code."""
+    stream = sys.stdout
+    if stream is None:
+        return
+    encoding = stream.encoding or "utf-8"
+    try:
+        text.encode(encoding)
+    except UnicodeEncodeError:
+        text = text.translate(ASCII_MARKS).encode(encoding, "backslashreplace").decode(encoding)
+    try:
+        stream.write(text + "\n")
+        stream.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, stream.fileno())
+        os.close(devnull)
 
 
 def read_ladder(path: str, key: str, what: str, how: str) -> dict:

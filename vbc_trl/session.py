@@ -21,8 +21,8 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from .cli import fail
-from .files import atomic_output
+from .cli import fail, show
+from .files import WRITE_ERRNOS, atomic_output, describe_errno, refusal_line
 from .seed_runs import Run
 
 STATE_FILE = "state.json"
@@ -200,6 +200,9 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
       number; a second signal before the epoch ends stops at once, pointing to the last
       checkpoints written;
     * a worker that dies: one line naming it and the last checkpoints, exit 1;
+    * a checkpoint, log or state the machine refuses to write (``vbc_trl.files.WRITE_ERRNOS``:
+      a full disk, a read-only filesystem, a quota): one line naming the file, the error and
+      the last checkpoints, exit 1;
     * anything else raised: the state ``failed``, and the error as it is;
 
     the collector (its workers, its Ray actors and local cluster) is shut down however the
@@ -222,12 +225,38 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
                 record_state(run.run_dir, "failed", error=line)
             print(f"error: {line}", file=sys.stderr)
             sys.exit(1)
+        except OSError as err:
+            if err.errno not in WRITE_ERRNOS:
+                _record_failure(runs, err)
+                raise
+            _write_refused(err, runs)
         except Exception as err:
-            for run in runs:
-                record_state(run.run_dir, "failed", error=f"{type(err).__name__}: {_first_line(err)}")
+            _record_failure(runs, err)
             raise
         finally:
             collector.shutdown()
+
+
+def _record_failure(runs: Sequence[Run], err: BaseException) -> None:
+    for run in runs:
+        record_state(run.run_dir, "failed", error=f"{type(err).__name__}: {_first_line(err)}")
+
+
+def _write_refused(err: OSError, runs: Sequence[Run]) -> None:
+    """End a job whose checkpoint, log or state the machine refused to write (a full disk, a
+    read-only filesystem, a quota): one line naming the file, the error and the last
+    checkpoints written (each still whole: checkpoints take their name only once complete),
+    each run's state ``failed`` with that line (or, if the state file cannot be written
+    either, the line says so), exit 1."""
+    line = f"{refusal_line(err)}; last checkpoint: {_paths([run.checkpoints.last() for run in runs])}"
+    unrecorded = []
+    for run in runs:
+        try:
+            record_state(run.run_dir, "failed", error=line)
+        except OSError as state_err:
+            unrecorded.append(f"{run.run_dir / STATE_FILE} not updated ({describe_errno(state_err)})")
+    print(f"error: {'; '.join([line, *unrecorded])}", file=sys.stderr, flush=True)
+    sys.exit(1)
 
 
 def _paths(paths) -> str:
@@ -278,7 +307,7 @@ def finish(runs: Sequence[Run], metrics: Sequence[dict]) -> list[Path]:
             plot_learning_curve(run.progress.history, run.run_dir / "learning_curve.png")
         if run.logger is not None:
             close_logger(run.logger)
-        print("\n".join(summary_lines(run.checkpoints, last, final, run.run_dir)))
+        show("\n".join(summary_lines(run.checkpoints, last, final, run.run_dir)))
         finals.append(final)
     return finals
 

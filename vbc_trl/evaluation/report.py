@@ -284,3 +284,24 @@ def write_report(report: Report, out: Path) -> list[str]:
     with atomic_output(out / "results.md") as tmp:
         tmp.write_text(report.markdown(files))
     return [*files, "results.md"]
+
+
+#: One figure of a set, PNG and SVG (fig4 of a two-episode set: 375 kB).
+FIGURE_BYTES = 500_000
+#: One episode of one method, in ``results.json`` and ``episodes.csv`` (about 600 bytes).
+EPISODE_ROW_BYTES = 1_000
+#: What an MCAP frame holds beside its JPEG: annotations, poses, the scene's updates.
+FRAME_OTHER_BYTES = 1_000
+
+
+def estimated_set_bytes(*, methods: int, episodes: int, rollouts: int, figures: int, max_steps: int,
+                        image_size: tuple[int, int]) -> int:
+    """About how many bytes ``write_report`` writes, from what the set will hold, before any
+    of it is made, erring high. The MCAP rollouts dominate: each at most ``max_steps + 1``
+    frames, each a JPEG of ``width * height / 16`` bytes (the rendered scene, a plain ceiling
+    and four discs, compresses to about 3.6 kB at 320x240: a 111-frame rollout takes 399 kB)
+    and ``FRAME_OTHER_BYTES``; then ``FIGURE_BYTES`` per figure and ``EPISODE_ROW_BYTES`` per
+    episode of each method."""
+    width, height = image_size
+    frame = width * height // 16 + FRAME_OTHER_BYTES
+    return rollouts * (max_steps + 1) * frame + figures * FIGURE_BYTES + methods * episodes * EPISODE_ROW_BYTES

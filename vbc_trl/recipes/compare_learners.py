@@ -7,11 +7,12 @@ Every run below the given folders (single runs or ``-m`` sweeps) is found by its
 and its final checkpoint evaluated on ``--episodes`` held-out starts (analytic features) and
 scored on the training starts. Each learner's seeds are aggregated by the interquartile mean
 with bootstrap intervals over seeds, and its best seed by training score is compared (paired)
-with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. Prints
-the tables; ``--out DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg``
-(cycles during training against frames and wall time, mean and band over seeds), as a whole
-set swapped in (``vbc_trl.files.atomic_folder``; the folders inside DIR, other sets, are kept);
-a DIR that holds files is refused unless ``--overwrite``.
+with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. ``--out
+DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg`` (cycles during
+training against frames and wall time, mean and band over seeds), as a whole set swapped in
+(``vbc_trl.files.atomic_folder``; the folders inside DIR, other sets, are kept); a DIR that
+holds files is refused unless ``--overwrite``, and one that cannot take the set (read-only,
+forbidden, full) before any work. Then the tables are printed (``vbc_trl.cli.show``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from vbc_trl.cli import (
     command_line,
     fail,
     int_at_least,
+    show,
     write_result_set,
 )
 
@@ -72,9 +74,10 @@ def main(argv=None) -> int:
                                       progress=bar.update)
     except ValueError as err:  # no runs, duplicate seeds, an unreadable checkpoint or tuning file
         fail(str(err))
-    print(markdown(result, command))
-    if args.out:
-        write_result_set(args.out, lambda folder: write_comparison(result, command, folder))
+    wrote = write_result_set(args.out, lambda folder: write_comparison(result, command, folder)) if args.out else ""
+    show(markdown(result, command))
+    if wrote:
+        show(wrote)
     return 0
 
 

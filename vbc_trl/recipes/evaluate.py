@@ -24,11 +24,15 @@ and the paired differences in cycles: each checkpoint against each baseline or, 
 ``--tune-baselines``, every method against the tuned adaptive gain. ``--out DIR`` also writes
 ``results.{json,csv,md}``, ``episodes.csv``, the plots (``fig4``, ``mix``, ``pareto`` with
 ``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``):
-a whole set, written beside DIR and swapped in (``vbc_trl.files.atomic_folder``), so DIR holds
-the previous set or the new one, never a mix. A DIR that holds files is refused (one line, exit
-2) unless ``--overwrite``; a ``--tune-baselines`` file inside DIR is part of the set (read from
-the set it replaces, or, with ``--retune`` or missing, tuned into the new one). ``--json FILE``
-is one file, replaced whole (atomically).
+a whole set, written beside DIR and swapped in (``vbc_trl.files.atomic_folder``; inside DIR
+when DIR is a mount point), so DIR holds the previous set or the new one, never a mix. A DIR
+that holds files is refused (one line, exit 2) unless ``--overwrite``, and so is a DIR or a
+``--json`` folder that cannot take the set (read-only, forbidden, or with less room than
+``set_size`` estimates), before any work; a ``--tune-baselines`` file inside DIR is part of
+the set (read from the set it replaces, or, with ``--retune`` or missing, tuned into the new
+one). ``--json FILE`` is one file, replaced whole (atomically). The set and the JSON file are
+written whole before the tables are printed (``vbc_trl.cli.show``: a closed stdout or a narrow
+encoding loses nothing).
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
 see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
@@ -39,7 +43,6 @@ start; ``vbc_trl.evaluation.oracle``); ``--floor`` the time-optimal floor.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
@@ -51,9 +54,12 @@ from vbc_trl.cli import (
     add_signature_flags,
     check_out_dir,
     check_signatures,
+    check_writable,
     command_line,
     fail,
     int_at_least,
+    result_folder,
+    show,
 )
 from vbc_trl.control.controllers import controller_from_name
 from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
@@ -174,29 +180,53 @@ def parse_args(argv):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
-    if args.out:
-        check_out_dir(args.out, args.overwrite)
     from vbc_trl.sim.scenarios import load_scenario
 
     try:  # the light check first: a bad scenario exits before torch is imported
         load_scenario(args.scenario)
     except ValueError as err:
         fail(str(err))
+    if args.out:
+        check_out_dir(args.out, args.overwrite, size=set_size(args))
+    if args.json:
+        check_writable(args.json, "--json")
     from vbc_trl.evaluation.report import write_report
-    from vbc_trl.files import atomic_folder, atomic_output
+    from vbc_trl.files import atomic_output
 
-    with atomic_folder(args.out) if args.out else contextlib.nullcontext() as staging:
+    with result_folder(args.out) as staging:
         report = evaluate(args, argv, staging)
-        print(report.text())
         if staging is not None:
             write_report(report, staging)
-    if args.out:
-        print(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
     if args.json:
-        with atomic_output(args.json) as tmp:
+        with result_folder(None), atomic_output(args.json) as tmp:
             tmp.write_text(json.dumps({"args": vars(args), "methods": list(report.summaries.values()),
                                        "comparisons": report.comparisons}, indent=2))
+    show(report.text())
+    if args.out:
+        show(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
     return 0
+
+
+def set_size(args) -> int:
+    """About how many bytes the result set of ``args`` takes (``estimated_set_bytes``): an
+    MCAP rollout per checkpoint, classical controller and tuned baseline (none with
+    ``--no-mcap``) of at most the scenario's ``max_steps`` frames, fig4, a mix figure per
+    checkpoint and the Pareto figure of ``--sweep``, and a row per episode of every method."""
+    from vbc_trl.evaluation.compare import sweep_families
+    from vbc_trl.evaluation.report import estimated_set_bytes
+    from vbc_trl.sim.simulator import SimConfig
+
+    main_methods = len(args.checkpoint) + len(args.policy) + (2 if args.tune_baselines else 0)
+    swept = sum(len(family) for family in sweep_families().values()) if args.sweep else 0
+    try:
+        episodes = sum(1 for _ in open(args.starts, "rb")) if args.starts else args.episodes
+    except OSError as err:
+        fail(f"--starts {args.starts}: unreadable ({err.strerror})")
+    sim = SimConfig(scenario=args.scenario, features="analytic")
+    return estimated_set_bytes(methods=main_methods + swept + 2, episodes=episodes,  # + the bound, the floor
+                               rollouts=0 if args.no_mcap else main_methods,
+                               figures=1 + len(args.checkpoint) + int(args.sweep),
+                               max_steps=int(sim.max_steps), image_size=(sim.width, sim.height))
 
 
 def file_of_the_set(path: str, out: str | None, staging: Path | None, *, carry: bool) -> Path:

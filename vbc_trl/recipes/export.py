@@ -20,7 +20,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..cli import ArgumentParser, add_signature_flags, check_out_dir, check_signatures, fail
+from ..cli import ArgumentParser, add_signature_flags, check_out_dir, check_signatures, fail, show
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -46,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         export_checkpoint(args.checkpoint, out_dir)
     except ValueError as err:
         fail(str(err))
-    print(f"wrote {out_dir}/: policy.pt2, policy.onnx, controller.json")
+    show(f"wrote {out_dir}/: policy.pt2, policy.onnx, controller.json")
     return 0
 
 

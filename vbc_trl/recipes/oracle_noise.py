@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import sys
 
-from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least, read_ladder
+from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least, read_ladder, show
 
 
 def parse_args(argv):
@@ -90,7 +90,7 @@ def main(argv=None) -> int:
                                          draws=args.draws, overrides=overrides, schedules=schedules)
     except (RuntimeError, ValueError) as err:
         fail(f"--ladder {args.ladder}: {err}")
-    print(markdown(result, config["scenario"], command_line("oracle_noise", argv), args.blind_draws))
+    show(markdown(result, config["scenario"], command_line("oracle_noise", argv), args.blind_draws))
     return 0
 
 

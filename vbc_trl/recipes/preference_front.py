@@ -7,9 +7,11 @@ hypervolume with the classical families' fronts of a ladder.
 The checkpoint must have been trained with ``env.observation=preference`` (the weight of the
 fluctuation term drawn per episode, ``loss.w_fluctuation_max``), on the ladder's scenario. At
 each weight of ``--weights`` it runs the ladder's held-out starts (scenario, features,
-dynamics, episodes and seed from the ladder's ``results.json``). Prints the table; ``--out
-DIR`` writes ``results.json`` and ``results.md`` there, as a whole set swapped in
-(``vbc_trl.files.atomic_folder``); a DIR that holds files is refused unless ``--overwrite``.
+dynamics, episodes and seed from the ladder's ``results.json``). ``--out DIR`` writes
+``results.json`` and ``results.md`` there, as a whole set swapped in
+(``vbc_trl.files.atomic_folder``); a DIR that holds files is refused unless ``--overwrite``,
+and one that cannot take the set (read-only, forbidden, full) before any work. Then the table
+is printed (``vbc_trl.cli.show``).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from vbc_trl.cli import (
     command_line,
     fail,
     read_ladder,
+    show,
     weights_arg,
     write_result_set,
 )
@@ -62,9 +65,10 @@ def main(argv=None) -> int:
     command = command_line("preference_front", argv)
     with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
-    print(markdown(result, command))
-    if args.out:
-        write_result_set(args.out, lambda folder: write_front(result, command, folder))
+    wrote = write_result_set(args.out, lambda folder: write_front(result, command, folder)) if args.out else ""
+    show(markdown(result, command))
+    if wrote:
+        show(wrote)
     return 0
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from ..cli import ArgumentParser, fail
+from ..cli import ArgumentParser, fail, show
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -42,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.new_key:
             path = new_key(args.new_key)
-            print(f"wrote a new key to {path} (key id {key_id(options.signing_key(path, '--new-key'))})")
+            show(f"wrote a new key to {path} (key id {key_id(options.signing_key(path, '--new-key'))})")
             return 0
         key = options.signing_key(args.key, "--key")
         for checkpoint in args.checkpoints:
@@ -50,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 verify(checkpoint, (), key=key)
             else:
                 sign_existing(checkpoint, key)
-            print(f"{'signature matches' if args.check else 'signed'}: {checkpoint} (key id {key_id(key)})")
+            show(f"{'signature matches' if args.check else 'signed'}: {checkpoint} (key id {key_id(key)})")
     except (SignatureError, CheckpointDamaged, options.OptionError) as err:
         fail(str(err))
     return 0

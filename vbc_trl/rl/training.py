@@ -23,6 +23,7 @@ from torchrl.record.loggers import Logger
 
 from .. import options, signing
 from ..checkpoint_archive import remove_leftovers
+from ..files import naming_writes
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
@@ -375,7 +376,9 @@ def eval_options(cfg: Mapping, epoch: int) -> dict:
 
 def log_metrics(logger: Logger | None, metrics: Mapping) -> None:
     """Log the namespaced scalars of ``metrics`` against the frame count, in one call (one
-    W&B history row, one MLflow batch)."""
+    W&B history row, one MLflow batch); a write the machine refuses is a ``WriteError`` naming
+    the log's folder."""
     if logger is None:
         return
-    logger.log_metrics({key: value for key, value in metrics.items() if "/" in key}, step=metrics["frames"])
+    with naming_writes(Path(str(logger.log_dir)) / str(logger.exp_name)):  # a full disk names the log
+        logger.log_metrics({key: value for key, value in metrics.items() if "/" in key}, step=metrics["frames"])
