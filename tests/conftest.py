@@ -1,7 +1,8 @@
 """Hypothesis settings profiles, chosen with ``HYPOTHESIS_PROFILE``: ``ci`` (the default, a
 few hundred examples over the property tests, seconds) and ``long`` (10,000 examples per
 property test), e.g. ``HYPOTHESIS_PROFILE=long python -m pytest tests/sim/test_extraction_properties.py``; and
-the one real training run the security tests craft their files from (``small_run``)."""
+the one real training run the security tests craft their files from (``small_run``); real
+tmpfs mounts for the tests of full, read-only and mounted folders (``tmpfs``)."""
 
 import os
 import subprocess

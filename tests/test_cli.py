@@ -9,7 +9,14 @@ import sys
 
 import pytest
 
-from vbc_trl.cli import command_line, int_at_least, names_arg, positive_float, show
+from vbc_trl.cli import (
+    command_line,
+    int_at_least,
+    names_arg,
+    positive_float,
+    show,
+    write_result_set,
+)
 
 
 def test_names_arg_splits_on_commas_and_spaces_and_expands_all():
@@ -87,3 +94,22 @@ def test_show_on_a_closed_pipe_ends_the_printing_quietly(monkeypatch):
     show("wrote ...")
     assert os.path.samestat(os.fstat(stream.fileno()), os.stat(os.devnull))
     stream.close()
+
+
+def test_a_set_the_disk_refuses_midway_is_one_line_exit_1_and_the_old_set_kept(tmp_path, tmpfs, capsys):
+    """A 1 MB tmpfs filled while the set is written (past the check before the work)."""
+    disk = tmpfs.mount(tmp_path / "disk", size="1m")
+    (disk / "out").mkdir()
+    (disk / "out" / "results.md").write_text("the old set")
+
+    def write(folder):
+        (folder / "results.md").write_text("new")
+        (folder / "rollout.mcap").write_bytes(b"x" * 2_000_000)
+        return [folder / "results.md", folder / "rollout.mcap"]
+
+    with pytest.raises(SystemExit) as exited:
+        write_result_set(disk / "out", write)
+    assert exited.value.code == 1
+    out = disk / "out"  # the failed write() names no file: the set's folder is named
+    assert capsys.readouterr().err == f"error: cannot write {out}: No space left on device (ENOSPC); {out} is as it was\n"
+    assert [(p.name, p.read_text()) for p in disk.iterdir() for p in p.iterdir()] == [("results.md", "the old set")]

@@ -1,8 +1,10 @@
 """The recipes' session: the collector seeded from (seed, epoch), a dead worker as one line and
 exit 1 with the collector shut down, a signal as the checkpoint of the last complete epoch and
-exit 128 + its number, the run's state file, and the final checkpoint with its learning curve
-and the run's summary."""
+exit 128 + its number, a disk that refuses the checkpoint and the state as one line and exit
+1, the run's state file, and the final checkpoint with its learning curve and the run's
+summary."""
 
+import errno
 import json
 import os
 import signal
@@ -210,3 +212,36 @@ def test_each_seed_of_a_batched_job_collects_what_its_one_seed_run_collects(tmp_
         assert batch[k].shape == expected.shape == (2, 2, 5)
         for key in keys:
             assert torch.equal(batch[k][key], expected[key]), (seed, key)
+
+
+def _fill_up(folder) -> None:
+    """Write into ``folder`` until its filesystem is full (a real ENOSPC)."""
+    with open(folder / "filler", "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * 65536)
+                f.flush()
+        except OSError as err:
+            assert err.errno == errno.ENOSPC
+
+
+def test_a_disk_full_for_the_checkpoint_and_the_state_is_one_line_saying_both(tmp_path, tmpfs, capsys):
+    """On a tmpfs filled up after the first checkpoint: the next checkpoint and the
+    ``failed`` state are refused, the line names both and the last checkpoint, exit 1, no
+    traceback; the state file keeps its last whole version, the first checkpoint loads."""
+    run_dir = tmpfs.mount(tmp_path / "run", size="3m")
+    models = make_models(recipe_config("dspg"), "dspg")
+    writer = _writer(run_dir, models)
+    saved = writer.save(Progress(epoch=1), {"epoch": 1})
+    record_state(run_dir, "running", pid=os.getpid())
+    _fill_up(run_dir)
+    with pytest.raises(SystemExit) as exit_, training(_Collector(), [Run(run_dir, Progress(epoch=2), writer)]):
+        writer.save(Progress(epoch=2), {"epoch": 2})
+    assert exit_.value.code == 1
+    enospc = "No space left on device (ENOSPC)"
+    assert capsys.readouterr().err == (
+        f"error: cannot write {run_dir / 'checkpoints' / 'epoch_000002.ckpt'}: {enospc}; last checkpoint: {saved}; "
+        f"{run_dir / 'state.json'} not updated ({enospc})\n")
+    assert json.loads((run_dir / "state.json").read_text())["state"] == "running"
+    assert read_checkpoint(saved)["progress"]["epoch"] == 1
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["epoch_000001.ckpt"]

@@ -1,10 +1,14 @@
 """recipes/evaluate.py: bad input is one line and exit 2; results.{json,csv,md} hold the
-methods, the paired comparison and the command; starts not visible are reported, not fatal."""
+methods, the paired comparison and the command; starts not visible are reported, not fatal;
+the set is written before the report is printed, so a stdout closed early (``| true``,
+``| head -2``) or in ASCII (``PYTHONIOENCODING=ascii``) ends with exit 0 and the set whole."""
 
 from __future__ import annotations
 
 import functools
 import json
+import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -230,3 +234,48 @@ def test_the_ladder_tuned_baselines_floor_and_gain_oracle(tmp_path, capsys, monk
     assert code == 0 and "tuning the baselines" not in err
     code, _, err = run_main(["--scenario", "paper", "--tune-baselines", str(tuned), *FAST], capsys)
     assert code == 2 and "tuned for scenario 'hard', not 'paper'" in err
+
+
+#: A fast evaluation with its MCAP rollout, as a command line.
+COMMAND = [sys.executable, str(SCRIPT), "--scenario", "random", "--episodes", "2", "--features", "analytic",
+           "--policy", "c-jm", "--oracle-cache", "none"]
+SET_FILES = ["episodes.csv", "fig4.png", "fig4.svg", "results.csv", "results.json", "results.md",
+             "rollout_C-JM.mcap"]
+ENV = dict(os.environ, MPLBACKEND="Agg", OMP_NUM_THREADS="1",
+           PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+
+
+def test_a_stdout_closed_before_the_report_ends_quietly_with_the_set_written(tmp_path):
+    """``evaluate.py ... --out DIR | true``: the reader is gone before anything is printed."""
+    proc = subprocess.Popen([*COMMAND, "--out", str(tmp_path / "out")], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=600) == 0, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert "Error" not in stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == SET_FILES
+
+
+def test_a_reader_that_stops_after_two_lines_leaves_exit_0_and_the_set(tmp_path):
+    """``evaluate.py ... --out DIR | head -2`` under ``pipefail``: both ends exit 0."""
+    out = tmp_path / "out"
+    done = subprocess.run(["bash", "-c", f'set -o pipefail; {shlex.join([*COMMAND, "--out", str(out)])} | head -2'],
+                          cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.splitlines()[0] == "scenario=random features=analytic dynamics=on episodes=2 seed=0"
+    assert len(done.stdout.splitlines()) == 2
+    assert "Traceback" not in done.stderr
+    assert sorted(p.name for p in out.iterdir()) == SET_FILES
+
+
+def test_an_ascii_stdout_gets_the_tables_with_ascii_marks_and_the_set_its_own(tmp_path):
+    out = tmp_path / "out"
+    done = subprocess.run([*COMMAND, "--out", str(out), "--json", str(tmp_path / "out.json")], cwd=ROOT,
+                          env=dict(ENV, PYTHONIOENCODING="ascii"), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "]* " in done.stdout
+    assert "\n* an interval over fewer than 10 values" in done.stdout
+    assert "\u2020" in (out / "results.md").read_text(encoding="utf-8")  # the file keeps its mark
+    assert sorted(p.name for p in out.iterdir()) == SET_FILES
+    assert json.loads((tmp_path / "out.json").read_text())["methods"][0]["method"] == "C-JM"
