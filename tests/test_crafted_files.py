@@ -146,6 +146,7 @@ def test_resume_refuses_a_stored_interpolation(checkpoint, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_resumed_run_writes_and_connects_where_the_user_says(checkpoint, tmp_path):
     """The stored ``checkpoint.dir``, logger and Ray address point elsewhere; the resumed run
     writes only into its own folder under the command line's ``checkpoint.dir``, with the

@@ -55,6 +55,7 @@ def stored_config(root) -> dict:
     return OmegaConf.to_container(OmegaConf.load(root / "base" / ".hydra" / "config.yaml"), resolve=True)
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_resume_alone_composes_the_checkpoints_config(run):
     """The stored config, but for the keys the user gives (``USER_KEYS``: the defaults' here),
     whose stored values are kept under ``resumed_from``."""
@@ -73,6 +74,7 @@ def test_resume_alone_composes_the_checkpoints_config(run):
     assert config["checkpoint"]["dir"] == "runs"
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_resumed_run_finishes_with_the_checkpoints_settings(run):
     root, ckpts = run
     done = recipe(f"resume={ckpts[1]}", f"checkpoint.dir={root}", f"hydra.run.dir={root}/resumed",
@@ -86,6 +88,7 @@ def test_a_resumed_run_finishes_with_the_checkpoints_settings(run):
     assert max(kept) == 3 and len(kept) <= 2
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_allowed_overrides_are_taken_from_the_command_line(run):
     _, ckpts = run
     argv = continued_argv(CONFIG_DIR, "dspg", [f"resume={ckpts[1]}", "logger.backend=tensorboard",
@@ -96,6 +99,7 @@ def test_allowed_overrides_are_taken_from_the_command_line(run):
     assert config["optim"]["name"] == "adam"
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 @pytest.mark.parametrize("override", ["optim.name=sgd", "env.batch_size=8", "optim.epochs=10", "seed=1",
                                       "+extra.key=1", "~eval"])
 def test_any_other_override_is_refused_in_one_line(run, capsys, override):
@@ -108,6 +112,7 @@ def test_any_other_override_is_refused_in_one_line(run, capsys, override):
     assert ", ".join(RESUME_OVERRIDES) in err[0]
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_sweep_cannot_resume(run, capsys):
     _, ckpts = run
     with pytest.raises(SystemExit) as exit_:

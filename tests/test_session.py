@@ -165,6 +165,7 @@ def test_a_second_signal_stops_at_once_pointing_to_the_last_checkpoint(tmp_path,
     assert json.loads((tmp_path / "state.json").read_text())["state"] == "interrupted"
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_local_collector_rebuilt_after_a_dead_worker_numbers_new_trajectories(tmp_path, capsys):
     """A worker killed with SIGKILL: the collector is rebuilt (``max_restarts=1``) and every
     trajectory id after the restart is above every id before it."""

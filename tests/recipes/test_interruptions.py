@@ -80,10 +80,10 @@ def _state(run_dir: Path) -> dict:
     return json.loads((run_dir / "state.json").read_text())
 
 
-@pytest.mark.parametrize(("signum", "to_group", "backend"), [(signal.SIGTERM, False, "local"),
-                                                          (signal.SIGINT, True, "local"),
-                                                          (signal.SIGINT, True, "ray")],
-                         ids=["sigterm", "ctrl_c", "ctrl_c_ray"])
+@pytest.mark.parametrize(("signum", "to_group", "backend"), [
+    pytest.param(signal.SIGTERM, False, "local", id="sigterm"),
+    pytest.param(signal.SIGINT, True, "local", id="ctrl_c", marks=pytest.mark.long),
+    pytest.param(signal.SIGINT, True, "ray", id="ctrl_c_ray", marks=pytest.mark.long)])
 def test_a_signal_saves_the_last_complete_epoch_and_exits_with_its_code(runs, tmp_path, signum, to_group,
                                                                         backend):
     """With ``collector.backend=ray`` the run's private Ray cluster (its GCS, raylet and
@@ -142,6 +142,7 @@ def test_a_killed_worker_is_one_line_naming_it_and_the_last_checkpoint(runs, tmp
     assert state["state"] == "failed" and state["error"] == line.removeprefix("error: ")
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_killed_worker_is_replaced_while_max_restarts_allows_and_the_run_finishes(runs, tmp_path):
     epochs = 400
     proc = runs.start("run", [*TINY, f"collector.total_frames={epochs * 32}", "collector.max_restarts=1"])

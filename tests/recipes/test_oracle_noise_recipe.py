@@ -46,6 +46,7 @@ def test_own_noise_is_the_ladders_and_other_noise_is_a_lone_robots(scenario):
     assert not np.array_equal(result["oracle_other"][0], result["oracle_own"])  # the noise moved the schedules' ends
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_the_recipe_prints_every_row(capsys):
     code, out, err = run_main(["--ladder", str(LADDERS["hard"]), "--draws", "1", "--blind-draws", "1"], capsys)
     assert code == 0, err

@@ -13,6 +13,8 @@ import sys
 import pytest
 from recipe_runs import ROOT, TIMEOUT_S, load_recipe, run_recipe_main
 
+pytestmark = pytest.mark.long  # a training run to set up: run by hand with -m long
+
 run_main = functools.partial(run_recipe_main, load_recipe("preference_front"))  # (code, stdout, stderr)
 
 LADDER = ROOT / "docs" / "results" / "ladder" / "hard" / "results.json"

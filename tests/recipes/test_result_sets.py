@@ -127,6 +127,7 @@ def test_overwrite_replaces_the_set_whole_and_keeps_the_sets_inside(tmp_path, ca
     assert siblings(out) == []
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_tuning_file_inside_the_folder_belongs_to_the_set(tmp_path, capsys, monkeypatch):
     """``scripts/make_results.sh`` keeps ``tuned.json`` beside the ladder's results: it is tuned
     into the set being written when missing or with ``--retune``, else read from the set it
@@ -193,6 +194,7 @@ def _phases(proc: subprocess.Popen, out: Path) -> tuple[float, float, float]:
     return writing - started, swapped - writing, time.monotonic() - swapped
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_a_kill_at_any_moment_leaves_one_whole_set(tmp_path):
     """The first run's phases set the kill times (a third at any moment of the run, the rest
     from the start of the writing of the set to twice its length, past the swap); after each kill the folder holds one whole set,

@@ -40,6 +40,7 @@ def runs(tmp_path_factory):
     r.kill_all()
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_two_runs_asking_for_one_directory_get_two_each_with_its_whole_log(runs):
     first, second = runs.wait("first").check(), runs.wait("second").check()
     assert first.checkpoint_dir == second.checkpoint_dir

@@ -230,6 +230,7 @@ def test_the_world_is_no_pickle():
     assert json.loads(part["world_scalars"].numpy().tobytes()) == {"sim.fixed_start_seen": True}
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_resume_from_a_crafted_collection_is_one_line_and_exit_2(resumable, tmp_path):
     canary = tmp_path / "canary"
     resumed = {

@@ -218,6 +218,7 @@ def test_serial_env():
     _check_batched(SerialEnv(2, [_factory(1), _factory(2)]))
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_parallel_env():
     _check_batched(ParallelEnv(2, [_factory(1), _factory(2)], mp_start_method="spawn"))
 

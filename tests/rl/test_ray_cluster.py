@@ -200,6 +200,7 @@ def test_unreachable_address_is_one_line_exit_2(tmp_path):
     assert elapsed < 30, elapsed
 
 
+@pytest.mark.long  # slow: run by hand (python -m pytest -m long)
 def test_dead_worker_stops_the_run_naming_it(head, tmp_path):
     proc = _recipe("collector.backend=ray", "collector.num_workers=2", "optim.epochs=10000",
                    "checkpoint.every=1", f"collector.ray_address={head[0]}", tmp_path=tmp_path)
