@@ -238,6 +238,7 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
 
 
 def _record_failure(runs: Sequence[Run], err: BaseException) -> None:
+    """Each run's state ``failed``, with the error's type and first line."""
     for run in runs:
         record_state(run.run_dir, "failed", error=f"{type(err).__name__}: {_first_line(err)}")
 
