@@ -12,9 +12,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
-RANKS = {"options": 0, "files": 0, "checkpoint_archive": 0, "archive_layout": 0, "signing": 0, "sim": 1,
+RANKS = {"options": 0, "files": 0, "checkpoint_archive": 0, "archive_layout": 0, "signing": 0, "run_state": 0, "sim": 1,
          "control": 2, "deploy": 3, "gymnasium_env": 3, "rl": 4, "evaluation": 5, "config": 6, "schema": 6,
-         "cli": 6, "resume": 6, "session": 6, "seed_runs": 6, "recipes": 7}
+         "cli": 6, "resume": 6, "session": 6, "seed_runs": 6, "stop_requests": 6,
+         "recipes": 7}
 #: The recipes are tested through their command lines, REINFORCE's and PPO's in one module.
 RECIPE_TESTS = {"reinforce": "value_recipes", "ppo": "value_recipes"}
 

@@ -6,7 +6,10 @@ and the run's summary."""
 import json
 import os
 import signal
+import threading
+import time
 
+import psutil
 import pytest
 import torch
 from factories import recipe_config, with_overrides
@@ -15,10 +18,22 @@ from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.rl.errors import CollectorWorkerError
 from vbc_trl.rl.learners import make_models
 from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_training_collector
+from vbc_trl.run_state import process_identity
 from vbc_trl.seed_runs import Run
 from vbc_trl.session import finish, record_state, start_collector, training
+from vbc_trl.stop_requests import stop_requests
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
+
+
+@pytest.fixture(autouse=True)
+def _handlers_given_back():
+    """The signal handlers as they were: ``start_collector`` installs the job's, which the
+    main loop (``training``) gives back, and some tests start a collector alone."""
+    previous = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
 
 
 def _writer(tmp_path, models, writer_class=CheckpointWriter) -> CheckpointWriter:
@@ -210,3 +225,58 @@ def test_each_seed_of_a_batched_job_collects_what_its_one_seed_run_collects(tmp_
         assert batch[k].shape == expected.shape == (2, 2, 5)
         for key in keys:
             assert torch.equal(batch[k][key], expected[key]), (seed, key)
+
+
+def test_a_signal_before_the_first_epoch_ends_each_run_with_no_checkpoint(tmp_path, capsys):
+    """A SIGTERM recorded since the collector's start (by the handler ``start_collector``
+    installs) stops a job of two seeds before its first epoch: exit 143, one line saying
+    there is no checkpoint yet, each seed's state ``interrupted`` with none."""
+    models = make_models(recipe_config("dspg"), "dspg")
+    dirs = [tmp_path / "seed0", tmp_path / "seed1"]
+    runs = [Run(path, Progress(), _writer(path, models)) for path in dirs]
+    collector, started = _Collector(), []
+    stop_requests()
+    os.kill(os.getpid(), signal.SIGTERM)
+    with pytest.raises(SystemExit) as exit_, training(collector, runs) as loop:
+        for epoch in loop.epochs(range(5)):
+            started.append(epoch)
+    assert (exit_.value.code, started) == (128 + signal.SIGTERM, [])
+    assert capsys.readouterr().err.strip().splitlines() == ["interrupted by SIGTERM: no checkpoint yet"]
+    for path in dirs:
+        state = json.loads((path / "state.json").read_text())
+        assert (state["state"], state["signal"], state["checkpoint"], state["epoch"]) == ("interrupted", "SIGTERM",
+                                                                                         None, 0)
+        assert not (path / "checkpoints").exists()
+    assert collector.shut_down
+
+
+def _spawned_workers(seen: list) -> None:
+    """Collect this process's collector workers (``spawn_main`` children) into ``seen`` until
+    one appears, then send this process SIGTERM."""
+    while not seen:
+        seen.extend(p for p in psutil.Process().children(recursive=True)
+                    if any("spawn_main" in part for part in p.cmdline()))
+        time.sleep(0.02)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def test_a_signal_while_the_workers_spawn_stops_the_run_once_they_are_up(tmp_path, capsys):
+    """SIGTERM as the first of two workers appears: the collector is built all the same,
+    then shut down; the state says when and the running record held the process's
+    identity; no worker is left."""
+    cfg = with_overrides(recipe_config("reinforce"), **{**TINY, "collector.num_workers": 2})
+    actor = make_models(cfg, "reinforce").actor
+    seen: list = []
+    watcher = threading.Thread(target=_spawned_workers, args=(seen,), daemon=True)
+    watcher.start()
+    with pytest.raises(SystemExit) as exit_:
+        start_collector(cfg, actor, tmp_path, Progress())
+    watcher.join()
+    assert exit_.value.code == 128 + signal.SIGTERM
+    assert capsys.readouterr().err.strip().splitlines() == ["interrupted by SIGTERM: no checkpoint yet"]
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert (state["state"], state["checkpoint"], state["pid"]) == ("interrupted", None, os.getpid())
+    assert {key: state[key] for key in ("pid_start", "boot_id")} == {key: process_identity()[key]
+                                                                   for key in ("pid_start", "boot_id")}
+    psutil.wait_procs(seen, timeout=30)
+    assert [p.pid for p in seen if p.is_running() and p.status() != psutil.STATUS_ZOMBIE] == []

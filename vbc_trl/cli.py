@@ -93,6 +93,45 @@ def read_ladder(path: str, key: str, what: str, how: str) -> dict:
     return ladder
 
 
+def add_incomplete_flag(parser: argparse.ArgumentParser, use: str) -> None:
+    """``--allow-incomplete``, of the commands that read training runs; ``use``: what it
+    lets them do with a run that has not finished."""
+    parser.add_argument("--allow-incomplete", action="store_true",
+                        help=f"{use} a run that has not finished (running, died, interrupted or failed: "
+                             "its state.json, vbc_trl.run_state) from its last checkpoint")
+
+
+def open_run_state(run_dir: str | Path, label: str):
+    """The state of the training run in ``run_dir`` (``vbc_trl.run_state.read_run_state``) as a
+    command that opens the run finds it: once no process writes the run, the leftovers of its
+    killed checkpoint writes are removed. An unreadable ``state.json`` is one line naming it
+    (after ``label``) and exit 2."""
+    from .checkpoint_archive import remove_leftovers
+    from .run_state import read_run_state
+
+    try:
+        state = read_run_state(run_dir)
+    except ValueError as err:
+        fail(f"{label}: {err}")
+    if state.writer_gone:
+        remove_leftovers(Path(run_dir) / "checkpoints")
+    return state
+
+
+def check_run_finished(run_dir: str | Path, checkpoint: Path, allow_incomplete: bool, label: str) -> None:
+    """A training run a command reads (``label`` names it in the lines), whose last
+    checkpoint is ``checkpoint``, opened (``open_run_state``): one that has not finished is
+    refused in one line (exit 2) unless ``allow_incomplete``, when one line says its last
+    checkpoint is used."""
+    state = open_run_state(run_dir, label)
+    if state.finished:
+        return
+    if not allow_incomplete:
+        fail(f"{label}: the run {state.describe()} and has not finished; pass --allow-incomplete to use its "
+             f"last checkpoint, {checkpoint}")
+    print(f"note: {label}: the run {state.describe()}; using its last checkpoint, {checkpoint}", file=sys.stderr)
+
+
 def command_line(recipe: str, argv: Sequence[str]) -> str:
     """The command that ran the recipe ``recipe`` with ``argv``, as a report records it: the
     console script (``vbc-compare-learners ...``) or ``python -m vbc_trl.recipes.<recipe>``

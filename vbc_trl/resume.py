@@ -18,6 +18,11 @@ stored config is resolved, so a stored string holding an interpolation (``${...}
 Hydra would resolve, ``vbc_unique_dir`` making a folder) is refused, and so is a stored
 ``env.scenario`` with a ``..`` part (the run folder's name holds it).
 
+A checkpoint in a run's ``checkpoints/`` folder names that run's state when it has not
+finished (``note: ... the run <dir> died (its process 4321 is gone); continuing it from
+<checkpoint>``; ``vbc_trl.run_state``), and the leftovers of killed writes there are removed
+once no process writes the run.
+
 Hydra composes the recipe's config itself, so ``continued_argv`` rewrites the command line
 into the overrides that turn the YAML defaults into the stored config (then the allowed
 ones), and checks that Hydra composes exactly that config from them. The run directory, its
@@ -30,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path, PurePath
 
@@ -42,7 +48,7 @@ from .checkpoint_archive import (
     read_json_part,
     verify,
 )
-from .cli import fail
+from .cli import fail, open_run_state
 from .seed_runs import job_checkpoints
 
 #: The keys a resumed run may take from its command line (``group.*``: every key of the
@@ -133,6 +139,7 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
             check_parts(path, parts, ("progress", "resume", "env"))
     except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
+    _name_unfinished_runs(resume, checkpoints)
     if len(checkpoints) > 1 or Path(resume).is_dir():  # a batched job: its seeds, in its order
         seeds = [read_json_part(path, "config").get("seed") for path in checkpoints]
         stored = {**stored, "seed": defaults["seed"], "seeds": seeds}
@@ -140,6 +147,20 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
                  *(o.input_line for o in parsed)]
     _check_round_trip(config_dir, config_name, overrides, stored, resume)
     return [*flags, *overrides]
+
+
+def _name_unfinished_runs(resume: str, checkpoints: Sequence[str | Path]) -> None:
+    """The runs of ``checkpoints`` (those in a run's ``checkpoints/`` folder) opened
+    (``vbc_trl.cli.open_run_state``: the leftovers of killed writes of a run no process
+    writes removed), and one line for each that has not finished (a run that died is what
+    resuming is for)."""
+    for path in map(Path, checkpoints):
+        if path.parent.name != "checkpoints":
+            continue
+        state = open_run_state(path.parent.parent, f"resume={resume!r}")
+        if not state.finished:
+            print(f"note: resume={resume!r}: the run {path.parent.parent} {state.describe()}; continuing it from "
+                  f"{path.name}", file=sys.stderr)
 
 
 def _check_stored(resume: str, stored: Mapping) -> None:

@@ -3,16 +3,21 @@ collector, keep the main loop's failures and signals to one line, record the run
 ``state.json``, and end the run with its final checkpoint, learning curve, closed logger and
 summary. A recipe reads top to bottom with these calls in it.
 
-The state file of a run directory is ``running`` (with the PID, start time and command) from
-the collector's start, then ``finished`` (the final checkpoint), ``interrupted`` (the signal
-and the checkpoint of the last complete epoch) or ``failed`` (the one-line error); each
-version is written whole (``vbc_trl.files.atomic_output``).
+The state file of a run directory is ``running`` (with the process's identity,
+``vbc_trl.run_state.process_identity``, its start time and command) from the collector's
+start, then ``finished`` (the final checkpoint), ``interrupted`` (the signal and the
+checkpoint of the last complete epoch, or none) or ``failed`` (the one-line error); each
+version is written whole (``vbc_trl.files.atomic_output``). ``vbc_trl.run_state`` reads it,
+and tells a ``running`` run whose process is gone as ``died``.
+
+SIGINT and SIGTERM are handled from before the state says ``running``
+(``vbc_trl.stop_requests``): one that comes while the collector starts is acted on as soon
+as its workers are up, one that comes later at the end of the epoch under way.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import shlex
 import signal
 import sys
@@ -23,9 +28,10 @@ from pathlib import Path
 
 from .cli import fail
 from .files import atomic_output
+from .run_state import STATE_FILE, process_identity
 from .seed_runs import Run
+from .stop_requests import signals_ignored, spawning, stop_requests
 
-STATE_FILE = "state.json"
 #: The seed stream of a local collector rebuilt after a dead worker: ``derive_seed(seed,
 #: epoch, RESTART_STREAM, restart)``, apart from the ``(seed, epoch)`` streams of a start or
 #: resume and the ``(seed, epoch, 1)`` starts of an evaluation.
@@ -48,25 +54,15 @@ def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
-@contextmanager
-def _signals_ignored(*signums: int) -> Iterator[None]:
-    """``signums`` ignored inside (processes started there inherit it), restored after."""
-    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in signums}
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-
-
 class RestartingCollector:
     """The recipe's collector (``collector``), each seed of the job (``seeds``) seeding its
     group of robots from ``(seed, epoch)`` (a resumed run with one worker then takes up the
     checkpoint's collection state, ``vbc_trl.rl.continuation``), holding the trainer's
     weights; iterating it gives the collector's batches.
 
-    Its local worker processes start with SIGINT ignored: a Ctrl-C reaches the whole process
-    group, and the trainer, not each worker, decides how the run ends. A dead local worker
+    Its local worker processes start with SIGINT blocked (``vbc_trl.stop_requests.spawning``):
+    a Ctrl-C reaches the whole process group, and the trainer, not each worker, decides how
+    the run ends. A dead local worker
     (``CollectorWorkerError``) is raised, or, while ``collector.max_restarts`` allows, every
     worker is replaced by a rebuilt collector (seeded ``derive_seed(seed, epoch,
     RESTART_STREAM, restart)`` for each seed, the current weights) and collection goes on; its trajectory
@@ -88,7 +84,7 @@ class RestartingCollector:
         from .rl.training import derive_seed, make_training_collector
 
         group_seeds = [derive_seed(seed, epoch, *restart) for seed in self.seeds]
-        with _signals_ignored(signal.SIGINT):
+        with spawning():
             collector = make_training_collector(self.cfg, self.actor, self.run_dir, group_seeds)
         collector.set_seed(group_seeds[0])
         collector.update_policy_weights_()
@@ -138,16 +134,21 @@ class RestartingCollector:
 
 def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None, seeds=None) -> RestartingCollector:
     """The recipe's :class:`RestartingCollector` for the job's ``seeds`` (default: ``seed``),
-    the state of each of its ``run_dirs`` (default: ``run_dir``) recorded ``running`` first.
-    An unreachable Ray address is one line and exit 2; a worker that dies at start one line
-    and exit 1 (the state ``failed``)."""
+    the state of each of its ``run_dirs`` (default: ``run_dir``) recorded ``running`` first,
+    with SIGINT and SIGTERM handled before (``vbc_trl.stop_requests``). A signal that came
+    while the collector started stops the run once its workers are up: the workers shut
+    down, each state ``interrupted``, one line, exit 128 + the signal's number. An
+    unreachable Ray address is one line and exit 2; a worker that dies at start one line and
+    exit 1 (the state ``failed``)."""
     from .rl.errors import CollectorWorkerError, RayAddressError
 
+    stop = stop_requests()
     run_dirs = [run_dir] if run_dirs is None else list(run_dirs)
     for path in run_dirs:
-        record_state(path, "running", pid=os.getpid(), started=_now(), command=shlex.join([sys.executable, *sys.argv]))
+        record_state(path, "running", **process_identity(), started=_now(),
+                     command=shlex.join([sys.executable, *sys.argv]))
     try:
-        return RestartingCollector(cfg, actor, run_dir, progress, [cfg["seed"]] if seeds is None else seeds)
+        collector = RestartingCollector(cfg, actor, run_dir, progress, [cfg["seed"]] if seeds is None else seeds)
     except (RayAddressError, CollectorWorkerError) as err:
         for path in run_dirs:
             record_state(path, "failed", error=str(err))
@@ -155,6 +156,10 @@ def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None,
             fail(str(err))
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
+    if stop.requested:
+        with signals_ignored():
+            _stopped(stop.signal_name, run_dirs, [None] * len(run_dirs), progress.epoch, collector, saved_now=False)
+    return collector
 
 
 @contextmanager
@@ -176,8 +181,9 @@ class StopRequested(Exception):
 
 class TrainingLoop:
     """What the main loop checks: :meth:`epochs` gives the epochs of ``bar`` until a signal
-    asks the run to stop (``torchrl.checkpoint.StopOnSignal``: the first SIGINT or SIGTERM
-    is a request, a second one a ``KeyboardInterrupt``)."""
+    asks the run to stop (``vbc_trl.stop_requests.StopRequests``, armed: the first SIGINT or
+    SIGTERM is a request, a second one a ``KeyboardInterrupt``, as TorchRL's
+    ``StopOnSignal``)."""
 
     def __init__(self, stop) -> None:
         self.stop = stop
@@ -198,18 +204,19 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
       complete epoch is written (further signals ignored while they are), one line
       ``interrupted by SIGTERM: checkpoint <path> (epoch <n>)``, exit 128 + the signal's
       number; a second signal before the epoch ends stops at once, pointing to the last
-      checkpoints written;
+      checkpoints written (``no checkpoint yet`` when there is none); a signal that came
+      since the collector's start (``start_collector`` installed the handler) stops the run
+      before its first epoch;
     * a worker that dies: one line naming it and the last checkpoints, exit 1;
     * anything else raised: the state ``failed``, and the error as it is;
 
     the collector (its workers, its Ray actors and local cluster) is shut down however the
     loop ends, and each run's state recorded."""
-    from torchrl.checkpoint import StopOnSignal
-
     from .rl.errors import CollectorWorkerError
 
     first_epoch = runs[0].progress.epoch
-    with StopOnSignal() as stop:
+    stop = stop_requests().arm()
+    try:
         try:
             yield TrainingLoop(stop)
         except StopRequested as request:
@@ -228,6 +235,8 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
             raise
         finally:
             collector.shutdown()
+    finally:
+        stop.restore()
 
 
 def _paths(paths) -> str:
@@ -239,16 +248,24 @@ def _interrupted(name: str, runs: Sequence[Run], *, saved_now: bool, collector) 
     """End an interrupted job: with ``saved_now`` each run's checkpoint of the last complete
     epoch is written, else the last ones written stand; one line, exit 128 + the signal
     number."""
-    epoch = runs[0].progress.epoch
-    with _signals_ignored(signal.SIGINT, signal.SIGTERM):
+    with signals_ignored():
         paths = [run.checkpoints.save(run.progress, run.progress.metrics) if saved_now else run.checkpoints.last()
                  for run in runs]
-        collector.shutdown()
-        for run, path in zip(runs, paths, strict=True):
-            record_state(run.run_dir, "interrupted", signal=name, checkpoint=str(path) if path else None,
-                         epoch=run.progress.epoch)
-    noun = "checkpoint" if len(runs) == 1 else "checkpoints"
-    where = f"{noun} {_paths(paths)} (epoch {epoch})" if saved_now else f"last {noun} {_paths(paths)}"
+        _stopped(name, [run.run_dir for run in runs], paths, runs[0].progress.epoch, collector, saved_now=saved_now)
+
+
+def _stopped(name: str, run_dirs: Sequence[Path], paths, epoch: int, collector, *, saved_now: bool) -> None:
+    """The end of a stopped job (signals ignored): the collector shut down, each run's state
+    ``interrupted`` with its checkpoint of ``paths`` (``None``: none), the line, exit 128 +
+    the signal's number."""
+    collector.shutdown()
+    for run_dir, path in zip(run_dirs, paths, strict=True):
+        record_state(run_dir, "interrupted", signal=name, checkpoint=str(path) if path else None, epoch=epoch)
+    noun = "checkpoint" if len(run_dirs) == 1 else "checkpoints"
+    if saved_now:
+        where = f"{noun} {_paths(paths)} (epoch {epoch})"
+    else:
+        where = f"last {noun} {_paths(paths)}" if any(paths) else "no checkpoint yet"
     print(f"interrupted by {name}: {where}", file=sys.stderr, flush=True)
     sys.exit(128 + signal.Signals[name].value)
 

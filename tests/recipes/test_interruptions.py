@@ -1,11 +1,16 @@
 """A training run stopped from outside, through its real command line: SIGTERM, a Ctrl-C (SIGINT
-to the whole process group, as a terminal sends it) and a local worker killed with SIGKILL.
+to the whole process group, as a terminal sends it), a local worker killed with SIGKILL, and
+the trainer itself killed with SIGKILL.
 
 Each run is a tiny REINFORCE (two local workers, 32 frames a batch) that would go on for
-minutes; the fault is injected once its checkpoint of epoch 2 is on disk. What is checked: the
-exit code, the one line that says what happened, no traceback, the checkpoint of the last
-complete epoch (its epoch against the rows of the run's CSV log), no process of the run left,
-and the run's ``state.json``."""
+minutes; the fault is injected once its checkpoint of epoch 2 is on disk, or, for a signal at
+start-up, at one of three instants: as ``state.json`` appears (before the collector is
+built), as the first worker process appears (while the workers spawn) and as the run's log
+folder appears (the collector up, the first epoch not ended). What is checked: the exit code,
+the one line that says what happened, no traceback, the checkpoint of the last complete epoch
+(its epoch against the rows of the run's CSV log), no process of the run left (every child
+the trainer had while it ran), and the run's ``state.json``; for a killed trainer, the run
+read as ``died`` and what ``evaluate --run``, ``compare_learners`` and ``resume=`` make of it."""
 
 from __future__ import annotations
 
@@ -18,9 +23,10 @@ from pathlib import Path
 
 import psutil
 import pytest
-from recipe_runs import ROOT, Runs, read_scalar
+from recipe_runs import ROOT, Runs, load_recipe, read_scalar, run_recipe_main
 
 from vbc_trl.rl.checkpoint import read_checkpoint
+from vbc_trl.run_state import read_run_state
 
 TINY = ["collector.num_workers=2", "env.batch_size=2", "collector.steps_per_batch=8", "env.max_steps=12",
         "eval.every=0", "logger.backend=csv", "checkpoint.every=2"]
@@ -158,3 +164,158 @@ def test_a_killed_worker_is_replaced_while_max_restarts_allows_and_the_run_finis
     assert len(read_scalar(run_dir, "train/return")) == epochs
     state = _state(run_dir)
     assert (state["state"], state["checkpoint"]) == ("finished", str(final))
+
+
+#: When a start-up signal is sent: what the test waits for in the run's folder or among the
+#: trainer's children.
+INSTANTS = {
+    "state_file": lambda proc, folder: any(folder.rglob("state.json")),
+    "workers_spawning": lambda proc, folder: bool(_workers(proc.pid)),
+    "first_epoch": lambda proc, folder: any(folder.rglob("logs/scalars")),
+}
+DSPG_TINY = ["collector.num_workers=2", "env.batch_size=2", "collector.episodes_per_epoch=2", "env.max_steps=12",
+             "env.features=analytic", "eval.every=0", "logger.backend=csv", "optim.epochs=100000"]
+
+
+def _signal_at(proc, folder: Path, instant: str, signum: int, to_group: bool) -> tuple[list, set]:
+    """Send ``signum`` (to the process group with ``to_group``) once ``INSTANTS[instant]``
+    holds; every child process the trainer had until it ended, and the PIDs of those that
+    were collector workers."""
+    seen: dict[int, psutil.Process] = {}
+    workers: set[int] = set()
+
+    def children():
+        try:
+            found = psutil.Process(proc.pid).children(recursive=True)
+        except psutil.NoSuchProcess:
+            return
+        for p in found:
+            if p.pid not in seen:
+                seen[p.pid] = p
+                workers.update({p.pid} & {w.pid for w in _workers(proc.pid)})
+
+    deadline = time.monotonic() + STARTUP_S
+    while not INSTANTS[instant](proc, folder):
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before {instant}"
+        assert time.monotonic() < deadline, f"no {instant} within {STARTUP_S} s"
+        children()
+        time.sleep(0.02)
+    children()
+    if to_group:
+        os.killpg(proc.pid, signum)
+    else:
+        os.kill(proc.pid, signum)
+    while proc.poll() is None:
+        children()
+        time.sleep(0.05)
+    return list(seen.values()), workers
+
+
+START_UP = [(recipe, instant, signum, seeds) for recipe, instant, signum, seeds in [
+    *[("reinforce", instant, signum, None) for instant in INSTANTS for signum in (signal.SIGTERM, signal.SIGINT)],
+    ("reinforce", "state_file", signal.SIGTERM, "[0,1]"),
+    ("dspg", "workers_spawning", signal.SIGINT, None),
+]]
+
+
+@pytest.mark.parametrize(("recipe", "instant", "signum", "seeds"), START_UP,
+                         ids=[f"{r}-{i}-{signal.Signals(n).name}{'-seeds' if s else ''}" for r, i, n, s in START_UP])
+def test_a_signal_at_start_up_stops_the_run_once_its_workers_are_up(tmp_path, recipe, instant, signum, seeds):
+    """Before the first epoch ends: no checkpoint yet, and the line says so; a signal while
+    the first epoch runs may instead complete it and save it (the checkpoint of epoch 1).
+    SIGINT goes to the process group, as a Ctrl-C: the workers hold it and print nothing."""
+    runs = Runs(tmp_path, ROOT / "recipes" / f"{recipe}.py")
+    overrides = DSPG_TINY if recipe == "dspg" else [*TINY, ENDLESS, "collector.steps_per_batch=200"]
+    try:
+        proc = runs.start("run", [*overrides, *([f"seeds={seeds}"] if seeds else [])], own_group=True)
+        spawned, workers = _signal_at(proc, tmp_path / "run", instant, signum, to_group=signum == signal.SIGINT)
+        result = runs.wait("run")
+    finally:
+        runs.kill_all()
+
+    name = signal.Signals(signum).name
+    assert result.returncode == 128 + signum, result.stderr[-2000:]
+    lines = re.findall(rf"^interrupted by {name}: (no checkpoint yet|checkpoint (\S+) \(epoch 1\))$", result.stderr,
+                       re.MULTILINE)
+    assert len(lines) == 1, result.stderr[-2000:]
+    for text in (result.stdout, result.stderr):
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text
+    if instant != "first_epoch":
+        assert lines[0][0] == "no checkpoint yet"
+    saved = lines[0][1] or None
+    run_dirs = [result.run_dir / f"seed{k}" for k in (0, 1)] if seeds else [result.run_dir]
+    for run_dir in run_dirs:
+        state = json.loads((run_dir / "state.json").read_text())
+        assert (state["state"], state["signal"], state["checkpoint"]) == ("interrupted", name, saved)
+        assert sorted(p.name for p in (run_dir / "checkpoints").glob("*.ckpt")) == ([Path(saved).name] if saved
+                                                                                    else [])
+    assert len(workers) == 2  # the workers came up, and none is left
+    assert _alive(spawned) == []
+
+
+def _leftover(run_dir: Path, epoch: int) -> Path:
+    """A staging folder as a checkpoint write killed midway leaves it
+    (``torchrl.checkpoint.Checkpoint.save``: ``.<name>.stage-<hex>/``)."""
+    stage = run_dir / "checkpoints" / f".epoch_{epoch:06d}.ckpt.stage-{os.urandom(16).hex()}"
+    (stage / "components").mkdir(parents=True)
+    (stage / "components" / "part.json").write_text("{}")
+    return stage
+
+
+def test_a_killed_trainer_reads_died_and_is_refused_unless_allowed(runs, tmp_path, capsys):
+    """SIGKILL to the trainer's process group mid-training: ``state.json`` keeps ``running``,
+    which reads as ``died``, as does the same record naming a live program's PID or another
+    boot. ``evaluate --run`` and ``compare_learners`` refuse the run in one line (exit 2), and
+    evaluate takes its last checkpoint with ``--allow-incomplete``; ``resume=`` names it as
+    died; each of them removes the staging folder a killed write left."""
+    from vbc_trl.recipes import CONFIG_DIR
+    from vbc_trl.resume import continued_argv
+
+    proc = runs.start("run", [*TINY, ENDLESS], own_group=True)
+    run_dir = _wait_for_checkpoint(proc, tmp_path / "run")
+    spawned = psutil.Process(proc.pid).children(recursive=True)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=EXIT_S)
+    assert _alive(spawned) == []
+    recorded = _state(run_dir)
+    assert recorded["state"] == "running"
+    state = read_run_state(run_dir)
+    assert (state.state, state.reason) == ("died", f"its process {proc.pid} is gone")
+    other = tmp_path / "other"
+    other.mkdir()
+    for change, reason in [({"pid": os.getpid()}, f"its PID {os.getpid()} is another program's now"),
+                           ({"boot_id": "0" * 8 + "-0000-0000-0000-" + "0" * 12},
+                            "it ran in an earlier boot of this machine")]:
+        (other / "state.json").write_text(json.dumps({**recorded, **change}))
+        assert (read_run_state(other).state, read_run_state(other).reason) == ("died", reason)
+
+    last = max((run_dir / "checkpoints").glob("epoch_*.ckpt"))
+    died = f"the run died (its process {proc.pid} is gone)"
+    evaluate, out = load_recipe("evaluate"), tmp_path / "eval.json"
+    flags = ["--run", run_dir, "--episodes", "2", "--policy", "", "--json", out]
+    stage = _leftover(run_dir, 9)
+    code, _, err = run_recipe_main(evaluate, flags, capsys)
+    assert (code, err) == (2, f"error: --run {run_dir}: {died} and has not finished; pass --allow-incomplete to "
+                              f"use its last checkpoint, {last}\n")
+    assert not stage.exists()
+    assert not out.exists()
+    code, _, err = run_recipe_main(evaluate, [*flags, "--allow-incomplete"], capsys)
+    assert code == 0, err[-2000:]
+    assert err.count(f"note: --run {run_dir}: {died}; using its last checkpoint, {last}\n") == 1
+    assert json.loads(out.read_text())["args"]["checkpoint"] == [str(last)]
+
+    stage = _leftover(run_dir, 10)
+    tuned = tmp_path / "tuned.json"
+    code, _, err = run_recipe_main(load_recipe("compare_learners"), [run_dir, "--tune-baselines", tuned], capsys)
+    assert (code, err) == (2, f"error: {run_dir.resolve()}: {died} and has not finished; pass --allow-incomplete "
+                              f"to use its last checkpoint, {last.resolve()}\n")
+    assert not stage.exists()
+    assert not tuned.exists()
+
+    stage = _leftover(run_dir, 11)
+    argv = continued_argv(CONFIG_DIR, "reinforce", [f"resume={last}"])
+    assert f"resume={last}" in argv
+    assert capsys.readouterr().err == (f"note: resume={str(last)!r}: the run {run_dir} died (its process {proc.pid} "
+                                         f"is gone); continuing it from {last.name}\n")
+    assert not stage.exists()
+    assert sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))[-1] == last  # the checkpoints kept

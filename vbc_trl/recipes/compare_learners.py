@@ -5,7 +5,8 @@
 
 Every run below the given folders (single runs or ``-m`` sweeps) is found by its checkpoints
 and its final checkpoint evaluated on ``--episodes`` held-out starts (analytic features) and
-scored on the training starts. Each learner's seeds are aggregated by the interquartile mean
+scored on the training starts. A run that has not finished (its ``state.json``: running, died,
+interrupted or failed) is refused in one line unless ``--allow-incomplete``. Each learner's seeds are aggregated by the interquartile mean
 with bootstrap intervals over seeds, and its best seed by training score is compared (paired)
 with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. Prints
 the tables; ``--out DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg``
@@ -21,7 +22,9 @@ from pathlib import Path
 
 from vbc_trl.cli import (
     ArgumentParser,
+    add_incomplete_flag,
     check_out_dir,
+    check_run_finished,
     command_line,
     fail,
     int_at_least,
@@ -41,6 +44,7 @@ def parse_args(argv):
                    help="oracle cache directory (default ~/.cache/vbc-trl; 'none' for no cache)")
     p.add_argument("--out", default=None, metavar="DIR", help="write the result set here (made if missing)")
     p.add_argument("--overwrite", action="store_true", help="with --out: replace the set of a folder that holds files")
+    add_incomplete_flag(p, "compare")
     return p.parse_args(argv)
 
 
@@ -59,6 +63,8 @@ def main(argv=None) -> int:
     command = command_line("compare_learners", argv)
     try:
         runs = find_runs(args.runs)
+        for run in runs:
+            check_run_finished(run.run_dir, run.checkpoint, args.allow_incomplete, str(run.run_dir))
         scenarios = sorted({r.scenario for r in runs})
         if len(scenarios) != 1:
             fail(f"the runs were trained on several scenarios ({', '.join(scenarios)}): compare one at a time")

@@ -14,7 +14,10 @@ processes (default 2 for rendered features, 1 for analytic).
 The settings have the names of training's config keys: ``--scenario``, ``--features``,
 ``--gain`` and ``--dynamics`` are ``env.*``, ``--seed`` is ``seed``, ``--episodes`` is
 ``eval.episodes``. ``--run`` takes them from a training run (``env.*`` of its config) and
-evaluates its final checkpoint; a flag given overrides the run. Without ``--run`` they default
+evaluates its final checkpoint; a flag given overrides the run. A run that has not finished
+(its ``state.json``, ``vbc_trl.run_state``: running, died, interrupted or failed) is refused
+in one line unless ``--allow-incomplete``, which evaluates its last checkpoint and says so.
+Without ``--run`` they default
 to training's own evaluation (``config/common.yaml``: ``eval.scenario``, ``eval.features``,
 ``env.dynamics``), and the gain to the first checkpoint's, else the scenario's.
 
@@ -48,8 +51,10 @@ from pathlib import Path
 
 from vbc_trl.cli import (
     ArgumentParser,
+    add_incomplete_flag,
     add_signature_flags,
     check_out_dir,
+    check_run_finished,
     check_signatures,
     command_line,
     fail,
@@ -146,6 +151,7 @@ def make_parser(defaults: dict) -> ArgumentParser:
     p.add_argument("--json", default=None, metavar="FILE.json",
                    help="write the summaries to this JSON file (replaced whole if it exists)")
     add_signature_flags(p)
+    add_incomplete_flag(p, "with --run: evaluate")
     return p
 
 
@@ -165,6 +171,8 @@ def parse_args(argv):
     for key in RUN_SETTINGS:
         if getattr(args, key) is None:
             setattr(args, key, given[key])
+    if run and Path(args.run).is_dir():
+        check_run_finished(args.run, run.checkpoint, args.allow_incomplete, f"--run {args.run}")
     if run:
         check_signatures(args, [run.checkpoint])
         args.checkpoint = [str(run.checkpoint), *args.checkpoint]
