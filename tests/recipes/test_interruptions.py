@@ -212,15 +212,21 @@ def _signal_at(proc, folder: Path, instant: str, signum: int, to_group: bool) ->
     return list(seen.values()), workers
 
 
-START_UP = [(recipe, instant, signum, seeds) for recipe, instant, signum, seeds in [
+#: In CI: SIGTERM as ``state.json`` appears and Ctrl-C while the workers spawn; the other
+#: instants, the two-seed job and DSPG are ``long`` (run by hand).
+IN_CI = {("state_file", signal.SIGTERM), ("workers_spawning", signal.SIGINT)}
+START_UP = [pytest.param(recipe, instant, signum, seeds,
+                         id=f"{recipe}-{instant}-{signal.Signals(signum).name}{'-seeds' if seeds else ''}",
+                         marks=() if recipe == "reinforce" and not seeds and (instant, signum) in IN_CI
+                         else pytest.mark.long)
+            for recipe, instant, signum, seeds in [
     *[("reinforce", instant, signum, None) for instant in INSTANTS for signum in (signal.SIGTERM, signal.SIGINT)],
     ("reinforce", "state_file", signal.SIGTERM, "[0,1]"),
     ("dspg", "workers_spawning", signal.SIGINT, None),
 ]]
 
 
-@pytest.mark.parametrize(("recipe", "instant", "signum", "seeds"), START_UP,
-                         ids=[f"{r}-{i}-{signal.Signals(n).name}{'-seeds' if s else ''}" for r, i, n, s in START_UP])
+@pytest.mark.parametrize(("recipe", "instant", "signum", "seeds"), START_UP)
 def test_a_signal_at_start_up_stops_the_run_once_its_workers_are_up(tmp_path, recipe, instant, signum, seeds):
     """Before the first epoch ends: no checkpoint yet, and the line says so; a signal while
     the first epoch runs may instead complete it and save it (the checkpoint of epoch 1).
