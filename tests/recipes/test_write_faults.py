@@ -105,3 +105,17 @@ def test_an_out_that_is_a_mount_point_gets_the_whole_set_and_keeps_its_nested_se
     written = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
     estimate = set_size(parse_args([*EVALUATE[2:], "--out", str(out)]))
     assert written <= estimate <= 4 * written, (written, estimate)
+
+
+def test_a_read_only_checkpoint_dir_is_refused_in_one_line_before_the_run(tmp_path, tmpfs):
+    """``checkpoint.dir`` on a read-only disk: the run directory cannot be made, so the
+    command ends in one line naming it and the error, exit 2, with nothing run or written."""
+    disk = tmpfs.read_only(tmpfs.mount(tmp_path / "disk"))
+    done = _run([sys.executable, str(ROOT / "recipes" / "dspg.py"), "optim.epochs=2", "collector.num_workers=1",
+                 f"checkpoint.dir={disk / 'runs'}"], tmp_path)
+    assert done.returncode == 2
+    line, = done.stderr.splitlines()
+    assert re.fullmatch(rf"error: the run directory '{re.escape(str(disk))}/runs/\w+_seed0_[\d-]+' \(from "
+                        rf"checkpoint\.dir or hydra\.run\.dir\): cannot write {re.escape(str(disk))}/runs: "
+                        r"Read-only file system \(EROFS\)", line), line
+    assert list(disk.iterdir()) == []

@@ -32,10 +32,23 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from vbc_trl import schema
-from vbc_trl.files import make_unique_dir
+from vbc_trl.cli import fail
+from vbc_trl.files import WRITE_ERRNOS, make_unique_dir, refusal_line
 
-OmegaConf.register_new_resolver("vbc_unique_dir", lambda path: str(make_unique_dir(path)),
-                                use_cache=True, replace=True)
+
+def unique_run_dir(path: str) -> str:
+    """The resolver ``vbc_unique_dir``: the folder ``path`` (or ``path-2``, ...) created
+    exclusively; a place the machine refuses to write (read-only, full, forbidden) is one line
+    and exit 2, before anything runs."""
+    try:
+        return str(make_unique_dir(path))
+    except OSError as err:
+        if err.errno not in WRITE_ERRNOS:
+            raise
+        fail(f"the run directory {path!r} (from checkpoint.dir or hydra.run.dir): {refusal_line(err)}")
+
+
+OmegaConf.register_new_resolver("vbc_unique_dir", unique_run_dir, use_cache=True, replace=True)
 
 
 def seed_tag(seed: int, seeds) -> str:
