@@ -23,7 +23,7 @@ from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_tr
 from vbc_trl.run_state import process_identity
 from vbc_trl.seed_runs import Run
 from vbc_trl.session import finish, record_state, start_collector, training
-from vbc_trl.stop_requests import stop_requests
+from vbc_trl.stop_requests import StopRequests
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
 
@@ -63,9 +63,13 @@ def test_start_collector_seeds_from_the_run_seed_and_epoch(tmp_path):
 
 
 class _Collector:
-    """Stands in for a collector: records that it was shut down."""
+    """Stands in for a collector: records that it was shut down; its run's signal handler
+    installed, as ``start_collector`` installs it."""
 
     shut_down = False
+
+    def __init__(self) -> None:
+        self.stop = StopRequests().install()
 
     def shutdown(self) -> None:
         self.shut_down = True
@@ -147,8 +151,8 @@ def test_a_signal_ends_the_loop_with_the_checkpoint_of_the_last_complete_epoch(t
     SIGTERM during that save changes nothing."""
     models = make_models(recipe_config("dspg"), "dspg")
     writer = _writer(tmp_path, models, writer_class)
-    progress, collector, started = Progress(epoch=1), _Collector(), []
     handler = signal.getsignal(signal.SIGTERM)  # what an earlier test (ray.init) may have left
+    progress, collector, started = Progress(epoch=1), _Collector(), []
     with pytest.raises(SystemExit) as exit_, training(collector, [Run(tmp_path, progress, writer)]) as loop:
         for epoch in loop.epochs(range(1, 5)):
             started.append(epoch)
@@ -271,7 +275,6 @@ def test_a_signal_before_the_first_epoch_ends_each_run_with_no_checkpoint(tmp_pa
     dirs = [tmp_path / "seed0", tmp_path / "seed1"]
     runs = [Run(path, Progress(), _writer(path, models)) for path in dirs]
     collector, started = _Collector(), []
-    stop_requests()
     os.kill(os.getpid(), signal.SIGTERM)
     with pytest.raises(SystemExit) as exit_, training(collector, runs) as loop:
         for epoch in loop.epochs(range(5)):
@@ -316,3 +319,16 @@ def test_a_signal_while_the_workers_spawn_stops_the_run_once_they_are_up(tmp_pat
                                                                    for key in ("pid_start", "boot_id")}
     psutil.wait_procs(seen, timeout=30)
     assert [p.pid for p in seen if p.is_running() and p.status() != psutil.STATUS_ZOMBIE] == []
+
+
+def test_a_signal_an_earlier_run_of_the_process_recorded_does_not_stop_the_next(tmp_path):
+    """A SIGTERM recorded by one run's handler that was never acted on (its collector
+    started, its loop never run) is not the next run's: that run's loop runs every epoch."""
+    _Collector()
+    os.kill(os.getpid(), signal.SIGTERM)
+    later, started = _Collector(), []
+    with training(later, [Run(tmp_path, Progress(), None)]) as loop:
+        for epoch in loop.epochs(range(3)):
+            started.append(epoch)
+    assert started == [0, 1, 2]
+    assert later.shut_down

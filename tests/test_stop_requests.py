@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from vbc_trl.stop_requests import StopRequests, spawning, stop_requests
+from vbc_trl.stop_requests import StopRequests, spawning
 
 
 @pytest.fixture
@@ -40,20 +40,29 @@ def test_signals_are_recorded_until_armed_then_a_second_one_interrupts(handler):
     assert handler.signal_name == "SIGTERM"
 
 
-def test_the_installed_handler_is_the_one_taken_up(handler):
-    assert stop_requests() is handler
-    assert not handler.requested
-
-
-def test_a_new_handler_is_installed_where_none_is():
+def test_a_new_handler_takes_both_signals_and_gives_them_back():
     previous = signal.getsignal(signal.SIGINT)
-    stop = stop_requests()
+    stop = StopRequests().install()
     try:
         assert signal.getsignal(signal.SIGINT) is stop
         assert signal.getsignal(signal.SIGTERM) is stop
     finally:
         stop.restore()
     assert signal.getsignal(signal.SIGINT) == previous
+
+
+def test_a_new_handler_does_not_see_what_an_earlier_one_recorded(handler):
+    """A run's handler is its own: a signal recorded by an earlier one (a run before it in
+    this process, left installed) is not a request to the new one."""
+    handler.arm()
+    os.kill(os.getpid(), signal.SIGTERM)
+    fresh = StopRequests().install()
+    try:
+        assert (handler.signal_name, fresh.requested) == ("SIGTERM", False)
+        os.kill(os.getpid(), signal.SIGINT)
+        assert (handler.signal_name, fresh.signal_name) == ("SIGTERM", "SIGINT")
+    finally:
+        fresh.restore()
 
 
 def test_workers_spawned_inside_hold_sigint_while_the_trainer_records_it(handler):

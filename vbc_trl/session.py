@@ -30,7 +30,7 @@ from .cli import fail, show
 from .files import WRITE_ERRNOS, atomic_output, describe_errno, refusal_line
 from .run_state import STATE_FILE, process_identity
 from .seed_runs import Run
-from .stop_requests import signals_ignored, spawning, stop_requests
+from .stop_requests import StopRequests, signals_ignored, spawning
 
 #: The seed stream of a local collector rebuilt after a dead worker: ``derive_seed(seed,
 #: epoch, RESTART_STREAM, restart)``, apart from the ``(seed, epoch)`` streams of a start or
@@ -67,12 +67,15 @@ class RestartingCollector:
     worker is replaced by a rebuilt collector (seeded ``derive_seed(seed, epoch,
     RESTART_STREAM, restart)`` for each seed, the current weights) and collection goes on; its trajectory
     ids are shifted past every id seen, so no episode joins one of the lost collector's.
-    Ray replaces its own actors (``vbc_trl.rl.ray_cluster``)."""
+    Ray replaces its own actors (``vbc_trl.rl.ray_cluster``). ``stop`` is the run's signal
+    handler (``vbc_trl.stop_requests.StopRequests``), installed by ``start_collector`` and
+    armed by ``training``."""
 
     def __init__(self, cfg: Mapping, actor, run_dir: Path, progress, seeds) -> None:
         self.cfg, self.actor, self.run_dir, self.progress = cfg, actor, run_dir, progress
         self.seeds = [int(s) for s in seeds]
         self.restarts = 0
+        self.stop: StopRequests | None = None
         local = cfg["collector"]["backend"] == "local"
         self.max_restarts = int(cfg["collector"]["max_restarts"]) if local else 0
         self._id_offset = 0
@@ -142,23 +145,29 @@ def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None,
     exit 1 (the state ``failed``)."""
     from .rl.errors import CollectorWorkerError, RayAddressError
 
-    stop = stop_requests()
-    run_dirs = [run_dir] if run_dirs is None else list(run_dirs)
-    for path in run_dirs:
-        record_state(path, "running", **process_identity(), started=_now(),
-                     command=shlex.join([sys.executable, *sys.argv]))
+    stop = StopRequests().install()  # the run's own: what an earlier run of this process recorded is not its
     try:
-        collector = RestartingCollector(cfg, actor, run_dir, progress, [cfg["seed"]] if seeds is None else seeds)
-    except (RayAddressError, CollectorWorkerError) as err:
+        run_dirs = [run_dir] if run_dirs is None else list(run_dirs)
         for path in run_dirs:
-            record_state(path, "failed", error=str(err))
-        if isinstance(err, RayAddressError):
-            fail(str(err))
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(1)
-    if stop.requested:
-        with signals_ignored():
-            _stopped(stop.signal_name, run_dirs, [None] * len(run_dirs), progress.epoch, collector, saved_now=False)
+            record_state(path, "running", **process_identity(), started=_now(),
+                         command=shlex.join([sys.executable, *sys.argv]))
+        try:
+            collector = RestartingCollector(cfg, actor, run_dir, progress, [cfg["seed"]] if seeds is None else seeds)
+        except (RayAddressError, CollectorWorkerError) as err:
+            for path in run_dirs:
+                record_state(path, "failed", error=str(err))
+            if isinstance(err, RayAddressError):
+                fail(str(err))
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(1)
+        if stop.requested:
+            with signals_ignored():
+                _stopped(stop.signal_name, run_dirs, [None] * len(run_dirs), progress.epoch, collector,
+                         saved_now=False)
+    except BaseException:
+        stop.restore()
+        raise
+    collector.stop = stop
     return collector
 
 
@@ -218,7 +227,7 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
     from .rl.errors import CollectorWorkerError
 
     first_epoch = runs[0].progress.epoch
-    stop = stop_requests().arm()
+    stop = collector.stop.arm()
     try:
         try:
             yield TrainingLoop(stop)

@@ -63,12 +63,6 @@ class StopRequests:
         return self
 
 
-def stop_requests() -> StopRequests:
-    """The :class:`StopRequests` handling SIGINT in this process, else a new one installed."""
-    current = signal.getsignal(signal.SIGINT)
-    return current if isinstance(current, StopRequests) else StopRequests().install()
-
-
 @contextmanager
 def signals_ignored() -> Iterator[None]:
     """``SIGNALS`` ignored inside (while a stopped run writes its last checkpoint and state),
