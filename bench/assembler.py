@@ -138,7 +138,7 @@ def check_equal(old: list, new: list) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from vbc_trl.cli import ArgumentParser, int_at_least
+    from vbc_trl.runs.cli import ArgumentParser, int_at_least
 
     count, natural = int_at_least(1), int_at_least(0)
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])

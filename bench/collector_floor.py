@@ -29,9 +29,9 @@ from torchrl.collectors import Collector
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
-from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
 from vbc_trl.rl.collectors import SINGLE_COLLECTOR_OPTIONS
 from vbc_trl.rl.env import make_env
+from vbc_trl.runs.cli import ArgumentParser, int_at_least, names_arg, positive_float
 
 KEY_SETS = ("all", "training")
 #: the observation entries the DSPG recipe reads (with the done flags and the reward)

@@ -31,12 +31,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from vbc_trl.cli import ArgumentParser, fail, int_at_least
 from vbc_trl.control.loop import make_loop
 from vbc_trl.deploy.controller import ServoController
 from vbc_trl.rl.checkpoint import actor_from_checkpoint
 from vbc_trl.rl.env import ENV_ARGS
 from vbc_trl.rl.policy_export import PROGRAM_FILE, export_checkpoint
+from vbc_trl.runs.cli import ArgumentParser, fail, int_at_least
 
 WARMUP = 500
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {row:16s} median {numbers['median_us']:8.1f} us   p99 {numbers['p99_us']:8.1f} us"
                   f"   ({numbers['calls']} calls)")
     if args.json:
-        from vbc_trl.files import atomic_output
+        from vbc_trl.store.files import atomic_output
 
         with atomic_output(args.json) as tmp:
             tmp.write_text(json.dumps(results, indent=2) + "\n")

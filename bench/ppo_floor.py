@@ -55,9 +55,9 @@ def row_ppo_update_torch(settings: RowSettings, timing: Timing) -> tuple[int, fl
     values); each update counts the batch's frames once."""
     import torch
 
-    from vbc_trl.cli import load_recipe_config
     from vbc_trl.recipes import CONFIG_DIR
     from vbc_trl.rl.learners import make_models
+    from vbc_trl.runs.cli import load_recipe_config
 
     cfg = load_recipe_config(CONFIG_DIR, LEARNER, list(settings.train_overrides))
     meta = make_models(cfg, LEARNER).meta  # the observation and action sizes of the recipe's env

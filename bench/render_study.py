@@ -18,7 +18,7 @@ measures, over the same poses:
 
 It also profiles the baseline's parts on one pose and measures which fraction of the image
 the predicted windows (``vbc_trl.sim.render_window.image_window``) cover over analytic episodes from the
-starts of ``vbc_trl/assets/scenarios/paper.yaml`` and ``vbc_trl/assets/scenarios/random.yaml``. Results: ``docs/rendered_path.md``.
+starts of ``envs/paper.yaml`` and ``envs/random.yaml``. Results: ``docs/rendered_path.md``.
 
     python bench/render_study.py --out /tmp/render_study.json
     python bench/render_study.py --sizes 320x240 --variants baseline,roi_markers --repeats 3
@@ -544,7 +544,7 @@ def print_table(rows: list[dict]) -> None:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
+    from vbc_trl.runs.cli import ArgumentParser, int_at_least, names_arg, positive_float
 
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -651,7 +651,7 @@ def main(argv=None) -> None:
         )
     print(f"machine: {result['machine']}; {result['seconds']} s")
     if args.out:
-        from vbc_trl.files import atomic_output
+        from vbc_trl.store.files import atomic_output
 
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with atomic_output(args.out) as tmp:

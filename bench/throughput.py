@@ -253,8 +253,8 @@ def print_table(rows: list[dict]) -> None:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from vbc_trl.cli import ArgumentParser, int_at_least, names_arg, positive_float
-    from vbc_trl.options import RENDER_WINDOWS
+    from vbc_trl.runs.cli import ArgumentParser, int_at_least, names_arg, positive_float
+    from vbc_trl.store.options import RENDER_WINDOWS
 
     parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--modes", type=names_arg(MODES, "mode", all_word=True), action="extend",
@@ -289,8 +289,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         if args.profile and name in training_rows.ROWS:
             parser.error("--profile does not apply to the training rows")
     if args.train_override and args.row is None:  # as the recipes check them: one line, exit 2
-        from vbc_trl.cli import load_recipe_config
         from vbc_trl.recipes import CONFIG_DIR
+        from vbc_trl.runs.cli import load_recipe_config
 
         readers = {**{name: spec[0] for name, spec in training_rows.TRAINING.items()},
                    **dict.fromkeys(ppo_floor.ROWS, ppo_floor.LEARNER)}
@@ -375,7 +375,7 @@ def main(argv=None) -> int:
             "mix": 0.5,
         },
     }
-    from vbc_trl.files import atomic_output
+    from vbc_trl.store.files import atomic_output
 
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with atomic_output(args.out) as tmp:

@@ -45,8 +45,8 @@ def frames_per_worker_epoch(learner: str, overrides: tuple[str, ...] = ()) -> in
     """Frames one worker collects per epoch of REINFORCE or PPO on the recipe's config with
     ``overrides`` (``env.batch_size`` x ``collector.steps_per_batch``), to give their runs a
     length in epochs; a row whose log does not hold exactly the epochs asked for fails."""
-    from vbc_trl.cli import load_recipe_config
     from vbc_trl.recipes import CONFIG_DIR
+    from vbc_trl.runs.cli import load_recipe_config
 
     cfg = load_recipe_config(CONFIG_DIR, learner, list(overrides))
     return int(cfg.env.batch_size) * int(cfg.collector.steps_per_batch)

@@ -95,7 +95,7 @@ for learner in reinforce ppo; do
 import json
 import sys
 
-from vbc_trl.options import LEARNER_NAMES
+from vbc_trl.store.options import LEARNER_NAMES
 from vbc_trl.rl.checkpoint import read_checkpoint
 
 info = read_checkpoint(sys.argv[1])

@@ -40,12 +40,12 @@ import sysconfig
 from pathlib import Path
 
 import vbc_trl
-from vbc_trl.options import ASSETS_DIR, scenario_names
+from vbc_trl.store.options import ENVS_DIR, scenario_names
 from vbc_trl.recipes import CONFIG_DIR
 
 site = Path(sysconfig.get_paths()["purelib"]).resolve()
 venv, root = Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve()
-for path in (Path(vbc_trl.__file__), ASSETS_DIR, Path(CONFIG_DIR)):
+for path in (Path(vbc_trl.__file__), ENVS_DIR, Path(CONFIG_DIR)):
     path = path.resolve()
     assert path.is_relative_to(site) and site.is_relative_to(venv), (path, site)
     assert not path.is_relative_to(root), path

@@ -1,6 +1,6 @@
 """Crafted checkpoints, as an attacker would make them from a real one: members added,
 replaced or renamed, the manifest and the integrity record rewritten to match ("rehashed"),
-so that only the layout checks (``vbc_trl.archive_layout``) or a signature stand between the
+so that only the layout checks (``vbc_trl.store.archive_layout``) or a signature stand between the
 file and the readers. Every payload, if it ran, would create the file ``canary``; the tests
 assert it never appears.
 
@@ -15,7 +15,7 @@ import stat
 import zipfile
 from pathlib import Path
 
-from vbc_trl.checkpoint_archive import add_integrity_record
+from vbc_trl.store.checkpoint_archive import add_integrity_record
 
 
 class Payload:

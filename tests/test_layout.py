@@ -1,5 +1,5 @@
-"""The package's layout holds: rooms import only downwards (options and files at the bottom,
-then sim, control, deploy and gymnasium_env, rl, evaluation, the recipe plumbing and commands,
+"""The package's layout holds: rooms import only downwards (the storage room at the bottom,
+then sim, control, deploy and gymnasium_env, rl, evaluation, the run machinery,
 and the recipes on top), no module imports itself back through others, every module has its
 test module, and the public names load on first use."""
 
@@ -12,10 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
 #: The rank of each room: a module may import modules of its own rank or lower.
-RANKS = {"options": 0, "files": 0, "checkpoint_archive": 0, "archive_layout": 0, "signing": 0, "run_state": 0, "sim": 1,
-         "control": 2, "deploy": 3, "gymnasium_env": 3, "rl": 4, "evaluation": 5, "config": 6, "schema": 6,
-         "cli": 6, "resume": 6, "session": 6, "seed_runs": 6, "stop_requests": 6,
-         "recipes": 7}
+RANKS = {"store": 0, "sim": 1, "control": 2, "deploy": 3, "gymnasium_env": 3, "rl": 4,
+         "evaluation": 5, "runs": 6, "recipes": 7}
 #: The recipes are tested through their command lines, REINFORCE's and PPO's in one module.
 RECIPE_TESTS = {"reinforce": "value_recipes", "ppo": "value_recipes"}
 
@@ -100,10 +98,10 @@ def test_no_import_cycle():
 
 def test_the_checks_find_what_they_look_for(tmp_path):
     """The graph is not empty and sees lazy imports: ``rl.collectors`` imports
-    ``rl.ray_cluster`` inside a function, and ``config`` imports ``rl.checkpoint`` there."""
+    ``rl.ray_cluster`` inside a function, and ``runs.config`` imports ``rl.checkpoint`` there."""
     assert "vbc_trl.rl.ray_cluster" in GRAPH["vbc_trl.rl.collectors"]
-    assert "vbc_trl.rl.checkpoint" in GRAPH["vbc_trl.config"]
-    assert "vbc_trl.options" in GRAPH["vbc_trl.sim.simulator"]
+    assert "vbc_trl.rl.checkpoint" in GRAPH["vbc_trl.runs.config"]
+    assert "vbc_trl.store.options" in GRAPH["vbc_trl.sim.simulator"]
 
 
 @pytest.mark.parametrize("module", sorted(m for m, p in MODULES.items() if p.name != "__init__.py"))

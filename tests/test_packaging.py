@@ -1,4 +1,5 @@
-"""The package as pip builds it: the wheel carries the scenarios, the URDF, the recipes'
+"""The package as pip builds it: the wheel carries the scenarios and the URDF of
+``envs/`` (as ``vbc_trl/envs``), the recipes'
 configs and ``py.typed``; every console script names a function that exists; every
 third-party import of the package is a declared dependency (runtime or an extra), and the
 runtime ones hold nothing that only the tests use. ``ci/smoke_wheel.sh`` installs the wheel
@@ -38,6 +39,7 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
     shutil.copy(ROOT / "pyproject.toml", src)
     shutil.copy(ROOT / "README.md", src)
     shutil.copytree(PACKAGE, src / "vbc_trl", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "envs", src / "envs")
     code = f"import setuptools.build_meta as b; print(b.build_wheel({str(out)!r}))"
     proc = subprocess.run([sys.executable, "-c", code], cwd=src, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -46,10 +48,12 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
 
 def test_the_wheel_carries_the_data_files(wheel):
     names = set(wheel.namelist())
-    data = [p for p in PACKAGE.rglob("*") if p.is_file() and p.suffix in (".yaml", ".urdf", ".typed")]
-    assert {"vbc_trl/py.typed", "vbc_trl/assets/holonomic_base.urdf",
-            "vbc_trl/recipes/config/common.yaml", "vbc_trl/assets/scenarios/paper.yaml"} <= names
+    data = [p for p in PACKAGE.rglob("*") if p.is_file() and p.suffix in (".yaml", ".typed")]
+    envs = [p for p in (ROOT / "envs").iterdir() if p.is_file()]
+    assert {"vbc_trl/py.typed", "vbc_trl/envs/holonomic_base.urdf",
+            "vbc_trl/recipes/config/common.yaml", "vbc_trl/envs/paper.yaml"} <= names
     assert {str(p.relative_to(ROOT)) for p in data} <= names
+    assert {f"vbc_trl/envs/{p.name}" for p in envs} <= names
 
 
 def test_the_wheel_carries_every_module(wheel):

@@ -2,9 +2,8 @@
 
 The package follows the data, one room above the other (``docs/architecture.md``)::
 
-    options  every option list and check (standard library only)
-    checkpoint_archive, archive_layout, signing   a checkpoint as files: what it may hold,
-                 its integrity record and optional signature (standard library only)
+    store/       the ground, standard library only: every option list and check, atomic
+                 files, a checkpoint as an archive of plain data (layout, integrity, signature)
     sim/         the world without TorchRL: camera, target, scene, features, motion, dynamics,
                  streams, scenarios and the batched simulator
     control/     the servo law and the classical controllers, the closed loop, eq. 15/17 and
@@ -16,9 +15,15 @@ The package follows the data, one room above the other (``docs/architecture.md``
                  checkpoints, the policy's export
     evaluation/  rollouts of any policy on seeded starts, oracle, metrics, statistics, starts,
                  plots, MCAP, reports
+    runs/        the run machinery: typed configs and their checks, the command line, a
+                 training session, seed run directories, resume=, run states
+    recipes/     the recipes' mains and their Hydra configs (console scripts ``vbc-*``)
+
+The scenarios and the robot's URDF are ``envs/`` at the top of the clone (``vbc_trl/envs``
+in an installed wheel).
 
 The names below are loaded from their modules on first use, so that importing a light part
-(``vbc_trl.config``, ``vbc_trl.control.law``) does not load torch, TorchRL and PyBullet.
+(``vbc_trl.runs.config``, ``vbc_trl.control.law``) does not load torch, TorchRL and PyBullet.
 """
 
 from __future__ import annotations

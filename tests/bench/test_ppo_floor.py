@@ -8,9 +8,9 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from vbc_trl.cli import load_recipe_config
 from vbc_trl.recipes import CONFIG_DIR
 from vbc_trl.rl.learners import make_models, make_ppo_loss
+from vbc_trl.runs.cli import load_recipe_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import ppo_floor  # noqa: E402  (the bench's modules import each other as top-level modules)

@@ -1,7 +1,7 @@
 """The gain laws against ViSP: the formula of ``vpAdaptiveGain``, and the three iteration
 counts ViSP publishes for its four-point IBVS tutorial (doc ``tutorial-boost-vs``): 191 with
 the constant gain 0.5, 91 with ``vpAdaptiveGain(4, 0.4, 30)``, 98 with continuous sequencing
-(mu = 4) on top, interaction matrix CURRENT (``vbc_trl/assets/scenarios/visp_tutorial.yaml``)."""
+(mu = 4) on top, interaction matrix CURRENT (``envs/visp_tutorial.yaml``)."""
 
 import math
 

@@ -34,7 +34,7 @@ def test_make_works_after_either_import_order(imports, env_id):
 
 
 def test_import_vbc_trl_loads_neither_gymnasium_nor_numpy():
-    code = ("import sys, vbc_trl, vbc_trl.options; "
+    code = ("import sys, vbc_trl, vbc_trl.store.options; "
             "print(','.join(m for m in ('gymnasium', 'numpy') if m in sys.modules))")
     assert _run(code) == ""
 

@@ -20,10 +20,10 @@ import yaml
 from recipe_runs import ROOT, load_recipe, run_recipe_main
 from torchrl.data import Unbounded
 
-from vbc_trl.options import SCENARIO_DIR
 from vbc_trl.recipes import CONFIG_DIR
 from vbc_trl.rl.actors import make_dspg_actor
 from vbc_trl.rl.checkpoint import save_checkpoint
+from vbc_trl.store.options import ENVS_DIR
 
 SCRIPT = ROOT / "recipes" / "evaluate.py"
 run_main = functools.partial(run_recipe_main, load_recipe("evaluate"))  # (code, stdout, stderr)
@@ -148,7 +148,7 @@ def test_results_files_hold_methods_comparison_and_command(tmp_path, checkpoint,
 @pytest.mark.parametrize("scenario", ["paper", "visp_tutorial"])
 def test_scenario_whose_start_does_not_see_the_target_exits_2(scenario, tmp_path, capsys):
     """A scenario file whose own start sees no target is an error of the input, not a skip."""
-    spec = yaml.safe_load((SCENARIO_DIR / f"{scenario}.yaml").read_text())
+    spec = yaml.safe_load((ENVS_DIR / f"{scenario}.yaml").read_text())
     if "translation_m" in spec["start"]:
         spec["start"]["translation_m"] = [3.0, 0.0, 1.0]
     else:

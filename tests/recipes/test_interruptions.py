@@ -26,7 +26,7 @@ import pytest
 from recipe_runs import ROOT, Runs, load_recipe, read_scalar, run_recipe_main
 
 from vbc_trl.rl.checkpoint import read_checkpoint
-from vbc_trl.run_state import read_run_state
+from vbc_trl.runs.run_state import read_run_state
 
 TINY = ["collector.num_workers=2", "env.batch_size=2", "collector.steps_per_batch=8", "env.max_steps=12",
         "eval.every=0", "logger.backend=csv", "checkpoint.every=2"]
@@ -276,7 +276,7 @@ def test_a_killed_trainer_reads_died_and_is_refused_unless_allowed(runs, tmp_pat
     evaluate takes its last checkpoint with ``--allow-incomplete``; ``resume=`` names it as
     died; each of them removes the staging folder a killed write left."""
     from vbc_trl.recipes import CONFIG_DIR
-    from vbc_trl.resume import continued_argv
+    from vbc_trl.runs.resume import continued_argv
 
     proc = runs.start("run", [*TINY, ENDLESS], own_group=True)
     run_dir = _wait_for_checkpoint(proc, tmp_path / "run")

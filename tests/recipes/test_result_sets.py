@@ -24,7 +24,7 @@ from mcap.reader import make_reader
 from recipe_runs import ROOT, load_recipe, run_recipe_main, snapshot
 
 from vbc_trl.evaluation.report import fmt
-from vbc_trl.files import recover_folder
+from vbc_trl.store.files import recover_folder
 
 SCRIPT = ROOT / "recipes" / "evaluate.py"
 FAST = ["--scenario", "random", "--episodes", "2", "--features", "analytic", "--policy", "c-jm",

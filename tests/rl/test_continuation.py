@@ -73,7 +73,7 @@ def test_a_seeds_collection_is_its_one_seed_runs(tmp_path):
     from vbc_trl.rl.episodes import EpisodeTally
     from vbc_trl.rl.learners import make_seed_models
     from vbc_trl.rl.training import Progress
-    from vbc_trl.session import start_collector
+    from vbc_trl.runs.session import start_collector
 
     cfg = with_overrides(recipe_config("ppo"), **{"collector.num_workers": 1, "env.batch_size": 3,
                                                    "collector.steps_per_batch": 6})

@@ -23,16 +23,16 @@ from recipe_runs import ROOT, Runs, checkpoints
 from torchrl.checkpoint import Checkpoint
 
 from vbc_trl import make_env
-from vbc_trl.checkpoint_archive import (
+from vbc_trl.rl.checkpoint import actor_from_checkpoint, restore_collection
+from vbc_trl.rl.collectors import make_collector
+from vbc_trl.rl.continuation import MAX_SCALARS_BYTES, Collection, world_state, world_tensors
+from vbc_trl.rl.episodes import EpisodeAssembler
+from vbc_trl.store.checkpoint_archive import (
     INTEGRITY_MEMBER,
     MANIFEST_MEMBER,
     CheckpointDamaged,
     add_integrity_record,
 )
-from vbc_trl.rl.checkpoint import actor_from_checkpoint, restore_collection
-from vbc_trl.rl.collectors import make_collector
-from vbc_trl.rl.continuation import MAX_SCALARS_BYTES, Collection, world_state, world_tensors
-from vbc_trl.rl.episodes import EpisodeAssembler
 
 RECIPE = ROOT / "recipes" / "dspg.py"
 TINY = ["optim.epochs=3", "collector.num_workers=1", "env.batch_size=2", "collector.episodes_per_epoch=2",

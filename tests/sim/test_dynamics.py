@@ -5,9 +5,9 @@ noise; and how the options name a configuration."""
 import numpy as np
 import pytest
 
-from vbc_trl.options import OptionError
 from vbc_trl.sim.dynamics import ActuationStage, CycleNoise, DynamicsConfig, SensorStage
 from vbc_trl.sim.motion import saturate_planar
+from vbc_trl.store.options import OptionError
 
 INF = float("inf")
 

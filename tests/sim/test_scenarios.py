@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from vbc_trl.options import scenario_names
 from vbc_trl.sim.scenarios import load_scenario
+from vbc_trl.store.options import scenario_names
 
 
 def test_shipped_scenarios_load():

@@ -6,11 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from vbc_trl.options import OptionError
 from vbc_trl.sim.dynamics import DynamicsConfig
 from vbc_trl.sim.robot import camera_height
 from vbc_trl.sim.simulator import ServoSimulator, SimConfig, make_sim
 from vbc_trl.sim.target import camera_frame_points
+from vbc_trl.store.options import OptionError
 
 SMALL = dict(width=160, height=120)
 #: A fixed twist per robot (vx, vy, wz), small enough to keep every marker in view.

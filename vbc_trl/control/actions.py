@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import options
+from ..store import options
 from .controllers import controller_from_name
 from .gains import AdaptiveGain, ConstantGain, ScaledGain
 

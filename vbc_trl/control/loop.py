@@ -16,9 +16,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .. import options
 from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
 from ..sim.state import array, check_state, part, prefixed
+from ..store import options
 from .law import DIRECTIONS, check_gain
 from .signals import RewardTerms, Scheduling, ServoSignals, observation_size
 

@@ -18,8 +18,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from .. import options
-from ..archive_layout import LayoutError, load_json
+from ..store import options
+from ..store.archive_layout import LayoutError, load_json
 
 SPEC_FILE = "controller.json"
 ONNX_FILE = "policy.onnx"

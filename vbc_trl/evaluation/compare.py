@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..options import LEARNER_NAMES, MIX_GRID
+from ..store.options import LEARNER_NAMES, MIX_GRID
 from .report import BOUND
 
 #: Method names of the paper's fixed Jacobians.

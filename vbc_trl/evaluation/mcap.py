@@ -57,7 +57,7 @@ from foxglove.messages import (
 )
 
 from ..control.record import EpisodeRecord
-from ..files import atomic_output
+from ..store.files import atomic_output
 from .foxglove_scene import (
     CAMERA_FRAME,
     ReplayScene,

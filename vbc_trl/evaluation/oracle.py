@@ -49,8 +49,8 @@ from ..control.loop import make_loop
 from ..control.mix import applied_mix, mix_to_action
 from ..control.record import EpisodeRecord
 from ..control.rollout import rollout
-from ..files import atomic_output
-from ..options import MIX_GRID
+from ..store.files import atomic_output
+from ..store.options import MIX_GRID
 from .metrics import convergence_cycles, velocity_fluctuation
 from .statistics import bootstrap_mean_ci
 

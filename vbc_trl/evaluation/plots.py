@@ -5,7 +5,7 @@ Figures are built on ``matplotlib.figure.Figure`` without pyplot, so no GUI back
 selected, no global figure list grows and nothing needs closing; PNG renders with Agg. Fig. 4,
 the mix, the trade-off and the learning curve are built by a ``*_figure`` function (what the
 tests inspect). Every ``plot_*`` function writes its figure as PNG and SVG, each atomically
-(``vbc_trl.files.atomic_output``) and without a date or random ids, so the same figure gives
+(``vbc_trl.store.files.atomic_output``) and without a date or random ids, so the same figure gives
 the same bytes, and returns the paths written.
 """
 
@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from ..control.record import EpisodeRecord
-from ..files import atomic_output
+from ..store.files import atomic_output
 
 FORMATS = ("png", "svg")
 #: Metadata left out, and the seed of the SVG element ids, so that files are reproducible.

@@ -49,7 +49,7 @@ def preference_front(checkpoint: str, weights: Sequence[float], ladder: Mapping,
 
 def write_front(result: Mapping, command: str, out: str | Path) -> list[Path]:
     """``results.json`` and ``results.md`` of ``result`` in the folder ``out``."""
-    from ..files import write_texts
+    from ..store.files import write_texts
 
     return write_texts(out, {"results.json": json.dumps({"command": command, **result}, indent=2),
                              "results.md": markdown(result, command)})

@@ -1,8 +1,8 @@
 """The report of an evaluation: text and Markdown tables, and the result set written to a
 folder (``results.{json,csv,md}``, ``episodes.csv``, the figures and the MCAP rollouts).
 
-Every file is written atomically (``vbc_trl.files.atomic_output``); the set as a whole is
-made so by writing it into the fresh folder of ``vbc_trl.files.atomic_folder``, as
+Every file is written atomically (``vbc_trl.store.files.atomic_output``); the set as a whole is
+made so by writing it into the fresh folder of ``vbc_trl.store.files.atomic_folder``, as
 ``recipes/evaluate.py --out`` does."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..files import atomic_output
+from ..store.files import atomic_output
 from .metrics import episode_metrics
 from .statistics import MIN_CI_SAMPLES, frontier
 

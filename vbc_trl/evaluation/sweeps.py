@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..options import LEARNER_NAMES
+from ..store.options import LEARNER_NAMES
 from .statistics import CONFIDENCE, NUM_RESAMPLES
 from .trained_run import final_checkpoint
 

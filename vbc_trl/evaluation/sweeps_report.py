@@ -8,7 +8,7 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
-from ..files import write_texts
+from ..store.files import write_texts
 from .report import fmt, interval, small_sample_note
 from .statistics import small_sample
 

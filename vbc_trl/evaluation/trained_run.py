@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import options
+from ..store import options
 
 #: The evaluation settings a run gives, each the value of ``env.<name>`` in its config.
 RUN_SETTINGS = ("scenario", "features", "gain", "dynamics")

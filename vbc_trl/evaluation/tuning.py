@@ -44,7 +44,7 @@ from ..control.gains import AdaptiveGain, ConstantGain
 from ..control.loop import make_loop
 from ..control.mix import NAMED_MIXES
 from ..control.rollout import rollout
-from ..files import atomic_output
+from ..store.files import atomic_output
 from . import cem
 
 #: The first robot seed of the training starts; evaluations use seeds below it.

@@ -32,7 +32,7 @@ Rewards
     marker lost, or the step limit). ``info`` reports the terms one by one:
     ``reward_error``, ``reward_rate``, ``reward_fluctuation``, ``reward_time``.
 Starting State
-    A start drawn from the scenario (``vbc_trl/assets/scenarios/<name>.yaml``) that sees every marker with
+    A start drawn from the scenario (``envs/<name>.yaml``) that sees every marker with
     margin, or ``reset(options={"start_pose": pose})``: planar ``(x m, y m, yaw rad)``, free
     camera ``wMc`` ``(tx, ty, tz m, theta-u rad)``.
 Episode End

@@ -5,14 +5,14 @@ The training mains ``dspg``, ``reinforce`` and ``ppo`` are Hydra apps over the c
 and ``preference_front`` read argparse flags. Each runs as ``python -m vbc_trl.recipes.<name>``
 and as the console script ``vbc-<name>`` (underscores as dashes); the clone's
 ``recipes/<name>.py`` are thin wrappers over the same functions. Every main checks its input
-before torch loads: bad input is one line and exit code 2 (``vbc_trl.cli``). Importing this
-package registers the configs' typed schemas (``vbc_trl.schema``) in Hydra's ``ConfigStore``,
+before torch loads: bad input is one line and exit code 2 (``vbc_trl.runs.cli``). Importing this
+package registers the configs' typed schemas (``vbc_trl.runs.schema``) in Hydra's ``ConfigStore``,
 where the YAML files' defaults lists find them.
 
 A run directory's name gives its seeds through the resolver ``vbc_seed_tag``
 (``seed_tag``). The configs' ``hydra.run.dir`` and ``hydra.sweep.dir`` go through the resolver
 ``vbc_unique_dir``, registered here before any config is composed: it creates the folder
-exclusively (``vbc_trl.files.make_unique_dir``), so two runs started in the same second with the
+exclusively (``vbc_trl.store.files.make_unique_dir``), so two runs started in the same second with the
 same seed get two folders (the second named ``...-2``). It is cached per config, and Hydra
 copies the cache into each job of a multirun, so a sweep's jobs share one sweep folder.
 
@@ -31,9 +31,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from vbc_trl import schema
-from vbc_trl.cli import fail
-from vbc_trl.files import WRITE_ERRNOS, make_unique_dir, refusal_line
+from vbc_trl.runs import schema
+from vbc_trl.runs.cli import fail
+from vbc_trl.store.files import WRITE_ERRNOS, make_unique_dir, refusal_line
 
 
 def unique_run_dir(path: str) -> str:
@@ -85,9 +85,9 @@ def training_command(main: Callable[[], None], config_name: str) -> Callable[[],
     """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
     console script, ``python -m`` and the clone's wrapper): the config and the overrides of
     ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run. With
-    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.resume.continued_argv``)."""
-    from vbc_trl.cli import load_recipe_config
-    from vbc_trl.resume import continued_argv
+    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.runs.resume.continued_argv``)."""
+    from vbc_trl.runs.cli import load_recipe_config
+    from vbc_trl.runs.resume import continued_argv
 
     def run() -> None:
         os.environ.setdefault("WEIGHT_SYNC_TIMEOUT", str(WEIGHT_SYNC_TIMEOUT_S))

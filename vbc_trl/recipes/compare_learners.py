@@ -11,9 +11,9 @@ with bootstrap intervals over seeds, and its best seed by training score is comp
 with the tuned adaptive gain of ``--tune-baselines`` and with the per-episode oracle. ``--out
 DIR`` writes ``results.json``, ``results.md`` and ``curves.png``/``.svg`` (cycles during
 training against frames and wall time, mean and band over seeds), as a whole set swapped in
-(``vbc_trl.files.atomic_folder``; the folders inside DIR, other sets, are kept); a DIR that
+(``vbc_trl.store.files.atomic_folder``; the folders inside DIR, other sets, are kept); a DIR that
 holds files is refused unless ``--overwrite``, and one that cannot take the set (read-only,
-forbidden, full) before any work. Then the tables are printed (``vbc_trl.cli.show``).
+forbidden, full) before any work. Then the tables are printed (``vbc_trl.runs.cli.show``).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import (
+from vbc_trl.runs.cli import (
     ArgumentParser,
     add_incomplete_flag,
     check_out_dir,

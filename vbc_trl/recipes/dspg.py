@@ -16,8 +16,8 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vbc_trl.recipes import CONFIG_DIR, training_command
-from vbc_trl.seed_runs import Run
-from vbc_trl.session import finish, reading_checkpoint, start_collector, training
+from vbc_trl.runs.seed_runs import Run
+from vbc_trl.runs.session import finish, reading_checkpoint, start_collector, training
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")

@@ -15,7 +15,7 @@ The settings have the names of training's config keys: ``--scenario``, ``--featu
 ``--gain`` and ``--dynamics`` are ``env.*``, ``--seed`` is ``seed``, ``--episodes`` is
 ``eval.episodes``. ``--run`` takes them from a training run (``env.*`` of its config) and
 evaluates its final checkpoint; a flag given overrides the run. A run that has not finished
-(its ``state.json``, ``vbc_trl.run_state``: running, died, interrupted or failed) is refused
+(its ``state.json``, ``vbc_trl.runs.run_state``: running, died, interrupted or failed) is refused
 in one line unless ``--allow-incomplete``, which evaluates its last checkpoint and says so.
 Without ``--run`` they default
 to training's own evaluation (``config/common.yaml``: ``eval.scenario``, ``eval.features``,
@@ -27,14 +27,14 @@ and the paired differences in cycles: each checkpoint against each baseline or, 
 ``--tune-baselines``, every method against the tuned adaptive gain. ``--out DIR`` also writes
 ``results.{json,csv,md}``, ``episodes.csv``, the plots (``fig4``, ``mix``, ``pareto`` with
 ``--sweep``; PNG and SVG) and one rendered rollout per method (``rollout_<method>.mcap``):
-a whole set, written beside DIR and swapped in (``vbc_trl.files.atomic_folder``; inside DIR
+a whole set, written beside DIR and swapped in (``vbc_trl.store.files.atomic_folder``; inside DIR
 when DIR is a mount point), so DIR holds the previous set or the new one, never a mix. A DIR
 that holds files is refused (one line, exit 2) unless ``--overwrite``, and so is a DIR or a
 ``--json`` folder that cannot take the set (read-only, forbidden, or with less room than
 ``set_size`` estimates), before any work; a ``--tune-baselines`` file inside DIR is part of
 the set (read from the set it replaces, or, with ``--retune`` or missing, tuned into the new
 one). ``--json FILE`` is one file, replaced whole (atomically). The set and the JSON file are
-written whole before the tables are printed (``vbc_trl.cli.show``: a closed stdout or a narrow
+written whole before the tables are printed (``vbc_trl.runs.cli.show``: a closed stdout or a narrow
 encoding loses nothing).
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
@@ -52,7 +52,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from vbc_trl.cli import (
+from vbc_trl.control.controllers import controller_from_name
+from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
+from vbc_trl.recipes import CONFIG_DIR
+from vbc_trl.runs.cli import (
     ArgumentParser,
     add_incomplete_flag,
     add_signature_flags,
@@ -66,10 +69,7 @@ from vbc_trl.cli import (
     result_folder,
     show,
 )
-from vbc_trl.control.controllers import controller_from_name
-from vbc_trl.evaluation.trained_run import RUN_SETTINGS, read_run
-from vbc_trl.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
-from vbc_trl.recipes import CONFIG_DIR
+from vbc_trl.store.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
 
 
 def policy_names(text: str) -> list[str]:
@@ -199,7 +199,7 @@ def main(argv=None) -> int:
     if args.json:
         check_writable(args.json, "--json")
     from vbc_trl.evaluation.report import write_report
-    from vbc_trl.files import atomic_output
+    from vbc_trl.store.files import atomic_output
 
     with result_folder(args.out) as staging:
         report = evaluate(args, argv, staging)

@@ -9,7 +9,7 @@ runs them with numpy and onnxruntime only (``vbc_trl.rl.policy_export``)::
     python -m vbc_trl.recipes.export CKPT exported/ --overwrite
 
 A checkpoint that cannot be read (damaged, or holding anything the writer does not write:
-``vbc_trl.checkpoint_archive.verify``), one not signed with ``--signing-key`` under
+``vbc_trl.store.checkpoint_archive.verify``), one not signed with ``--signing-key`` under
 ``--require-signature``, or an OUT_DIR that exists and is not an empty folder (without
 ``--overwrite``), is one line on stderr and exit code 2, before anything is written.
 """
@@ -20,7 +20,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..cli import ArgumentParser, add_signature_flags, check_out_dir, check_signatures, fail, show
+from ..runs.cli import (
+    ArgumentParser,
+    add_signature_flags,
+    check_out_dir,
+    check_signatures,
+    fail,
+    show,
+)
 
 
 def parse_args(argv: Sequence[str] | None):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import sys
 
-from vbc_trl.cli import ArgumentParser, command_line, fail, int_at_least, read_ladder, show
+from vbc_trl.runs.cli import ArgumentParser, command_line, fail, int_at_least, read_ladder, show
 
 
 def parse_args(argv):

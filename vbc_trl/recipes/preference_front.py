@@ -9,16 +9,16 @@ fluctuation term drawn per episode, ``loss.w_fluctuation_max``), on the ladder's
 each weight of ``--weights`` it runs the ladder's held-out starts (scenario, features,
 dynamics, episodes and seed from the ladder's ``results.json``). ``--out DIR`` writes
 ``results.json`` and ``results.md`` there, as a whole set swapped in
-(``vbc_trl.files.atomic_folder``); a DIR that holds files is refused unless ``--overwrite``,
+(``vbc_trl.store.files.atomic_folder``); a DIR that holds files is refused unless ``--overwrite``,
 and one that cannot take the set (read-only, forbidden, full) before any work. Then the table
-is printed (``vbc_trl.cli.show``).
+is printed (``vbc_trl.runs.cli.show``).
 """
 
 from __future__ import annotations
 
 import sys
 
-from vbc_trl.cli import (
+from vbc_trl.runs.cli import (
     ArgumentParser,
     check_out_dir,
     command_line,

@@ -5,7 +5,7 @@
     vbc-sign --key $HOME/.config/vbc-trl/signing.key --check shared.ckpt
 
 A signature is an HMAC-SHA256 of the checkpoint's integrity record under the key
-(``vbc_trl.signing``); training writes it itself with ``checkpoint.signing_key=FILE``, and
+(``vbc_trl.store.signing``); training writes it itself with ``checkpoint.signing_key=FILE``, and
 ``--require-signature`` (evaluate, export) or ``checkpoint.require_signature=true`` (resume)
 refuse a checkpoint without a valid one (docs/security.md). Each checkpoint is verified
 before it is signed, and replaced atomically. A bad key file or checkpoint is one line on
@@ -17,7 +17,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from ..cli import ArgumentParser, fail, show
+from ..runs.cli import ArgumentParser, fail, show
 
 
 def parse_args(argv: Sequence[str] | None):
@@ -34,9 +34,9 @@ def parse_args(argv: Sequence[str] | None):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .. import options
-    from ..checkpoint_archive import CheckpointDamaged, sign_existing, verify
-    from ..signing import SignatureError, key_id, new_key
+    from ..store import options
+    from ..store.checkpoint_archive import CheckpointDamaged, sign_existing, verify
+    from ..store.signing import SignatureError, key_id, new_key
 
     args = parse_args(argv)
     try:

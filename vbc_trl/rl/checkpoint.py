@@ -26,8 +26,8 @@ import torch
 from torchrl.checkpoint import Checkpoint, CheckpointError, GlobalRNGState
 from torchrl.data import Unbounded
 
-from .. import checkpoint_archive
-from ..files import atomic_output
+from ..store import checkpoint_archive
+from ..store.files import atomic_output
 from .actors import make_actor_of_kind
 
 _JSON_PARTS = ("progress", "config", "env", "metrics")
@@ -57,7 +57,7 @@ def save_checkpoint(
     **parts,
 ) -> Path:
     """Write a checkpoint with its integrity record atomically, signed with ``signing_key``
-    if given (``vbc_trl.signing``); returns its path. ``parts`` adds live objects with
+    if given (``vbc_trl.store.signing``); returns its path. ``parts`` adds live objects with
     ``state_dict``/``load_state_dict`` (the collection state of a resumable run)."""
     ckpt = _checkpoint(
         actor, optimizer, scheduler, critic=critic, progress=progress, config=config, env=env,

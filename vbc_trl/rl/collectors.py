@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 
-from .. import options
+from ..store import options
 from .errors import CollectorWorkerError, RayAddressError
 
 #: How a one-process ``Collector`` hands out a batch: its steps stacked once into fresh
@@ -136,7 +136,7 @@ def make_collector(
     :class:`vbc_trl.rl.errors.CollectorWorkerError`, or is replaced up to ``max_restarts``
     times; an unreachable address raises :class:`vbc_trl.rl.errors.RayAddressError`. A dead
     local worker (two or more) raises ``CollectorWorkerError``; replacing it is the trainer's
-    part (:class:`vbc_trl.session.RestartingCollector`)."""
+    part (:class:`vbc_trl.runs.session.RestartingCollector`)."""
     num_workers = options.integer("collector.num_workers", num_workers, minimum=1)
     options.choice("collector.backend", backend, options.COLLECTOR_BACKENDS)
     if backend == "ray":

@@ -10,7 +10,7 @@ fixed seed a run resumed at any epoch ends bit-identical to the run never stoppe
 
 With two or more workers (``MultiSyncCollector``, Ray) the envs live in other processes and
 are not captured: such a run resumes with the checkpoint's weights, optimiser, schedule and
-RNG, and its collector seeded from ``(seed, epoch)`` (``vbc_trl.session.start_collector``),
+RNG, and its collector seeded from ``(seed, epoch)`` (``vbc_trl.runs.session.start_collector``),
 so it goes on with fresh streams and new episodes. Nor is a rendered run's: its PyBullet
 scenes have no state as data.
 
@@ -191,7 +191,7 @@ def restore_seed_collections(paths, collections) -> None:
     env, the carriers joined in order, the frames summed, the trajectory pool and counters of
     the first (the job's), each seed's bookkeeping. A state that does not fit is a
     ``CheckpointDamaged`` naming its file."""
-    from ..checkpoint_archive import CheckpointDamaged
+    from ..store.checkpoint_archive import CheckpointDamaged
 
     c = collections[0].collector
     world, carriers, states = c.env.loop.state_dict(), [], []

@@ -63,12 +63,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .. import options
 from ..control.actions import ActionMap
 from ..control.loop import Cycle, ServoLoop, make_loop
 from ..control.mix import action_to_mix
 from ..control.signals import observation_size
 from ..sim.streams import robot_seeds
+from ..store import options
 
 
 class VisualServoEnv(EnvBase):

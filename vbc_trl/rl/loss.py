@@ -15,7 +15,7 @@ from tensordict.nn import ProbabilisticTensorDictSequential
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
-from .. import options
+from ..store import options
 
 _EPS = 1e-8
 

@@ -8,7 +8,7 @@ float32 -> action (B, A) float32`` with a dynamic batch. Before anything is writ
 export checks that onnxruntime gives the torch policy's deterministic action on random
 observations within ``ONNX_TOLERANCE``, relative to the action or absolute below 1 (a
 float32 action of 1,500, as a policy saturated at ``x = 1`` gives, is only resolved to
-1e-4). The folder is written atomically (``vbc_trl.files.atomic_folder``).
+1e-4). The folder is written atomically (``vbc_trl.store.files.atomic_folder``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..deploy.spec import ONNX_FILE, ControllerSpec
-from ..files import atomic_folder
+from ..store.files import atomic_folder
 from .actors import mean_network
 from .checkpoint import actor_from_checkpoint, read_checkpoint
 from .env import VisualServoEnv, make_env

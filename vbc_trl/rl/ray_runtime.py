@@ -23,7 +23,7 @@ from typing import Any
 
 import ray
 
-from .. import options
+from ..store import options
 from .errors import RayAddressError
 
 INIT_TIMEOUT_S = 20.0     # joining or starting Ray; an unreachable address fails within it

@@ -2,7 +2,7 @@
 exploration schedules, the collector, the logger, seeds, resuming, checkpoints and the
 per-epoch metrics. The recipes (``recipes/dspg.py``, ``reinforce.py``, ``ppo.py``) only wire
 them, with each learner's models and loss from ``vbc_trl.rl.learners``; their config is
-checked by ``vbc_trl.config`` first."""
+checked by ``vbc_trl.runs.config`` first."""
 
 from __future__ import annotations
 
@@ -21,9 +21,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
-from .. import options, signing
-from ..checkpoint_archive import remove_leftovers
-from ..files import naming_writes
+from ..store import options, signing
+from ..store.checkpoint_archive import remove_leftovers
+from ..store.files import naming_writes
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..options import dynamics_switch
+from ..store.options import dynamics_switch
 from .state import ArraysState, array
 
 

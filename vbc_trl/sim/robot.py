@@ -7,9 +7,9 @@ import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ..options import ASSETS_DIR
+from ..store.options import ENVS_DIR
 
-ROBOT_URDF = ASSETS_DIR / "holonomic_base.urdf"
+ROBOT_URDF = ENVS_DIR / "holonomic_base.urdf"
 CAMERA_LINK = "camera"
 
 

@@ -1,5 +1,5 @@
 """Scenarios: the target, the goal pose and the distribution of start poses, read from
-a YAML file (a name for one shipped in ``vbc_trl/assets/scenarios/``, or a path) into typed,
+a YAML file (a name for one shipped in ``envs/``, or a path) into typed,
 validated objects, with the simulator settings the scenario needs (its ``sim:`` block,
 ``SimConfig`` fields).
 
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..options import SCENARIO_DIR, SCENARIO_KINDS, scenario_names
+from ..store.options import ENVS_DIR, SCENARIO_KINDS, scenario_names
 from .se3 import homogeneous, inverse, pose_vector
 from .target import TargetGeometry, square_target
 
@@ -143,7 +143,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario | CameraScenario:
     once per file version."""
     path = Path(name_or_path)
     if path.suffix != ".yaml":
-        path = SCENARIO_DIR / f"{name_or_path}.yaml"
+        path = ENVS_DIR / f"{name_or_path}.yaml"
     if not path.is_file():
         raise ValueError(
             f"scenario {str(name_or_path)!r} is not known: choose one of "

@@ -14,7 +14,7 @@ import sys
 import cv2
 import numpy as np
 
-from ..options import RENDER_WINDOWS
+from ..store.options import RENDER_WINDOWS
 from .camera import CameraModel
 from .render_window import image_window, window_projection_matrix
 from .robot import ROBOT_URDF

@@ -1,15 +1,15 @@
 # What every training recipe shares (recipes/dspg.py, reinforce.py, ppo.py), grouped by
 # component; each recipe's file adds its policy, loss and optimiser and sets its own defaults
 # over these. An empty value switches a component off. Every key is typed by the learner's
-# schema (vbc_trl/schema.py: a key it lacks or a value of another type is refused) and its
-# bounds are checked at start-up (vbc_trl.config.validate_config).
+# schema (vbc_trl/runs/schema.py: a key it lacks or a value of another type is refused) and its
+# bounds are checked at start-up (vbc_trl.runs.config.validate_config).
 seed: 0
 seeds: null             # REINFORCE, PPO: e.g. [0,1,2,3,4] trains these seeds side by side in one job,
                         # one run directory each (<job>/seed<k>/); null: the one seed of `seed`
 resume: ""              # a checkpoint path to continue from; empty for a fresh run
 
 env:
-  scenario: random      # training starts (vbc_trl/assets/scenarios/<scenario>.yaml)
+  scenario: random      # training starts (envs/<scenario>.yaml)
   features: analytic    # analytic (fast, default for training) or rendered
   batch_size: 8         # robots stepped together by one env instance (per worker)
   dynamics: on          # the scenario's limits, latency, noise, slip (docs/dynamics.md); off: none

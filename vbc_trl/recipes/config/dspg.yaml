@@ -1,6 +1,6 @@
 # DSPG training (paper sections 3.2-3.3, 4.2): the settings of common.yaml, and these.
 defaults:
-  - base_dspg          # the typed schema (vbc_trl.schema); the values are below and in common.yaml
+  - base_dspg          # the typed schema (vbc_trl.runs.schema); the values are below and in common.yaml
   - common
   - _self_
 

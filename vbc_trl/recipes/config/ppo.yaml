@@ -1,7 +1,7 @@
 # PPO training (TorchRL's ClipPPOLoss with GAE) of the gain and the Jacobian mix on `hard`:
 # the settings of common.yaml, and these.
 defaults:
-  - base_ppo          # the typed schema (vbc_trl.schema); the values are below and in common.yaml
+  - base_ppo          # the typed schema (vbc_trl.runs.schema); the values are below and in common.yaml
   - common
   - _self_
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from recipe_runs import ROOT, checkpoints, load_recipe, run_recipe_main
 
-from vbc_trl.checkpoint_archive import (
+from vbc_trl.store.checkpoint_archive import (
     INTEGRITY_MEMBER,
     CheckpointDamaged,
     add_integrity_record,

@@ -1,6 +1,6 @@
 """Every option list and every check of a single option value, in one place.
 
-The config check of the recipes (``vbc_trl.config``), the builders (``make_sim``,
+The config check of the recipes (``vbc_trl.runs.config``), the builders (``make_sim``,
 ``make_env``, ``DSPGLoss``, ``make_collector``, ...) and the command-line tools all take
 their allowed values and their bounds from here, so they can never disagree. This module
 imports the standard library only: a bad value is refused before numpy, torch or PyBullet
@@ -15,13 +15,21 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
-#: The data shipped inside the package (``vbc_trl/assets``: the scenarios and the robot's
-#: URDF), found through ``importlib.resources`` so that a wheel installed anywhere finds it.
-#: PyBullet and the YAML reader take file paths, so the package must be installed as files
-#: (as pip installs a wheel), not imported from a zip archive.
-ASSETS_DIR = Path(str(resources.files("vbc_trl") / "assets"))
-#: Where the scenario files live (``<name>.yaml``).
-SCENARIO_DIR = ASSETS_DIR / "scenarios"
+
+def _envs_dir() -> Path:
+    """The scenarios and the robot's URDF: the copy an installed wheel carries as
+    ``vbc_trl/envs``, else ``envs/`` at the top of the clone the package is imported from
+    (where a user reads and edits them; the wheel is built from that same folder).
+
+    PyBullet and the YAML reader take file paths, so the package must be installed as files
+    (as pip installs a wheel), not imported from a zip archive."""
+    package = Path(str(resources.files("vbc_trl")))
+    installed = package / "envs"
+    return installed if installed.is_dir() else package.parent / "envs"
+
+
+#: Where the scenario files (``<name>.yaml``) and ``holonomic_base.urdf`` live.
+ENVS_DIR = _envs_dir()
 #: How features are measured: PyBullet camera + OpenCV contours, or the pinhole projection.
 FEATURE_MODES = ("rendered", "analytic")
 #: How the robot moves: a planar base's PyBullet joints or the vectorised numpy twin of their
@@ -74,8 +82,8 @@ class OptionError(ValueError):
 
 
 def scenario_names() -> list[str]:
-    """The scenarios shipped in ``SCENARIO_DIR``, by name."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+    """The scenarios in ``ENVS_DIR``, by name."""
+    return sorted(p.stem for p in ENVS_DIR.glob("*.yaml"))
 
 
 def choice(key: str, value, allowed: Sequence):
@@ -188,7 +196,7 @@ def logger_backend(value, key: str = "logger.backend") -> str:
 
 
 def signing_key(path, key: str = "checkpoint.signing_key") -> bytes | None:
-    """The key in the key file ``path`` (``vbc_trl.signing``); ``None`` for an empty path."""
+    """The key in the key file ``path`` (``vbc_trl.store.signing``); ``None`` for an empty path."""
     if not path:
         return None
     from .signing import SignatureError, read_key

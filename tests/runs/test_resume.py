@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 from recipe_runs import ROOT, checkpoints
 
 from vbc_trl.recipes import CONFIG_DIR
-from vbc_trl.resume import (
+from vbc_trl.runs.resume import (
     RESUME_OVERRIDES,
     continued_argv,
     from_user,

@@ -20,14 +20,14 @@ Hydra would resolve, ``vbc_unique_dir`` making a folder) is refused, and so is a
 
 A checkpoint in a run's ``checkpoints/`` folder names that run's state when it has not
 finished (``note: ... the run <dir> died (its process 4321 is gone); continuing it from
-<checkpoint>``; ``vbc_trl.run_state``), and the leftovers of killed writes there are removed
+<checkpoint>``; ``vbc_trl.runs.run_state``), and the leftovers of killed writes there are removed
 once no process writes the run.
 
 Hydra composes the recipe's config itself, so ``continued_argv`` rewrites the command line
 into the overrides that turn the YAML defaults into the stored config (then the allowed
 ones), and checks that Hydra composes exactly that config from them. The run directory, its
 ``.hydra/config.yaml`` and the logger's hyperparameters then all show the run as it is. Reads
-the checkpoint's archive directly (``vbc_trl.checkpoint_archive``), so torch is not imported.
+the checkpoint's archive directly (``vbc_trl.store.checkpoint_archive``), so torch is not imported.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path, PurePath
 
-from . import options
-from .checkpoint_archive import (
+from ..store import options
+from ..store.checkpoint_archive import (
     REQUIRED_COMPONENTS,
     RESUME_COMPONENTS,
     CheckpointDamaged,
@@ -151,7 +151,7 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
 
 def _name_unfinished_runs(resume: str, checkpoints: Sequence[str | Path]) -> None:
     """The runs of ``checkpoints`` (those in a run's ``checkpoints/`` folder) opened
-    (``vbc_trl.cli.open_run_state``: the leftovers of killed writes of a run no process
+    (``vbc_trl.runs.cli.open_run_state``: the leftovers of killed writes of a run no process
     writes removed), and one line for each that has not finished (a run that died is what
     resuming is for)."""
     for path in map(Path, checkpoints):

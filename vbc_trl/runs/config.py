@@ -1,10 +1,10 @@
 """The training recipes' config check. Light on purpose (the standard library,
-``vbc_trl.options`` and the schema's dataclasses only; no torch, TorchRL, PyBullet or OpenCV,
+``vbc_trl.store.options`` and the schema's dataclasses only; no torch, TorchRL, PyBullet or OpenCV,
 and numpy only to parse a ``residual`` action's base controller): a recipe runs it before
 its heavy imports, so a bad value exits at once.
 
 ``validate_config(cfg, learner)`` checks what the schema's types cannot say
-(``vbc_trl.schema``: Hydra has checked the types while composing): that no key lies beyond
+(``vbc_trl.runs.schema``: Hydra has checked the types while composing): that no key lies beyond
 the schema, the bounds and option lists of the keys every recipe shares (``env``,
 ``collector``, the reward's ``loss`` keys, ``policy``, ``checkpoint``, ``logger``, ``eval``,
 ``resume``) and of the learner's (``options.LEARNERS``), and that a collector batch fits in
@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from . import options
-from .options import OptionError
+from ..store import options
+from ..store.options import OptionError
 from .schema import unknown_keys
 
 #: Robots one env instance steps at most: each robot's random streams are built one by one
@@ -131,7 +131,7 @@ def _check_env(env: Mapping) -> None:
     options.number("env.mix", env["mix"], low=0.0, high=1.0)
     options.number("env.residual_scale", env["residual_scale"], low=1.0, low_open=True)
     if env["action"] == "residual":  # the one check that imports numpy: it parses the base's name
-        from .control.actions import residual_base
+        from ..control.actions import residual_base
 
         residual_base(env["base"], "env.base")
 
@@ -224,7 +224,7 @@ def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) ->
     """A resume path must be a readable checkpoint of the same learner, of a run of the same
     length (the LR schedule's), with epochs left to train, signed with ``key`` if given
     (``checkpoint.require_signature``); or a batched job's folder whose seeds' checkpoints
-    of one epoch are each such a checkpoint (``vbc_trl.seed_runs.job_checkpoints``)."""
+    of one epoch are each such a checkpoint (``vbc_trl.runs.seed_runs.job_checkpoints``)."""
     if not Path(resume).exists():
         raise OptionError(f"resume={resume!r} is not allowed: no such checkpoint file or batched job's folder")
     from .seed_runs import job_checkpoints
@@ -238,8 +238,8 @@ def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) ->
 
 
 def _check_resumed_checkpoint(path: str, resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
-    from .checkpoint_archive import verify
-    from .rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
+    from ..store.checkpoint_archive import verify
+    from ..rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
 
     try:
         verify(path, (), key=key)

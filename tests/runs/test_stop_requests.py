@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from vbc_trl.stop_requests import StopRequests, spawning
+from vbc_trl.runs.stop_requests import StopRequests, spawning
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import time
 import psutil
 import pytest
 
-from vbc_trl.run_state import MAX_STATE_BYTES, process_identity, read_run_state
+from vbc_trl.runs.run_state import MAX_STATE_BYTES, process_identity, read_run_state
 
 
 def _write(run_dir, record=None, **fields):

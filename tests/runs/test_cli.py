@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from vbc_trl.cli import (
+from vbc_trl.runs.cli import (
     command_line,
     int_at_least,
     names_arg,

@@ -1,4 +1,4 @@
-"""A checkpoint's optional signature (``vbc_trl.signing``, ``checkpoint_archive.add_signature``):
+"""A checkpoint's optional signature (``vbc_trl.store.signing``, ``checkpoint_archive.add_signature``):
 a key file made and read back, an HMAC-SHA256 of the integrity record computed independently,
 and each way a signature check fails, named in one line: no signature, another key, and an
 archive edited and rehashed after it was signed, which the integrity record alone lets
@@ -15,8 +15,8 @@ import stat
 import pytest
 from crafted import edited, folder, json_edit, members
 
-from vbc_trl import signing
-from vbc_trl.checkpoint_archive import CheckpointDamaged, add_signature, sign_existing, verify
+from vbc_trl.store import signing
+from vbc_trl.store.checkpoint_archive import CheckpointDamaged, add_signature, sign_existing, verify
 
 
 @pytest.fixture(scope="module")

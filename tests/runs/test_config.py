@@ -1,5 +1,5 @@
 """The recipe's config check: every bad value is refused naming its key, before any heavy
-import; ``vbc_trl.config`` loads none of torch, tensordict, TorchRL, PyBullet or OpenCV."""
+import; ``vbc_trl.runs.config`` loads none of torch, tensordict, TorchRL, PyBullet or OpenCV."""
 
 import re
 import subprocess
@@ -9,8 +9,8 @@ import pytest
 from factories import CONFIG_DIR, recipe_config, with_overrides
 from recipe_runs import ROOT
 
-from vbc_trl.config import validate_config
-from vbc_trl.options import OptionError
+from vbc_trl.runs.config import validate_config
+from vbc_trl.store.options import OptionError
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def test_value_learner_defaults_are_valid_and_their_keys_checked(learner):
 
 def test_a_multirun_is_checked_job_by_job(monkeypatch):
     """``-m`` expands the sweeps into Hydra's jobs, and a bad value in any job is refused."""
-    from vbc_trl.cli import _sweep_combinations, load_recipe_config
+    from vbc_trl.runs.cli import _sweep_combinations, load_recipe_config
 
     assert _sweep_combinations(["seed=0,1", "loss.gamma=0.9,0.99", "env.batch_size=4"]) == [
         ["seed=0", "loss.gamma=0.9", "env.batch_size=4"], ["seed=0", "loss.gamma=0.99", "env.batch_size=4"],
@@ -161,7 +161,7 @@ def test_dynamics_accepts_yaml_booleans(base_cfg):
 
 
 def test_config_check_loads_no_heavy_library():
-    code = ("import sys, vbc_trl.config, vbc_trl.cli, vbc_trl.options; "
+    code = ("import sys, vbc_trl.runs.config, vbc_trl.runs.cli, vbc_trl.store.options; "
             "heavy = ('torch', 'tensordict', 'torchrl', 'pybullet', 'cv2'); "
             "print(','.join(m for m in heavy if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -224,7 +224,7 @@ def _meminfo(tmp_path, available_kb: int):
 
 
 def test_available_memory_reads_meminfo(tmp_path):
-    from vbc_trl.config import available_memory
+    from vbc_trl.runs.config import available_memory
 
     assert available_memory(_meminfo(tmp_path, 2048)) == 2048 * 1024
     assert available_memory(tmp_path / "none") is None
@@ -235,7 +235,7 @@ def test_available_memory_reads_meminfo(tmp_path):
 def test_a_batch_beyond_the_available_memory_is_refused_naming_its_keys(base_cfg, tmp_path, monkeypatch):
     """The default batch (workers x robots x steps of dspg.yaml) needs some MiB: refused with
     1 MiB available, accepted with 1 GiB, and not checked where the memory is not known."""
-    import vbc_trl.config as config
+    import vbc_trl.runs.config as config
 
     monkeypatch.setattr(config, "MEMINFO", _meminfo(tmp_path, 1024))
     with pytest.raises(OptionError) as info:
@@ -255,7 +255,7 @@ def test_a_batch_beyond_the_available_memory_is_refused_naming_its_keys(base_cfg
 def test_a_ray_batch_counts_the_gathered_frames_only(base_cfg):
     """Ray's workers hold their simulators on their own machines: the same batch needs
     ``ROBOT_BYTES`` per robot less here."""
-    from vbc_trl.config import ROBOT_BYTES, batch_memory
+    from vbc_trl.runs.config import ROBOT_BYTES, batch_memory
 
     local = batch_memory(base_cfg)
     ray = batch_memory(_cfg(base_cfg, **{"collector.backend": "ray"}))
@@ -275,7 +275,7 @@ def test_frame_bytes_bound_a_real_collector_batch(learner, overrides, tmp_path):
     """Every entry of a real collector batch (observation, next observation, features,
     action and its distribution, reward, done flags, the collector's own keys) per frame
     stays under ``FRAME_BYTES``, and the bound is at most 4 times what is measured."""
-    from vbc_trl.config import FRAME_BYTES
+    from vbc_trl.runs.config import FRAME_BYTES
     from vbc_trl.rl.learners import make_models
     from vbc_trl.rl.training import make_training_collector
 
@@ -297,7 +297,7 @@ def test_robot_bytes_bound_what_the_simulator_holds_per_robot(scenario):
     import gc
     import tracemalloc
 
-    from vbc_trl.config import ROBOT_BYTES
+    from vbc_trl.runs.config import ROBOT_BYTES
     from vbc_trl.sim.simulator import make_sim
 
     held = {}

@@ -39,10 +39,10 @@ SMALL_SET_BYTES = 2_000_000
 def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out", size: int = SMALL_SET_BYTES) -> Path:
     """The result folder ``path`` of ``flag``, checked before anything runs: exit 2 if it is a
     file, a folder with files in it and not ``overwrite``, or a place a set of about ``size``
-    bytes cannot be written (``vbc_trl.files.write_problem``: a read-only or forbidden
+    bytes cannot be written (``vbc_trl.store.files.write_problem``: a read-only or forbidden
     folder, too little room). What a killed write left beside or inside it is recovered first
-    (``vbc_trl.files.recover_folder``), so the check sees the set that is really there."""
-    from .files import recover_folder
+    (``vbc_trl.store.files.recover_folder``), so the check sees the set that is really there."""
+    from ..store.files import recover_folder
 
     out = Path(path)
     recover_folder(out)
@@ -56,8 +56,8 @@ def check_out_dir(path: str | Path, overwrite: bool, flag: str = "--out", size: 
 
 def check_writable(path: str | Path, flag: str, size: int = SMALL_SET_BYTES) -> None:
     """Exit 2 with one line naming ``flag`` and ``path`` if about ``size`` bytes cannot be
-    written as ``path`` (a folder or a file; ``vbc_trl.files.write_problem``)."""
-    from .files import write_problem
+    written as ``path`` (a folder or a file; ``vbc_trl.store.files.write_problem``)."""
+    from ..store.files import write_problem
 
     problem = write_problem(path, size)
     if problem:
@@ -76,8 +76,8 @@ def add_signature_flags(parser: argparse.ArgumentParser) -> None:
 def check_signatures(args, checkpoints) -> None:
     """With ``--require-signature``, each of ``checkpoints`` checked against ``--signing-key``
     before anything reads it; one line naming the file and exit 2 for the first refused."""
-    from . import options
-    from .checkpoint_archive import CheckpointDamaged, verify
+    from ..store import options
+    from ..store.checkpoint_archive import CheckpointDamaged, verify
 
     try:
         key = options.required_key(args.signing_key, args.require_signature,
@@ -90,11 +90,11 @@ def check_signatures(args, checkpoints) -> None:
 
 @contextlib.contextmanager
 def result_folder(out: str | Path | None) -> Iterator[Path | None]:
-    """The folder to fill with the result set of ``out`` (``vbc_trl.files.atomic_folder``),
+    """The folder to fill with the result set of ``out`` (``vbc_trl.store.files.atomic_folder``),
     or ``None`` without ``out``; a write the machine refuses inside (``WriteError``: a full
     disk, a quota) is one line naming the file and the error, ``out`` left as it was, and exit
     code 1."""
-    from .files import WriteError, atomic_folder, naming_writes
+    from ..store.files import WriteError, atomic_folder, naming_writes
 
     try:
         with naming_writes(out or "a file the system did not name"):
@@ -164,15 +164,15 @@ def add_incomplete_flag(parser: argparse.ArgumentParser, use: str) -> None:
     lets them do with a run that has not finished."""
     parser.add_argument("--allow-incomplete", action="store_true",
                         help=f"{use} a run that has not finished (running, died, interrupted or failed: "
-                             "its state.json, vbc_trl.run_state) from its last checkpoint")
+                             "its state.json, vbc_trl.runs.run_state) from its last checkpoint")
 
 
 def open_run_state(run_dir: str | Path, label: str):
-    """The state of the training run in ``run_dir`` (``vbc_trl.run_state.read_run_state``) as a
+    """The state of the training run in ``run_dir`` (``vbc_trl.runs.run_state.read_run_state``) as a
     command that opens the run finds it: once no process writes the run, the leftovers of its
     killed checkpoint writes are removed. An unreadable ``state.json`` is one line naming it
     (after ``label``) and exit 2."""
-    from .checkpoint_archive import remove_leftovers
+    from ..store.checkpoint_archive import remove_leftovers
     from .run_state import read_run_state
 
     try:
@@ -303,7 +303,7 @@ def _refusal(err: Exception, learner: str) -> str:
 
 def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
     """Compose the recipe's Hydra config with the command-line overrides and validate it
-    (``vbc_trl.config.validate_config``, the learner being the config's name); an unknown
+    (``vbc_trl.runs.config.validate_config``, the learner being the config's name); an unknown
     key, a malformed override or a bad value exits with code 2. With ``-m``/``--multirun``
     every combination of the sweep's values is checked, and the first config returned."""
     from hydra import compose, initialize_config_dir

@@ -4,14 +4,14 @@ collector, keep the main loop's failures and signals to one line, record the run
 summary. A recipe reads top to bottom with these calls in it.
 
 The state file of a run directory is ``running`` (with the process's identity,
-``vbc_trl.run_state.process_identity``, its start time and command) from the collector's
+``vbc_trl.runs.run_state.process_identity``, its start time and command) from the collector's
 start, then ``finished`` (the final checkpoint), ``interrupted`` (the signal and the
 checkpoint of the last complete epoch, or none) or ``failed`` (the one-line error); each
-version is written whole (``vbc_trl.files.atomic_output``). ``vbc_trl.run_state`` reads it,
+version is written whole (``vbc_trl.store.files.atomic_output``). ``vbc_trl.runs.run_state`` reads it,
 and tells a ``running`` run whose process is gone as ``died``.
 
 SIGINT and SIGTERM are handled from before the state says ``running``
-(``vbc_trl.stop_requests``): one that comes while the collector starts is acted on as soon
+(``vbc_trl.runs.stop_requests``): one that comes while the collector starts is acted on as soon
 as its workers are up, one that comes later at the end of the epoch under way.
 """
 
@@ -27,7 +27,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .cli import fail, show
-from .files import WRITE_ERRNOS, atomic_output, describe_errno, refusal_line
+from ..store.files import WRITE_ERRNOS, atomic_output, describe_errno, refusal_line
 from .run_state import STATE_FILE, process_identity
 from .seed_runs import Run
 from .stop_requests import StopRequests, signals_ignored, spawning
@@ -60,7 +60,7 @@ class RestartingCollector:
     checkpoint's collection state, ``vbc_trl.rl.continuation``), holding the trainer's
     weights; iterating it gives the collector's batches.
 
-    Its local worker processes start with SIGINT blocked (``vbc_trl.stop_requests.spawning``):
+    Its local worker processes start with SIGINT blocked (``vbc_trl.runs.stop_requests.spawning``):
     a Ctrl-C reaches the whole process group, and the trainer, not each worker, decides how
     the run ends. A dead local worker
     (``CollectorWorkerError``) is raised, or, while ``collector.max_restarts`` allows, every
@@ -68,7 +68,7 @@ class RestartingCollector:
     RESTART_STREAM, restart)`` for each seed, the current weights) and collection goes on; its trajectory
     ids are shifted past every id seen, so no episode joins one of the lost collector's.
     Ray replaces its own actors (``vbc_trl.rl.ray_cluster``). ``stop`` is the run's signal
-    handler (``vbc_trl.stop_requests.StopRequests``), installed by ``start_collector`` and
+    handler (``vbc_trl.runs.stop_requests.StopRequests``), installed by ``start_collector`` and
     armed by ``training``."""
 
     def __init__(self, cfg: Mapping, actor, run_dir: Path, progress, seeds) -> None:
@@ -84,7 +84,7 @@ class RestartingCollector:
         self._batches = iter(self.collector)
 
     def _build(self, epoch: int, *restart: int):
-        from .rl.training import derive_seed, make_training_collector
+        from ..rl.training import derive_seed, make_training_collector
 
         group_seeds = [derive_seed(seed, epoch, *restart) for seed in self.seeds]
         with spawning():
@@ -97,7 +97,7 @@ class RestartingCollector:
         return self
 
     def __next__(self):
-        from .rl.errors import CollectorWorkerError
+        from ..rl.errors import CollectorWorkerError
 
         while True:
             try:
@@ -138,12 +138,12 @@ class RestartingCollector:
 def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None, seeds=None) -> RestartingCollector:
     """The recipe's :class:`RestartingCollector` for the job's ``seeds`` (default: ``seed``),
     the state of each of its ``run_dirs`` (default: ``run_dir``) recorded ``running`` first,
-    with SIGINT and SIGTERM handled before (``vbc_trl.stop_requests``). A signal that came
+    with SIGINT and SIGTERM handled before (``vbc_trl.runs.stop_requests``). A signal that came
     while the collector started stops the run once its workers are up: the workers shut
     down, each state ``interrupted``, one line, exit 128 + the signal's number. An
     unreachable Ray address is one line and exit 2; a worker that dies at start one line and
     exit 1 (the state ``failed``)."""
-    from .rl.errors import CollectorWorkerError, RayAddressError
+    from ..rl.errors import CollectorWorkerError, RayAddressError
 
     stop = StopRequests().install()  # the run's own: what an earlier run of this process recorded is not its
     try:
@@ -174,9 +174,9 @@ def start_collector(cfg: Mapping, actor, run_dir: Path, progress, run_dirs=None,
 @contextmanager
 def reading_checkpoint() -> Iterator[None]:
     """Around loading a resumed run's states: a checkpoint whose states do not fit the live
-    objects (``vbc_trl.checkpoint_archive.CheckpointDamaged``, naming the file) is one line
+    objects (``vbc_trl.store.checkpoint_archive.CheckpointDamaged``, naming the file) is one line
     and exit 2."""
-    from .checkpoint_archive import CheckpointDamaged
+    from ..store.checkpoint_archive import CheckpointDamaged
 
     try:
         yield
@@ -190,7 +190,7 @@ class StopRequested(Exception):
 
 class TrainingLoop:
     """What the main loop checks: :meth:`epochs` gives the epochs of ``bar`` until a signal
-    asks the run to stop (``vbc_trl.stop_requests.StopRequests``, armed: the first SIGINT or
+    asks the run to stop (``vbc_trl.runs.stop_requests.StopRequests``, armed: the first SIGINT or
     SIGTERM is a request, a second one a ``KeyboardInterrupt``, as TorchRL's
     ``StopOnSignal``)."""
 
@@ -207,7 +207,7 @@ class TrainingLoop:
 @contextmanager
 def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
     """Around the main loop (``for epoch in loop.epochs(bar)``) of a job writing ``runs``
-    (one per seed, ``vbc_trl.seed_runs.Run``):
+    (one per seed, ``vbc_trl.runs.seed_runs.Run``):
 
     * SIGINT or SIGTERM: the epoch under way finishes, every run's checkpoint of the last
       complete epoch is written (further signals ignored while they are), one line
@@ -217,14 +217,14 @@ def training(collector, runs: Sequence[Run]) -> Iterator[TrainingLoop]:
       since the collector's start (``start_collector`` installed the handler) stops the run
       before its first epoch;
     * a worker that dies: one line naming it and the last checkpoints, exit 1;
-    * a checkpoint, log or state the machine refuses to write (``vbc_trl.files.WRITE_ERRNOS``:
+    * a checkpoint, log or state the machine refuses to write (``vbc_trl.store.files.WRITE_ERRNOS``:
       a full disk, a read-only filesystem, a quota): one line naming the file, the error and
       the last checkpoints, exit 1;
     * anything else raised: the state ``failed``, and the error as it is;
 
     the collector (its workers, its Ray actors and local cluster) is shut down however the
     loop ends, and each run's state recorded."""
-    from .rl.errors import CollectorWorkerError
+    from ..rl.errors import CollectorWorkerError
 
     first_epoch = runs[0].progress.epoch
     stop = collector.stop.arm()
@@ -323,8 +323,8 @@ def finish(runs: Sequence[Run], metrics: Sequence[dict]) -> list[Path]:
     """Each run's final checkpoint (of its last epoch's ``metrics``) and
     ``learning_curve.png``, its logger closed (its files complete), and its summary printed
     (``summary_lines``); the final checkpoints."""
-    from .evaluation.plots import plot_learning_curve
-    from .rl.tracking import close_logger
+    from ..evaluation.plots import plot_learning_curve
+    from ..rl.tracking import close_logger
 
     finals = []
     for run, last in zip(runs, metrics, strict=True):
@@ -343,7 +343,7 @@ def summary_lines(checkpoints, metrics: Mapping, final: Path, run_dir: Path) -> 
     """Where a finished run stands, a line each: its directory, its last epoch's metrics,
     ``final checkpoint: <path>``, the best checkpoint (by the metrics ``checkpoints`` ranks
     with) and where the logger wrote."""
-    from .rl.tracking import logger_location
+    from ..rl.tracking import logger_location
 
     shown = [k for k in metrics if k in SUMMARY_METRICS or k.startswith("eval/")]
     ranked = ", ".join(key for key, _ in checkpoints.ranking)
@@ -375,15 +375,15 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     ``[S]`` each), the LR schedule's step, the new weights to the workers, each seed's
     metrics (with the episodes that ended in its part of the batch), an evaluation every
     ``eval.every`` epochs, each seed's log and a checkpoint every ``checkpoint.every``, in its
-    own run directory (``vbc_trl.seed_runs``). Returns the final checkpoints."""
+    own run directory (``vbc_trl.runs.seed_runs``). Returns the final checkpoints."""
     from omegaconf import OmegaConf
 
     from .config import run_iterations
-    from .evaluation.rollouts import eval_metrics
-    from .rl.continuation import seed_collections
-    from .rl.episodes import EpisodeTally
-    from .rl.seeds import SeedOptimizerState, seed_major
-    from .rl.training import (
+    from ..evaluation.rollouts import eval_metrics
+    from ..rl.continuation import seed_collections
+    from ..rl.episodes import EpisodeTally
+    from ..rl.seeds import SeedOptimizerState, seed_major
+    from ..rl.training import (
         EpochClock,
         Progress,
         ProgressBar,

@@ -1,4 +1,4 @@
-"""A checkpoint holds only what the writer writes (``vbc_trl.archive_layout``, through
+"""A checkpoint holds only what the writer writes (``vbc_trl.store.archive_layout``, through
 ``checkpoint_archive.verify``): every crafted archive of ``crafted.CRAFTS``, made from a real
 checkpoint and rehashed so that its integrity record passes, is refused by every reader of
 the library in one line naming the file and what is wrong, its payload never run and no live
@@ -19,8 +19,8 @@ from crafted import CRAFTS, crafted, edited, extract_state, folder, members, non
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vbc_trl import archive_layout
-from vbc_trl.checkpoint_archive import CheckpointDamaged, verify
+from vbc_trl.store import archive_layout
+from vbc_trl.store.checkpoint_archive import CheckpointDamaged, verify
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def test_the_clean_checkpoint_passes_every_check(checkpoint):
 
 
 def test_the_committed_checkpoint_passes_every_check():
-    path = Path(__file__).parents[1] / "docs" / "results" / "dspg_seed0_epoch_001000.ckpt"
+    path = Path(__file__).parents[2] / "docs" / "results" / "dspg_seed0_epoch_001000.ckpt"
     assert set(verify(path, ("policy", "optimizer", "scheduler", "rng"))["components"]) >= {"policy", "rng"}
 
 

@@ -7,13 +7,13 @@ files onto it and refuses, naming the key, a value of the wrong type (``optim.ep
 ``seed=abc``) or a key the schema lacks. The YAML files hold the values (the defaults a user
 reads, with their comments), the dataclasses the types: every default here is ``MISSING``,
 so nothing is stated twice. What types cannot say (bounds, finiteness, the option lists of
-``vbc_trl.options``) ``vbc_trl.config.validate_config`` checks right after composition.
+``vbc_trl.store.options``) ``vbc_trl.runs.config.validate_config`` checks right after composition.
 Choices (``env.features``, ``optim.name``, ...) are typed ``str`` rather than enums: the
 resolved config a run saves and its checkpoints store stays plain strings.
 
 ``unknown_keys`` finds the keys Hydra's ``+key=value`` appends beyond the schema (Hydra
 lets an append through a typed node); ``allowed_type`` words what a field allows, for the
-one-line refusal of a value of the wrong type (``vbc_trl.cli``). The standard library and
+one-line refusal of a value of the wrong type (``vbc_trl.runs.cli``). The standard library and
 ``omegaconf.MISSING`` only (Hydra's ``ConfigStore`` once ``register`` runs).
 """
 
@@ -38,7 +38,7 @@ class EnvConfig:
     """The training env (``make_env``'s arguments, with the reward's from ``loss``)."""
 
     scenario: str = MISSING
-    """the training starts: a scenario of vbc_trl/assets/scenarios"""
+    """the training starts: a scenario of envs/ (or a .yaml path)"""
     features: str = MISSING
     """how features are measured: analytic or rendered"""
     batch_size: int = MISSING
@@ -252,7 +252,7 @@ class EvalConfig:
 @dataclass
 class ResumedFromConfig:
     """What the checkpoint of ``resume=`` stored for the keys a resumed run takes from its own
-    command line or the local defaults (``vbc_trl.resume.USER_KEYS``: where it writes, what it
+    command line or the local defaults (``vbc_trl.runs.resume.USER_KEYS``: where it writes, what it
     connects to, what it trusts), kept for reference and never used; empty in a fresh run."""
 
     checkpoint: dict[str, Any] = MISSING

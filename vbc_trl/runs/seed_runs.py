@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .files import atomic_output
+from ..store.files import atomic_output
 
 
 @dataclass
@@ -56,7 +56,7 @@ def job_checkpoints(job_dir: str | Path) -> list[Path]:
     order of the job's ``seeds`` (its ``.hydra/config.yaml``, read as data), of the last
     epoch every seed has a checkpoint of. Raises ``ValueError`` naming the folder when it is
     no batched job's or its seeds share no epoch."""
-    from .evaluation.trained_run import read_run_config
+    from ..evaluation.trained_run import read_run_config
 
     job = Path(job_dir)
     config_file = job / ".hydra" / "config.yaml"
@@ -124,8 +124,8 @@ def make_seed_runs(config: Mapping, job_dir: Path, *, models, optimizer, schedul
     directory (its ``.hydra/config.yaml`` written for a batched job's seed), the progress of
     ``progresses``, its logger and its checkpoint writer. ``collections``: each seed's
     collection state, the parts its checkpoints hold (``vbc_trl.rl.continuation``)."""
-    from .rl.seeds import SeedOptimizerState
-    from .rl.training import CheckpointWriter, make_logger
+    from ..rl.seeds import SeedOptimizerState
+    from ..rl.training import CheckpointWriter, make_logger
 
     runs = []
     dirs = seed_run_dirs(job_dir, config)

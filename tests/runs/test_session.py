@@ -20,10 +20,10 @@ from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.rl.errors import CollectorWorkerError
 from vbc_trl.rl.learners import make_models
 from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_training_collector
-from vbc_trl.run_state import process_identity
-from vbc_trl.seed_runs import Run
-from vbc_trl.session import finish, record_state, start_collector, training
-from vbc_trl.stop_requests import StopRequests
+from vbc_trl.runs.run_state import process_identity
+from vbc_trl.runs.seed_runs import Run
+from vbc_trl.runs.session import finish, record_state, start_collector, training
+from vbc_trl.runs.stop_requests import StopRequests
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
 

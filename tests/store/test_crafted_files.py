@@ -19,8 +19,8 @@ from crafted import crafted, edited, folder, json_edit, nontensor
 from omegaconf import OmegaConf
 from recipe_runs import ROOT, load_recipe, run_recipe_main, snapshot
 
-from vbc_trl import signing
-from vbc_trl.checkpoint_archive import sign_existing
+from vbc_trl.store import signing
+from vbc_trl.store.checkpoint_archive import sign_existing
 
 
 @pytest.fixture(scope="module")

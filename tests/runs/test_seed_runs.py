@@ -4,7 +4,7 @@
 from factories import recipe_config, with_overrides
 
 from vbc_trl.evaluation.trained_run import read_run
-from vbc_trl.seed_runs import seed_config, seed_run_dirs, write_run_config
+from vbc_trl.runs.seed_runs import seed_config, seed_run_dirs, write_run_config
 
 
 def test_a_batched_job_writes_one_directory_per_seed(tmp_path):

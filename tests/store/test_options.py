@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from vbc_trl import options
-from vbc_trl.options import OptionError
+from vbc_trl.store import options
+from vbc_trl.store.options import OptionError
 
 
 @pytest.mark.parametrize(("value", "ok"), [(3, 3), ("4", 4), (2.0, 2), (1e3, 1000)])
@@ -75,9 +75,20 @@ def test_every_logger_package_has_the_extra_its_error_names():
     exists and installs the backend's package (``tests/test_packaging.py`` checks that ``dev``
     holds every extra)."""
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
-    extras = tomllib.loads((Path(options.__file__).parents[1] / "pyproject.toml").read_text())["project"][
+    extras = tomllib.loads((Path(options.__file__).parents[2] / "pyproject.toml").read_text())["project"][
         "optional-dependencies"]
     assert set(options.LOGGER_PACKAGES) == set(options.LOGGERS) - {"csv"}
     for backend, package in options.LOGGER_PACKAGES.items():
         names = {re.split(r"[<>=\[ ]", requirement)[0] for requirement in extras[backend]}
         assert names == {package}, backend
+
+
+def test_a_clone_reads_the_scenarios_and_the_urdf_from_its_top_level_envs_folder():
+    """Imported from the clone (no ``vbc_trl/envs`` inside the package), the scenarios a
+    user edits in ``envs/`` are the ones found; an installed wheel's copy is checked by
+    ``ci/smoke_wheel.sh``."""
+    root = Path(options.__file__).resolve().parents[2]
+    assert not (root / "vbc_trl" / "envs").exists()
+    assert options.ENVS_DIR.resolve() == root / "envs"
+    assert options.scenario_names() == sorted(p.stem for p in (root / "envs").glob("*.yaml"))
+    assert "hard" in options.scenario_names()

@@ -10,10 +10,10 @@ member ``INTEGRITY_MEMBER``: the SHA-256 and size of every other member. ZIP's o
 catches a flipped byte; the hashes also catch an archive rebuilt around a changed, truncated
 or missing file, which the CRC of the rebuilt archive would not. That is an integrity check,
 not a signature: whoever edits an archive can recompute it. ``add_signature`` adds, with a
-key, an HMAC of the record (``vbc_trl.signing``), which only a key holder can make.
+key, an HMAC of the record (``vbc_trl.store.signing``), which only a key holder can make.
 
 ``verify`` checks all of it before any component is used: the ZIP's entries and every
-member's name, size and type (``vbc_trl.archive_layout``: nothing the writer does not write,
+member's name, size and type (``vbc_trl.store.archive_layout``: nothing the writer does not write,
 so no tensordict entry that would be unpickled), the hashes, the manifest and each state's
 layout, and, given a key, the signature. It names the file and what is wrong.
 """
@@ -35,7 +35,7 @@ REQUIRED_COMPONENTS = ("policy", "progress", "config", "env", "metrics")
 #: What resuming a run needs on top of them (and ``value`` for a learner with a critic).
 RESUME_COMPONENTS = ("optimizer", "scheduler", "rng")
 
-#: Name patterns of what ``torchrl.checkpoint`` and ``vbc_trl.files.atomic_output`` leave
+#: Name patterns of what ``torchrl.checkpoint`` and ``vbc_trl.store.files.atomic_output`` leave
 #: behind when a write is killed: ``.<name>.stage-<hex>/``, ``.<name>.archive-<hex>``,
 #: ``.<name>.<hex>.tmp``.
 LEFTOVER_PATTERNS = (".*.stage-*", ".*.archive-*", ".*.backup-*", ".*.tmp")

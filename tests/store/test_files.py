@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from vbc_trl.files import (
+from vbc_trl.store.files import (
     WriteError,
     atomic_folder,
     atomic_output,
@@ -27,7 +27,7 @@ from vbc_trl.files import (
     write_texts,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_success_replaces_the_file_and_leaves_no_temporary(tmp_path):
@@ -188,7 +188,7 @@ def test_a_mount_point_gets_its_contents_swapped_and_keeps_its_nested_sets(tmp_p
 KILLED_WRITER = """
 import os, shutil, signal, sys
 from pathlib import Path
-from vbc_trl import files
+from vbc_trl.store import files
 out, at = Path(sys.argv[1]), sys.argv[2]
 renames = [0]
 real_replace, real_rmtree = os.replace, shutil.rmtree

@@ -15,8 +15,8 @@ from factories import CONFIG_DIR, recipe_config, with_overrides
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from vbc_trl import schema
-from vbc_trl.options import LEARNERS
+from vbc_trl.runs import schema
+from vbc_trl.store.options import LEARNERS
 
 
 def _compose(config_dir, learner: str):

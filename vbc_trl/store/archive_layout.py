@@ -8,7 +8,7 @@ names:
 
     manifest.json                                    the components, their adapters and files
     vbc_integrity.json                               the SHA-256 and size of every other member
-    vbc_signature.json                               with a key only: its HMAC (vbc_trl.signing)
+    vbc_signature.json                               with a key only: its HMAC (vbc_trl.store.signing)
     components/NNNN-<name>/value.json                a JSON part (progress, config, env, metrics)
     components/NNNN-<name>/state.json                a state dict's structure (torchrl's schema)
     components/NNNN-<name>/state/meta.json           its tensors' dtypes and shapes (tensordict)
