@@ -18,11 +18,13 @@ measures, over the same poses:
 
 It also profiles the baseline's parts on one pose and measures which fraction of the image
 the predicted windows (``vbc_trl.sim.render_window.image_window``) cover over analytic episodes from the
-starts of ``envs/paper.yaml`` and ``envs/random.yaml``. Results: ``docs/rendered_path.md``.
+starts of ``envs/paper.yaml`` and ``envs/random.yaml``. The variants are in
+``render_variants.py``, the measurements in ``render_measures.py``. Results:
+``docs/rendered_path.md``.
 
-    python bench/render_study.py --out /tmp/render_study.json
+    python bench/render_study.py --out render_study.json
     python bench/render_study.py --sizes 320x240 --variants baseline,roi_markers --repeats 3
-    python bench/render_study.py --variants baseline --poses 20 --loop --out /tmp/loop.json
+    python bench/render_study.py --variants baseline --poses 20 --loop --out loop.json
 
 ``--loop`` adds the raw rendered servo loop (batch 1, reset on done) with each of the scene
 options of the simulator, at each size, three rounds.
@@ -33,370 +35,19 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from importlib import metadata
 
 import cv2
 import numpy as np
+from machine import machine_info
+from render_measures import measure_size, profile_baseline
+from render_variants import VARIANTS
 
-from vbc_trl import load_scenario
 from vbc_trl.control.loop import make_loop
-from vbc_trl.sim.camera import CameraModel
-from vbc_trl.sim.extraction import ContourExtractor, features_from_masks
-from vbc_trl.sim.features import AnalyticProjector, Features
-from vbc_trl.sim.render_window import image_window, window_projection_matrix
+from vbc_trl.sim.render_window import image_window
 from vbc_trl.sim.robot import camera_height
-from vbc_trl.sim.scene import PyBulletScene, pybullet
-from vbc_trl.sim.target import MARKER_COLOURS, camera_frame_points
 
 SIZES = ("160x120", "320x240", "640x480")
-SCENARIO = "paper"
-TARGET = load_scenario(SCENARIO).target
-DEPTH = TARGET.ceiling_height - camera_height()
-#: (direction of the robot's slide in the world, yaw in degrees), as in tests/test_features.py
-SWEEPS = (((1, 0), 0.0), ((-1, 0), 0.0), ((0, 1), 0.0), ((0, -1), 0.0), ((0.6, 0.8), 25.0))
-
-
-# -- variants ---------------------------------------------------------------------------------
-@dataclass
-class Variant:
-    """A way to get features from a pose: ``render(pose) -> image``, ``extract(image)``."""
-
-    render: Callable
-    extract: Callable[..., Features]
-    close: Callable[[], None]
-
-
-def _scene(width: int, height: int, *, window: str = "full", board: bool = True) -> PyBulletScene:
-    camera = CameraModel(width=width, height=height)
-    return PyBulletScene(TARGET, camera, window=window, board=board)
-
-
-def _scene_variant(width, height, *, window="full", board=True, crop=False) -> Variant:
-    scene = _scene(width, height, window=window, board=board)
-    extractor = ContourExtractor(MARKER_COLOURS, crop=crop)
-    return Variant(scene.render, lambda image: extractor.extract(*image), scene.close)
-
-
-def _seg_mask_render_variant(width, height) -> Variant:
-    """Today's extraction; the render asks for the segmentation mask and drops it."""
-    scene = _scene(width, height)
-    extractor = ContourExtractor(MARKER_COLOURS)
-    projection = scene.camera.projection_matrix()
-
-    def render(pose):
-        rgba, buffer, _ = scene.camera_buffers(pose, width, height, projection, segmentation=True)
-        rgb = cv2.cvtColor(
-            np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4), cv2.COLOR_RGBA2RGB
-        )
-        return rgb, scene.camera.depth_from_buffer(np.asarray(buffer).reshape(height, width))
-
-    return Variant(render, lambda image: extractor.extract(*image), scene.close)
-
-
-def _seg_mask_variant(width, height) -> Variant:
-    """Markers found by body id in the segmentation mask instead of by colour; no RGB."""
-    scene = _scene(width, height)
-    projection = scene.camera.projection_matrix()
-    ids = [int(b) for b in scene.marker_bodies]
-
-    def render(pose):
-        _, buffer, seg = scene.camera_buffers(pose, width, height, projection, segmentation=True)
-        depth = scene.camera.depth_from_buffer(np.asarray(buffer).reshape(height, width))
-        return np.asarray(seg, dtype=np.int32).reshape(height, width), depth
-
-    def extract(image):
-        seg, depth = image
-        masks = [cv2.compare(seg, b, cv2.CMP_EQ) for b in ids]
-        return features_from_masks(masks, depth, (0, 0), (width, height))
-
-    return Variant(render, extract, scene.close)
-
-
-def _window_only_variant(width, height, *, board=True) -> Variant:
-    """The marker window rendered and extracted on its own, with no full-size canvas: what
-    ``window='markers'`` could give if the extractor took a window and its origin."""
-    scene = _scene(width, height, board=board)
-    camera = scene.camera
-    k = camera.intrinsics()
-    projection = camera.projection_matrix()
-    extractor = ContourExtractor(MARKER_COLOURS)
-    empty = (np.zeros((1, 1, 3), np.uint8), np.ones((1, 1)), (0, 0))
-
-    def render(pose):
-        window = image_window(pose, TARGET, k, scene.camera_height, board=False)
-        if window is None:
-            return empty
-        j0, i0, w, h = window
-        rgb, depth = scene.draw(pose, w, h, window_projection_matrix(projection, width, height, window))
-        return rgb, depth, (j0, i0)
-
-    def extract(image):
-        rgb, depth, origin = image
-        masks = [
-            cv2.inRange(rgb, lo, hi)
-            for lo, hi in zip(extractor._lower, extractor._upper, strict=True)
-        ]
-        return features_from_masks(masks, depth, origin, (width, height))
-
-    return Variant(render, extract, scene.close)
-
-
-def _half_variant(width, height) -> Variant:
-    """Render at half the width and height; centroids mapped to the full image:
-    ``u = 2 u_half``, ``v = 2 v_half + 1`` (both principal points follow
-    ``cx = W / 2``, ``cy = H / 2 - 1``)."""
-    scene = _scene(width // 2, height // 2)
-    extractor = ContourExtractor(MARKER_COLOURS, crop=True)
-
-    def extract(image):
-        f = extractor.extract(*image)
-        return Features(f.s * 2.0 + np.array([0.0, 1.0]), f.depth, f.found)
-
-    return Variant(scene.render, extract, scene.close)
-
-
-#: name -> (builder(width, height), what it is)
-VARIANTS: dict[str, tuple[Callable[[int, int], Variant], str]] = {
-    "baseline": (lambda w, h: _scene_variant(w, h), "today: full render, 4 colour passes"),
-    "seg_mask_render": (
-        _seg_mask_render_variant,
-        "baseline, but the render also returns the segmentation mask",
-    ),
-    "seg_mask": (_seg_mask_variant, "segmentation mask, markers found by body id"),
-    "crop": (
-        lambda w, h: _scene_variant(w, h, crop=True),
-        "full render, ContourExtractor(crop=True)",
-    ),
-    "roi_target": (
-        lambda w, h: _scene_variant(w, h, window="target"),
-        "PyBulletScene(window='target')",
-    ),
-    "roi_target_crop": (
-        lambda w, h: _scene_variant(w, h, window="target", crop=True),
-        "window='target' + crop=True",
-    ),
-    "roi_markers": (
-        lambda w, h: _scene_variant(w, h, window="markers", crop=True),
-        "window='markers' + crop=True",
-    ),
-    "roi_markers_window_only": (
-        _window_only_variant,
-        "marker window rendered and extracted alone (no canvas)",
-    ),
-    "half": (_half_variant, "render at half size + crop=True, centroids scaled up"),
-    "no_board": (
-        lambda w, h: _scene_variant(w, h, board=False, crop=True),
-        "PyBulletScene(board=False) + crop=True",
-    ),
-    "no_board_roi_markers": (
-        lambda w, h: _scene_variant(w, h, window="markers", board=False, crop=True),
-        "board=False + window='markers' + crop=True",
-    ),
-}
-
-
-# -- poses ------------------------------------------------------------------------------------
-def visible_poses(k, n: int, seed: int) -> np.ndarray:
-    """``n`` random poses around the target, any yaw, from which every disc lies two radii
-    inside the image (``tests/test_scene.py::random_visible_poses``)."""
-    margin = 2 * TARGET.marker_radius * k.fx / DEPTH
-    rng = np.random.default_rng(seed)
-    centre = TARGET.markers_xy.mean(axis=0)
-    poses = []
-    while len(poses) < n:
-        pose = np.array([*rng.uniform(centre - 0.45, centre + 0.45), rng.uniform(-np.pi, np.pi)])
-        if k.contains(
-            k.project(camera_frame_points(pose, TARGET, camera_height())), margin=margin
-        ).all():
-            poses.append(pose)
-    return np.array(poses)
-
-
-def _border_distance(k, s):
-    u, v = s[..., 0], s[..., 1]
-    return np.minimum.reduce([u + 0.5, k.width - 0.5 - u, v + 0.5, k.height - 0.5 - v])
-
-
-def sweep_poses(k, step_px: float) -> list[tuple[int, np.ndarray, float]]:
-    """``(sweep index, pose, distance of the leading marker centre to the border in px)``
-    with that distance between ``radius - 3`` and ``radius + 4`` px."""
-    radius = TARGET.marker_radius * k.fx / DEPTH
-    centre = TARGET.markers_xy.mean(axis=0)
-    out = []
-    for index, (direction, yaw_deg) in enumerate(SWEEPS):
-        direction = np.asarray(direction, dtype=np.float64)
-        for t in np.arange(0.0, 1.2, step_px * DEPTH / k.fx):
-            pose = np.array([*(centre + t * direction), np.radians(yaw_deg)])
-            d = _border_distance(
-                k, k.project(camera_frame_points(pose, TARGET, camera_height()))
-            ).min()
-            if radius - 3 < d < radius + 4:
-                out.append((index, pose, float(d)))
-    return out
-
-
-# -- measurements -----------------------------------------------------------------------------
-def measure_size(
-    width: int, height: int, names, *, n_poses, repeats, sweep_step, seed
-) -> list[dict]:
-    camera = CameraModel(width=width, height=height)
-    k = camera.intrinsics()
-    radius = TARGET.marker_radius * k.fx / DEPTH
-    projector = AnalyticProjector(k, marker_radius_px=radius)
-    poses = visible_poses(k, n_poses, seed)
-    truth = k.project(camera_frame_points(poses, TARGET, camera_height()))
-    sweep = sweep_poses(k, sweep_step)
-    analytic_found = np.array(
-        [
-            projector.project(camera_frame_points(p, TARGET, camera_height())).found
-            for _, p, _ in sweep
-        ]
-    )
-    variants = {name: VARIANTS[name][0](width, height) for name in names}
-    try:
-        for v in variants.values():  # warm-up
-            v.extract(v.render(poses[0]))
-        timings = {name: [] for name in names}
-        for _ in range(repeats):
-            for name, v in variants.items():
-                t_render = t_extract = 0.0
-                for pose in poses:
-                    t0 = time.perf_counter()
-                    image = v.render(pose)
-                    t1 = time.perf_counter()
-                    v.extract(image)
-                    t2 = time.perf_counter()
-                    t_render += t1 - t0
-                    t_extract += t2 - t1
-                timings[name].append((1e3 * t_render / len(poses), 1e3 * t_extract / len(poses)))
-        features = {name: [v.extract(v.render(p)) for p in poses] for name, v in variants.items()}
-        swept = {
-            name: np.array([v.extract(v.render(p)).found for _, p, _ in sweep])
-            for name, v in variants.items()
-        }
-    finally:
-        for v in variants.values():
-            v.close()
-    base_s = np.array([f.s for f in features["baseline"]]) if "baseline" in features else None
-    base_found = swept.get("baseline")
-    rows = []
-    for name in names:
-        s = np.array([f.s for f in features[name]])
-        depth = np.array([f.depth for f in features[name]])
-        found = np.array([f.found for f in features[name]])
-        err = np.linalg.norm(s - truth, axis=-1)[found]
-        render_ms = np.array([t[0] for t in timings[name]])
-        extract_ms = np.array([t[1] for t in timings[name]])
-        row = {
-            "size": f"{width}x{height}",
-            "variant": name,
-            "description": VARIANTS[name][1],
-            "render_ms": float(np.median(render_ms)),
-            "extract_ms": float(np.median(extract_ms)),
-            "total_ms": float(np.median(render_ms + extract_ms)),
-            "render_ms_rounds": render_ms.round(4).tolist(),
-            "extract_ms_rounds": extract_ms.round(4).tolist(),
-            "poses": len(poses),
-            "lost_on_visible_poses": int((~found).sum()),
-            "centroid_err_mean_px": float(err.mean()) if err.size else None,
-            "centroid_err_max_px": float(err.max()) if err.size else None,
-            "depth_err_mean_mm": float(1e3 * np.abs(depth[found] - DEPTH).mean())
-            if err.size
-            else None,
-            "depth_err_max_mm": float(1e3 * np.abs(depth[found] - DEPTH).max())
-            if err.size
-            else None,
-            "sweep_poses": len(sweep),
-            "sweep_differs_from_analytic": int((swept[name] != analytic_found).any(-1).sum()),
-        }
-        if base_s is not None:
-            both = found & np.isfinite(base_s[..., 0])
-            diff = np.linalg.norm(s - base_s, axis=-1)[both]
-            row["max_diff_from_baseline_px"] = float(diff.max()) if diff.size else None
-            row["sweep_differs_from_baseline"] = int((swept[name] != base_found).any(-1).sum())
-        rows.append(row)
-    return rows
-
-
-def profile_baseline(width: int, height: int, repeats: int) -> dict:
-    """Median ms of the baseline's parts on the paper's start pose."""
-    scene = _scene(width, height)
-    pose = load_scenario(SCENARIO).start_low
-    projection = scene.camera.projection_matrix()
-    extractor = ContourExtractor(MARKER_COLOURS)
-    rgba, buffer, _ = scene.camera_buffers(pose, width, height, projection, segmentation=False)
-    rgb, depth = scene.render(pose)
-    mask = cv2.inRange(rgb, extractor._lower[0], extractor._upper[0])
-    n = max(20, int(2e5 / (width * height) * 20))
-
-    def ms(fn) -> float:
-        rounds = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            rounds.append(1e3 * (time.perf_counter() - t0) / n)
-        return float(np.median(rounds))
-
-    try:
-        out = {
-            "render (PyBulletScene.render)": ms(lambda: scene.render(pose)),
-            "getCameraImage, no mask": ms(
-                lambda: scene.camera_buffers(pose, width, height, projection, segmentation=False)
-            ),
-            "getCameraImage, with mask": ms(
-                lambda: scene.camera_buffers(pose, width, height, projection, segmentation=True)
-            ),
-            "view_matrix": ms(lambda: scene.view_matrix(pose)),
-            "RGBA to RGB (cv2.cvtColor)": ms(
-                lambda: cv2.cvtColor(
-                    np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4), cv2.COLOR_RGBA2RGB
-                )
-            ),
-            "depth buffer to metres (float64)": ms(
-                lambda: scene.camera.depth_from_buffer(np.asarray(buffer).reshape(height, width))
-            ),
-            "extract (ContourExtractor)": ms(lambda: extractor.extract(rgb, depth)),
-            "one cv2.inRange, full image": ms(
-                lambda: cv2.inRange(rgb, extractor._lower[0], extractor._upper[0])
-            ),
-            "one cv2.findContours, full image": ms(
-                lambda: cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-            ),
-            "extract (crop=True)": ms(
-                lambda: ContourExtractor(MARKER_COLOURS, crop=True).extract(rgb, depth)
-            ),
-        }
-        view = scene.view_matrix(pose)
-        flat = {"lightAmbientCoeff": 1.0, "lightDiffuseCoeff": 0.0, "lightSpecularCoeff": 0.0}
-        # shadow is given every time: PyBullet keeps the last value when it is left out
-        for name, kwargs in (
-            ("getCameraImage, shadow=1", {"shadow": 1} | flat),
-            ("getCameraImage, default lighting", {"shadow": 0}),
-        ):
-            out[name] = ms(
-                lambda kwargs=kwargs: pybullet.getCameraImage(
-                    width,
-                    height,
-                    viewMatrix=view,
-                    projectionMatrix=projection,
-                    renderer=pybullet.ER_TINY_RENDERER,
-                    flags=pybullet.ER_NO_SEGMENTATION_MASK,
-                    physicsClientId=scene.client,
-                    **kwargs,
-                )
-            )
-        pybullet.removeBody(scene.board_body, physicsClientId=scene.client)
-        out["getCameraImage, no mask, board removed"] = ms(
-            lambda: scene.camera_buffers(pose, width, height, projection, segmentation=False)
-        )
-    finally:
-        scene.close()
-    return {k: round(v, 4) for k, v in out.items()}
 
 
 def window_coverage(episodes: int, seed: int) -> dict:
@@ -492,35 +143,6 @@ def servo_loop(width: int, height: int, seconds: float, repeats: int, seed: int)
     ]
 
 
-# -- driver -----------------------------------------------------------------------------------
-def machine_info() -> dict:
-    cpu_model = None
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu_model = next(
-                (ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), None
-            )
-    except OSError:
-        pass
-
-    def version(dist: str) -> str | None:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return None
-
-    return {
-        "cpu_count": os.cpu_count(),
-        "cpu_model": cpu_model,
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": version("numpy"),
-        "pybullet": version("pybullet"),
-        "opencv": cv2.__version__,
-        "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()],
-    }
-
-
 def _fmt(x, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
@@ -604,7 +226,8 @@ def main(argv=None) -> None:
     args = parse_args(argv)
     started = time.time()
     result = {
-        "machine": machine_info(),
+        "machine": machine_info() | {"opencv": cv2.__version__,
+                                     "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()]},
         "args": {k: v for k, v in vars(args).items() if k != "out"},
     }
     result["profile"] = {}
