@@ -16,7 +16,7 @@ from recipe_runs import ROOT, load_recipe, run_recipe_main
 from vbc_trl.control.controllers import controller_from_name
 from vbc_trl.control.loop import make_loop
 from vbc_trl.control.rollout import rollout
-from vbc_trl.evaluation.oracle import OTHER_NOISE_SEED, replay_with_other_noise
+from vbc_trl.evaluation.oracle_noise import OTHER_NOISE_SEED, replay_with_other_noise
 
 run_main = functools.partial(run_recipe_main, load_recipe("oracle_noise"))  # (code, stdout, stderr)
 

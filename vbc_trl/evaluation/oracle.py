@@ -19,7 +19,7 @@ convergence cycles, then velocity fluctuation. Analytic features only.
 Exact noise. Robot ``i`` of an evaluation seeded ``seed`` draws its start and all its noise
 from the seed ``seed + i`` alone (``vbc_trl.sim.streams``), so every candidate of a search
 batch (``B = population``) is given that seed and sees exactly the noise of evaluation
-episode ``i``. The search runs the numpy loop (``vbc_trl.control.rollout``); ``oracle_records``
+episode ``i``. The search runs the numpy loop (``vbc_trl.control.rollout``); ``oracle_replay.oracle_records``
 replays the found schedules in an ordinary TorchRL evaluation env and checks that every
 episode reproduces the searched cycles, so neither a change in the simulator's draws nor a
 difference between the two paths can silently break the pairing (the ``mix_gain`` schedules,
@@ -27,11 +27,14 @@ whose gain laws no env action holds, replay through the numpy evaluation instead
 
 Results are cached as JSON per scenario, seed and evaluation size (plus a hash of every
 setting), so re-running the evaluation is cheap.
+
+The search is this module's job; replaying its schedules as the bound's records and the
+learned policies' share of its gain are ``vbc_trl.evaluation.oracle_replay``'s; how much of
+its lead is knowledge of the noise, ``vbc_trl.evaluation.oracle_noise``'s.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
@@ -40,19 +43,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
-from tensordict.nn import TensorDictModule
-from torch import nn
 
 from ..control.controllers import ValueSchedule
 from ..control.loop import make_loop
-from ..control.mix import applied_mix, mix_to_action
+from ..control.mix import applied_mix
 from ..control.record import EpisodeRecord
 from ..control.rollout import rollout
 from ..store.files import atomic_output
 from ..store.options import MIX_GRID
-from .metrics import convergence_cycles, velocity_fluctuation
-from .statistics import bootstrap_mean_ci
+from .metrics import velocity_fluctuation
 
 GRID = MIX_GRID
 #: The gains of the ``mix_gain`` space, and its mixes.
@@ -339,84 +338,6 @@ def oracle_search(
     return {**result, "cached": False, "cache_path": str(path) if path is not None else None}
 
 
-class _ScheduleAction(nn.Module):
-    """Per robot, the float32 action of its schedule's segment ``cycle // segment``."""
-
-    def __init__(self, schedules: np.ndarray, segment: int) -> None:
-        super().__init__()
-        actions = np.vectorize(mix_to_action, otypes=[np.float64])(np.asarray(schedules))
-        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.float32))
-        self.segment = int(segment)
-
-    def forward(self, cycle: torch.Tensor) -> torch.Tensor:
-        index = torch.clamp(cycle.long() // self.segment, max=self.actions.shape[1] - 1)
-        return self.actions.gather(1, index.reshape(-1, 1)).reshape(*cycle.shape[:-1], 1)
-
-
-def schedule_policy(schedules: np.ndarray, segment: int = SEGMENT) -> TensorDictModule:
-    """A policy for a batch of ``len(schedules)`` robots: robot ``b`` follows ``schedules[b]``."""
-    return TensorDictModule(_ScheduleAction(schedules, segment), in_keys=["cycle"], out_keys=["action"])
-
-
-def oracle_records(result: dict, *, scenario: str, seed: int, episodes: int,
-                   starts: np.ndarray | None = None, method: str = "oracle (bound)",
-                   **overrides) -> list[EpisodeRecord]:
-    """Replay the found schedules in an evaluation env (analytic, ``episodes`` robots, the
-    evaluation's seed and starts) and return the records of the searched episodes. Raises
-    ``RuntimeError`` if a replay does not reproduce the searched cycles (broken pairing)."""
-    from .rollouts import evaluate
-
-    found = result["episodes"]
-    if starts is not None:
-        episodes = len(starts)
-    first = np.asarray(found[0]["schedule"], dtype=np.float64)
-    schedules = np.broadcast_to(first, (episodes, *first.shape)).copy()  # unsearched: any schedule
-    for row in found:
-        schedules[row["episode"]] = row["schedule"]
-    if result.get("space", "mix") == "mix_gain":  # through the numpy evaluation
-        schedules[..., 0] = applied_mix(schedules[..., 0])
-        policy = ValueSchedule(schedules, result["segment"])
-    else:  # through a TorchRL env, a second path
-        policy = schedule_policy(schedules, result["segment"])
-    records = evaluate(
-        {method: policy}, scenario=scenario, features="analytic", episodes=episodes, seed=seed,
-        starts=starts, **overrides,
-    )[method][: len(found)]
-    for record, row in zip(records, found, strict=True):
-        if record.cycles != row["cycles"] or bool(record.success) != row["success"]:
-            raise RuntimeError(
-                f"oracle: episode {row['episode']} replays in {record.cycles} cycles "
-                f"(success={record.success}), the search found {row['cycles']} "
-                f"(success={row['success']}): the noise pairing is broken"
-            )
-    return records
-
-
-def share_of_gain(learned: list[EpisodeRecord], baseline: list[EpisodeRecord],
-                  bound: list[EpisodeRecord], seed: int) -> dict:
-    """How much of the bound's gain in cycles over ``baseline`` the learned policy achieves,
-    on the episodes where all three converged: ``mean(base - learned) / mean(base - bound)``."""
-    n = len(bound)
-    rows = [(convergence_cycles(b), convergence_cycles(x), convergence_cycles(o))
-            for b, x, o in zip(baseline[:n], learned[:n], bound, strict=True)]
-    rows = np.array([r for r in rows if all(np.isfinite(r))], dtype=np.float64).reshape(-1, 3)
-    if not len(rows):
-        return {"pairs": 0, "bound_gain": float("nan"), "learned_gain": float("nan"), "share": float("nan")}
-    bound_gain = bound_mean = float((rows[:, 0] - rows[:, 2]).mean())
-    learned_gain = float((rows[:, 0] - rows[:, 1]).mean())
-    _, lo, hi = bootstrap_mean_ci(rows[:, 0] - rows[:, 2], seed)
-    return {
-        "pairs": int(len(rows)),
-        "baseline_cycles": float(rows[:, 0].mean()),
-        "learned_cycles": float(rows[:, 1].mean()),
-        "bound_cycles": float(rows[:, 2].mean()),
-        "bound_gain": bound_gain,
-        "bound_gain_ci": [lo, hi],
-        "learned_gain": learned_gain,
-        "share": learned_gain / bound_mean if bound_mean > 0 else float("nan"),
-    }
-
-
 def baseline_laws(name: str, space: str) -> list:
     """The gain law of the classical controller ``name`` as extra values of the ``mix_gain``
     space (``[(x, L0, LINF, SLOPE)]`` for an adaptive gain; none otherwise), so that a search
@@ -430,83 +351,3 @@ def baseline_laws(name: str, space: str) -> list:
     if not isinstance(base.gain, AdaptiveGain):
         return []
     return [(base.x, base.gain.gain_at_zero, base.gain.gain_at_infinity, base.gain.slope_at_zero)]
-
-
-#: The first robot seed of ``replay_with_other_noise``'s noise draws, and of
-#: ``noise_blind_schedules``' search draws: above the held-out (0, 1, ...) and the training
-#: starts' (1,000,000, ...) seeds, and apart from each other.
-OTHER_NOISE_SEED = 2_000_000
-SEARCH_NOISE_SEED = 3_000_000
-
-
-def _applied(schedules) -> np.ndarray:
-    """Schedules as ``ValueSchedule`` takes them: ``(n, S, d)``, the mix as applied."""
-    values = np.array(schedules, dtype=np.float64)
-    values = values[..., None] if values.ndim == 2 else values  # the mix space: (n, S) mixes
-    values[..., 0] = applied_mix(values[..., 0])
-    return values
-
-
-def noise_blind_schedules(oracle: Mapping, *, scenario: str, baseline: str, draws: int,
-                          overrides: Mapping | None = None, gain_range: tuple[float, float] = (0.05, 8.0),
-                          progress: Callable[[int], None] | None = None) -> list:
-    """Per start of ``oracle`` (a report's ``oracle`` entry), the schedule of the oracle's
-    search space (with ``baseline``'s gain law, as the oracle's) that converges fastest on
-    average over ``draws`` draws of the noise (robot seeds from ``SEARCH_NOISE_SEED``): what a
-    schedule can gain from knowing the start but not the noise."""
-    search = oracle["search"]
-    space = search_space(search["space"], *gain_range, laws=baseline_laws(baseline, search["space"]))
-    found = list(oracle["per_episode"])
-    n = len(found)
-    starts = np.asarray([row["start_pose"] for row in found], dtype=np.float64)
-    schedules = []
-    for e in range(n):
-        seeds = tuple(int(SEARCH_NOISE_SEED + d * n + e) for d in range(int(draws)))
-        problem = OracleProblem(scenario, 0, e, starts, dict(overrides or {}), int(search["segment"]),
-                                noise_seeds=seeds)
-        schedules.append(search_schedule(problem, space, beam=int(search["beam"]),
-                                         segments=int(search["segments"]))["schedule"])
-        if progress is not None:
-            progress(1)
-    return schedules
-
-
-def replay_with_other_noise(oracle: Mapping, *, scenario: str, baseline: str, draws: int,
-                            overrides: Mapping | None = None, schedules: Mapping | None = None) -> dict:
-    """How much of the oracle's lead is its knowledge of the noise: the found schedules of
-    ``oracle`` (a report's ``oracle`` entry: ``per_episode`` and ``search``) replayed from
-    their own starts, with their own noise (which must reproduce the searched cycles) and
-    with ``draws`` other draws of all the noise each (robot seeds from ``OTHER_NOISE_SEED``),
-    beside the classical controller ``baseline`` (a name) and the further ``schedules``
-    (name -> one schedule per start, e.g. ``noise_blind_schedules``) on the same episodes.
-    Returns the cycles to success (NaN: not converged) ``<name>_own`` ``(n,)`` and
-    ``<name>_other`` ``(draws, n)`` of each, and the seeds of the other draws."""
-    from ..control.controllers import controller_from_name
-
-    found = list(oracle["per_episode"])
-    n = len(found)
-    starts = np.array([row["start_pose"] for row in found], dtype=np.float64)
-    segment = int(oracle["search"]["segment"])
-    sets = {"oracle": [row["schedule"] for row in found], **dict(schedules or {})}
-    controllers = {name: functools.partial(ValueSchedule, _applied(values), segment) for name, values in sets.items()}
-    controllers["baseline"] = functools.partial(controller_from_name, baseline)
-    seeds = [np.array([int(row["episode"]) for row in found])]
-    seeds += [OTHER_NOISE_SEED + k * n + np.arange(n) for k in range(int(draws))]
-    cycles = {name: np.full((len(seeds), n), np.nan) for name in controllers}
-    for d, robot_seeds in enumerate(seeds):
-        for name, make in controllers.items():
-            loop = make_loop(scenario, "analytic", None, batch_size=n, **dict(overrides or {}))
-            try:
-                loop.sim.seed_robots(robot_seeds)
-                records = rollout(loop, make(), starts=starts)
-            finally:
-                loop.close()
-            cycles[name][d] = [r.cycles if r.success else np.nan for r in records]
-    if not np.array_equal(cycles["oracle"][0], [row["cycles"] if row["success"] else np.nan for row in found],
-                          equal_nan=True):
-        raise RuntimeError("oracle: the found schedules do not reproduce their searched cycles with their own "
-                           "noise: the report is from another version of the simulator")
-    return {"episodes": [int(row["episode"]) for row in found], "baseline": baseline,
-            "seeds": [s.tolist() for s in seeds[1:]],
-            **{f"{name}_own": c[0] for name, c in cycles.items()},
-            **{f"{name}_other": c[1:] for name, c in cycles.items()}}

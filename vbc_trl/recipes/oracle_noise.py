@@ -7,7 +7,7 @@ schedules that know the start but not the noise.
 The oracle of a ladder (``recipes/evaluate.py --tune-baselines ... --sweep``) is, per start,
 the schedule that converges fastest on that start *and that noise*. This replays each found
 schedule with its own noise (checked to give the searched cycles) and with ``--draws`` other
-draws of every noise stream (``vbc_trl.evaluation.oracle.replay_with_other_noise``), and the
+draws of every noise stream (``vbc_trl.evaluation.oracle_noise.replay_with_other_noise``), and the
 ladder's baseline (the tuned adaptive gain) on the same episodes, and prints the mean cycles
 to success of each. With ``--blind-draws D`` it also searches, per start, the schedule of the
 oracle's space that is fastest on average over D other draws of the noise
@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         fail(f"--ladder {args.ladder}: its oracle holds no schedules")
     import tqdm
 
-    from vbc_trl.evaluation.oracle import noise_blind_schedules, replay_with_other_noise
+    from vbc_trl.evaluation.oracle_noise import noise_blind_schedules, replay_with_other_noise
 
     config, oracle = ladder["config"], ladder["oracle"]
     baseline = oracle["baseline"].removeprefix("tuned ")
