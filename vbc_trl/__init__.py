@@ -46,7 +46,7 @@ _EXPORTS = {
     "ServoLoop": "control.loop",
     "ServoController": "deploy.controller",
     "ServoSimulator": "sim.simulator",
-    "SimConfig": "sim.simulator",
+    "SimConfig": "sim.sim_config",
     "StartNotVisibleError": "sim.visibility",
     "VisualServoEnv": "rl.env",
     "VisualServoGymEnv": "gymnasium_env.servo_env",

@@ -12,7 +12,8 @@ from vbc_trl.control.loop import ServoLoop, make_loop
 from vbc_trl.sim.dynamics import DynamicsConfig
 from vbc_trl.sim.motion import integrate_twist
 from vbc_trl.sim.robot import camera_height
-from vbc_trl.sim.simulator import ServoSimulator, SimConfig
+from vbc_trl.sim.sim_config import SimConfig
+from vbc_trl.sim.simulator import ServoSimulator
 from vbc_trl.sim.target import camera_frame_points
 from vbc_trl.store.options import OptionError
 

@@ -8,7 +8,8 @@ import pytest
 
 from vbc_trl.sim.dynamics import DynamicsConfig
 from vbc_trl.sim.robot import camera_height
-from vbc_trl.sim.simulator import ServoSimulator, SimConfig, make_sim
+from vbc_trl.sim.sim_config import SimConfig
+from vbc_trl.sim.simulator import ServoSimulator, make_sim
 from vbc_trl.sim.target import camera_frame_points
 from vbc_trl.store.options import OptionError
 
@@ -101,13 +102,12 @@ def test_windowed_rendering_and_cropped_extraction_see_what_the_full_image_sees(
 
 
 def test_analytic_features_follow_the_kinematic_model_and_never_load_pybullet():
-    """``motion`` follows the feature mode, so an analytic simulator built from a bare
-    ``SimConfig`` opens no PyBullet client (checked in a fresh interpreter)."""
-    assert SimConfig(features="analytic").motion == "kinematic"
-    assert SimConfig(features="rendered").motion == "pybullet"
+    """An analytic simulator built from a bare ``SimConfig`` (``motion`` follows the feature
+    mode: ``test_sim_config``) opens no PyBullet client (checked in a fresh interpreter)."""
     import subprocess
 
-    code = ("import sys; from vbc_trl.sim.simulator import ServoSimulator, SimConfig; "
+    code = ("import sys; from vbc_trl.sim.sim_config import SimConfig; "
+            "from vbc_trl.sim.simulator import ServoSimulator; "
             "sim = ServoSimulator(SimConfig(features='analytic')); sim.reset(); "
             "sim.step([[0.1, 0.0, 0.0]]); print('pybullet' in sys.modules, 'cv2' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -121,18 +121,6 @@ def test_make_sim_takes_dynamics_words_and_rejects_unknown_options():
         make_sim("paper", "analytic", dynamics="maybe")
     with pytest.raises(OptionError, match="unknown simulator option.*gain"):
         make_sim("paper", "analytic", gain=0.5)
-
-
-@pytest.mark.parametrize(("options", "message"), [
-    ({"render_window": "all"}, "render_window='all' is not allowed: choose one of full"),
-    ({"features": "analytic", "motion": "boat"}, "motion='boat' is not allowed"),
-    ({"features": "rendered", "motion": "kinematic"}, "renders with motion='pybullet'"),
-    ({"max_steps": 0}, "max_steps=0 is not allowed"),
-    ({"control_period": 0.0}, "control_period=0.0 is not allowed"),
-])
-def test_bad_config_values_are_refused_naming_them(options, message):
-    with pytest.raises(OptionError, match=message):
-        SimConfig(**options)
 
 
 def test_batch_size_is_checked():

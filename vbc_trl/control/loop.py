@@ -16,7 +16,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..sim.simulator import SIM_FIELDS, Measurement, ServoSimulator, make_sim
+from ..sim.sim_config import SIM_FIELDS
+from ..sim.simulator import Measurement, ServoSimulator, make_sim
 from ..sim.state import array, check_state, part, prefixed
 from ..store import options
 from .law import DIRECTIONS, check_gain
