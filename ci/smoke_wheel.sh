@@ -70,14 +70,18 @@ vbc-evaluate --run "$RUN_DIR" --policy c-jm --episodes 3 --json "$OUT_DIR/eval.j
   --overwrite --out "$OUT_DIR/eval" | tee "$OUT_DIR/eval.log"
 python - "$OUT_DIR/eval.json" "$CKPT" <<'PY'
 import json
+import os
 import sys
 
 doc = json.loads(open(sys.argv[1]).read())
-args, names = doc["args"], [m["method"] for m in doc["methods"]]
+config, names = doc["config"], [m["method"] for m in doc["methods"] if m["kind"] == "method"]
 assert names == ["VBC-DSPG", "C-JM"], names
-assert (args["scenario"], args["features"], args["dynamics"]) == ("random", "analytic", "on"), args
-assert args["checkpoint"] == [sys.argv[2]], args["checkpoint"]
-print(f"evaluated {', '.join(names)} on {args['scenario']} ({args['features']})")
+assert (config["scenario"], config["features"], config["dynamics"]) == ("random", "analytic", "on"), config
+named = config["checkpoints"][0]  # relative to the current directory, or to the run root RUNS
+root = os.path.dirname(os.path.dirname(os.path.dirname(sys.argv[2])))
+path = os.path.join(root, named[len("RUNS/"):]) if named.startswith("RUNS/") else os.path.abspath(named)
+assert os.path.samefile(path, sys.argv[2]), (named, sys.argv[2])
+print(f"evaluated {', '.join(names)} on {config['scenario']} ({config['features']})")
 PY
 for f in results.json results.md fig4.png rollout_VBC-DSPG.mcap; do
   if [[ ! -s "$OUT_DIR/eval/$f" ]]; then

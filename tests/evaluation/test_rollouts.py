@@ -78,6 +78,37 @@ def test_worker_processes_give_the_same_records(paired):
             np.testing.assert_array_equal(a.s, b.s)
 
 
+@pytest.fixture(scope="module")
+def policy_file(tmp_path_factory):
+    from factories import policy_checkpoint
+
+    return policy_checkpoint(tmp_path_factory.mktemp("policy") / "epoch_000000.ckpt", "ppo", seed=3,
+                             scenario="random", features="analytic")
+
+
+@pytest.mark.parametrize("workers", [1, 2], ids=["in-process", "worker"])
+def test_a_checkpoint_read_before_is_evaluated_from_that_read_alone(policy_file, tmp_path, workers):
+    """A checkpoint handed on as its ``VerifiedArchive`` gives the episodes of the file it was
+    read from, even once that file is gone: neither its env options nor its actor read the
+    file again, in this process or in a worker."""
+    import shutil
+
+    from vbc_trl.rl.checkpoint import open_checkpoint
+
+    copy = tmp_path / "epoch_000000.ckpt"
+    shutil.copy(policy_file, copy)
+    archive = open_checkpoint(copy)
+    copy.write_bytes(b"damaged")
+    options = {"scenario": "random", "features": "analytic", "episodes": 2, "seed": 5}
+    from_read = evaluate_methods({"ppo": archive}, workers=workers, **options)["ppo"].records
+    with pytest.raises(ValueError, match="not a ZIP archive"):
+        evaluate_methods({"ppo": f"checkpoint:{copy}"}, **options)
+    from_file = evaluate({"ppo": f"checkpoint:{policy_file}"}, **options)["ppo"]
+    for a, b in zip(from_read, from_file, strict=True):
+        assert a.cycles == b.cycles
+        np.testing.assert_array_equal(a.s, b.s)
+
+
 def test_progress_counts_max_steps_per_rollout():
     calls = []
     evaluate_methods({"C-JM": "c-jm", "A-JM": "a-jm"}, scenario="paper", features="analytic",

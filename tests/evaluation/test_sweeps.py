@@ -2,7 +2,6 @@
 found on disk, and learning curves read from the logs and put on a common grid."""
 
 import csv
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -99,11 +98,3 @@ def test_learning_curves_interpolate_each_seed_on_a_common_grid(tmp_path):
     seconds = curves["PPO"]["seconds"]  # the common span of wall time: 0 to 20 s
     assert seconds["x"] == [0.0, 10.0, 20.0]
     assert seconds["mean"] == pytest.approx([55.0, (40.0 + 42.5) / 2, (30.0 + 35.0) / 2])
-
-
-def test_reports_show_checkpoints_below_the_working_directory_relative(tmp_path, monkeypatch):
-    from vbc_trl.evaluation.sweeps import _shown
-
-    monkeypatch.chdir(tmp_path)
-    assert _shown(tmp_path / "runs" / "a" / "epoch_000001.ckpt") == str(Path("runs") / "a" / "epoch_000001.ckpt")
-    assert _shown(Path("/elsewhere/epoch_000001.ckpt")) == "/elsewhere/epoch_000001.ckpt"

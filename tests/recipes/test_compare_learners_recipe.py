@@ -58,6 +58,31 @@ def test_learners_aggregated_over_seeds(runs, tmp_path, capsys):
     assert "| PPO | 2 |" in stdout
 
 
+def test_the_result_set_names_the_runs_from_the_run_root_not_the_machine(runs, tmp_path, capsys, monkeypatch):
+    """The runs lie outside the current directory: the command and the checkpoints are named
+    from the run root (``RUNS``, the folder holding the runs given) and resolve back to the
+    runs with it put in place; no file of the set names the machine's folders."""
+    from vbc_trl.evaluation.result_paths import PathNamer
+
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "cmp"
+    code, _, err = run_main([str(runs / "ppo"), str(runs / "reinforce"), "--tune-baselines", str(TUNED),
+                             *FAST, "--out", str(out)], capsys)
+    assert code == 0, err
+    for name in ("results.json", "results.md"):
+        text = (out / name).read_text()
+        assert str(runs) not in text, name
+        assert str(ROOT) not in text, name
+    result = json.loads((out / "results.json").read_text())
+    assert result["schema_version"] == 2
+    assert result["command"].startswith("python recipes/compare_learners.py RUNS/ppo RUNS/reinforce --tune-baselines "
+                                        "docs/results/ladder/hard/tuned.json")
+    named = [r["checkpoint"] for r in result["runs"]]
+    assert all(n.startswith("RUNS/") for n in named), named
+    assert sorted(PathNamer(ROOT).resolve(n, runs).resolve() for n in named) == sorted(
+        p.resolve() for p in runs.rglob("checkpoints/epoch_*.ckpt") if p == max(p.parent.glob("epoch_*.ckpt")))
+
+
 def test_bad_input_is_one_line_and_exit_2(runs, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     again = tmp_path / "again"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -143,6 +144,51 @@ def test_results_files_hold_methods_comparison_and_command(tmp_path, checkpoint,
     for name in ("fig4", "mix"):
         assert (out / f"{name}.png").is_file() and (out / f"{name}.svg").is_file()
     assert not list(out.glob("*.mcap"))  # --no-mcap
+
+
+def test_json_and_out_write_one_schema_with_the_floor_and_the_oracle_as_method_rows(tmp_path, checkpoint, capsys):
+    from vbc_trl.evaluation.report import SCHEMA_VERSION
+
+    out, single = tmp_path / "out", tmp_path / "single.json"
+    argv = ["--checkpoint", str(checkpoint), "--policy", "a-jm", "--episodes", "2", "--scenario", "random",
+            "--floor", "--oracle", "--oracle-episodes", "1", "--oracle-beam", "1", "--out", str(out),
+            "--json", str(single), *FAST]
+    code, _, err = run_main(argv, capsys)
+    assert code == 0, err
+    written, alone = json.loads((out / "results.json").read_text()), json.loads(single.read_text())
+    assert written["schema_version"] == SCHEMA_VERSION
+    assert alone["schema_version"] == SCHEMA_VERSION
+    assert alone["methods"] == written["methods"]
+    assert [(m["kind"], m["method"].split(":")[0]) for m in alone["methods"]] == [
+        ("method", "VBC-DSPG"), ("method", "A-JM"), ("bound", "oracle (bound)"), ("floor", "floor")]
+    assert alone == written  # one document: the comparisons, the oracle, the episodes too
+
+
+def test_results_name_the_checkpoints_from_the_run_root_not_the_machine(tmp_path, checkpoint, capsys, monkeypatch):
+    """A run root outside the current directory: the files name its checkpoints ``RUNS/...``,
+    which resolve back to them with the root put in place, and no path of the machine."""
+    from vbc_trl.evaluation.result_paths import PathNamer
+
+    monkeypatch.chdir(ROOT)
+    runs = tmp_path / "scratch" / "runs"
+    placed = runs / "ppo_random_seed0" / "checkpoints" / "epoch_000001.ckpt"
+    placed.parent.mkdir(parents=True)
+    placed.write_bytes(checkpoint.read_bytes())
+    out = tmp_path / "out"
+    argv = ["--checkpoint", str(placed), "--policy", "a-jm", "--episodes", "1", "--scenario", "random",
+            "--out", str(out), "--json", str(tmp_path / "single.json"), *FAST]
+    code, _, err = run_main(argv, capsys)
+    assert code == 0, err
+    absolute = re.compile(r"(?<![\w.])(" + re.escape(str(tmp_path)) + "|" + re.escape(str(ROOT)) + ")")
+    for path in (out / "results.json", out / "results.md", tmp_path / "single.json"):
+        assert not absolute.search(path.read_text()), path  # "../../tmp/...": relative, from the clone
+    doc = json.loads((out / "results.json").read_text())
+    (named,) = doc["config"]["checkpoints"]
+    assert named == "RUNS/ppo_random_seed0/checkpoints/epoch_000001.ckpt"
+    assert PathNamer(ROOT).resolve(named, runs).samefile(placed)
+    command = shlex.split(doc["command"])
+    assert command[command.index("--checkpoint") + 1] == named
+    assert (ROOT / command[command.index("--out") + 1]).resolve() == out.resolve()  # relative to the clone
 
 
 @pytest.mark.parametrize("scenario", ["paper", "visp_tutorial"])

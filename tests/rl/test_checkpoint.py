@@ -16,10 +16,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from vbc_trl.rl.actors import make_dspg_actor, set_exploration_std
 from vbc_trl.rl.checkpoint import (
     actor_from_checkpoint,
+    open_checkpoint,
     read_checkpoint,
     restore_checkpoint,
     save_checkpoint,
 )
+from vbc_trl.store.checkpoint_archive import CheckpointDamaged
 
 OBS_DIM, ACT_DIM, HIDDEN = 4, 1, (20, 40)
 
@@ -185,6 +187,40 @@ def test_actor_from_checkpoint_gives_identical_outputs(tmp_path, hidden):
     torch.manual_seed(1)
     sb = rebuilt(_obs())["action"]
     assert torch.equal(sa, sb)
+
+
+# ------------------------------------------------------------------------------------------
+# One read per use
+
+
+def test_a_checkpoint_read_once_is_used_from_that_read_though_the_file_is_damaged_after(tmp_path):
+    """``open_checkpoint`` reads the file once: the parts, the rebuilt policy and a restore
+    come from that read, so the same uses succeed after the file is replaced by a damaged
+    one, which a second read of the file would refuse."""
+    actor, optimizer, scheduler = _trained()
+    path = _save(tmp_path / "c.ckpt", actor, optimizer, scheduler)
+    archive = open_checkpoint(path)
+    assert archive.data == path.read_bytes()
+    path.write_bytes(b"PK\x03\x04 not an archive any more")
+    with pytest.raises(CheckpointDamaged, match="not a ZIP archive"):
+        read_checkpoint(path)  # a second read of the file fails ...
+    info = read_checkpoint(archive)  # ... the read done before does not
+    assert info["progress"] == {"epoch": 3, "frames": 3000}
+    rebuilt, env = actor_from_checkpoint(archive)
+    assert env == _meta()
+    _assert_same_state(_params(rebuilt), _params(actor))
+    fresh = _actor()
+    fresh_optimizer = torch.optim.Adam(fresh.parameters(), lr=0.1)
+    restore_checkpoint(archive, actor=fresh, optimizer=fresh_optimizer, rng=False)
+    _assert_same_state(_params(fresh), _params(actor))
+    _assert_same_optimizer_state(fresh_optimizer, optimizer)
+
+
+def test_an_archive_read_before_is_checked_for_the_components_a_use_needs(tmp_path):
+    actor, optimizer, scheduler = _trained(steps=1)
+    path = _save(tmp_path / "c.ckpt", actor, optimizer, scheduler)
+    with pytest.raises(CheckpointDamaged, match="has no collection component"):
+        open_checkpoint(open_checkpoint(path), ["policy", "collection"])
 
 
 # ------------------------------------------------------------------------------------------

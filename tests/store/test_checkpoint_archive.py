@@ -22,6 +22,7 @@ from vbc_trl.store.checkpoint_archive import (
     CheckpointDamaged,
     add_integrity_record,
     read_json_part,
+    read_verified,
     remove_leftovers,
     verify,
 )
@@ -166,6 +167,25 @@ def test_a_signed_checkpoint_verifies_and_its_parts_read_without_torch(trained):
     assert set(manifest["components"]) >= {"policy", "collection"}
     assert read_json_part(trained, "progress")["epoch"] == 1
     assert read_json_part(trained, "config")["env"]["batch_size"] == 4
+
+
+def test_a_verified_archive_holds_the_bytes_it_checked_and_reads_its_parts_from_them(trained, tmp_path):
+    from torchrl.checkpoint import Checkpoint
+
+    copy = tmp_path / trained.name
+    copy.write_bytes(trained.read_bytes())
+    archive = read_verified(copy, ("policy", "collection"))
+    assert archive.data == trained.read_bytes()
+    expected = {name: Checkpoint.read_component(trained, name) for name in ("progress", "config", "env")}
+    copy.unlink()  # every part below comes from the bytes read
+    assert {name: archive.json_part(name) for name in expected} == expected
+    with archive.local_copy() as local:
+        assert local.read_bytes() == archive.data
+        assert local.parent != tmp_path  # a private file, not the checkpoint's place
+    assert not local.exists()
+    assert not local.parent.exists()
+    with pytest.raises(CheckpointDamaged, match="has no value component"):
+        archive.holds(["policy", "value"])
 
 
 @pytest.mark.parametrize("case", sorted(DAMAGE))

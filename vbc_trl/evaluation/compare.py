@@ -29,31 +29,35 @@ def reference_method(tuning: Mapping | None) -> str | None:
     return None if tuning is None else TUNED + tuning["best_adaptive"]["name"]
 
 
-def learned_name(path: str) -> str:
-    """The method name of a checkpoint's policy: its learner's (``options.LEARNER_NAMES``;
-    ``VBC-DSPG`` for DSPG, the paper's name)."""
+def learned_name(checkpoint) -> str:
+    """The method name of a checkpoint's policy (a path or a ``VerifiedArchive``): its
+    learner's (``options.LEARNER_NAMES``; ``VBC-DSPG`` for DSPG, the paper's name)."""
     from ..rl.checkpoint import read_checkpoint
 
-    return LEARNER_NAMES[read_checkpoint(path)["env"].get("learner", "dspg")]
+    return LEARNER_NAMES[read_checkpoint(checkpoint)["env"].get("learner", "dspg")]
 
 
-def method_specs(checkpoints: Sequence[str], policy_names: Sequence[str], *, sweep: bool,
-                 tuning: Mapping | None = None
-                 ) -> tuple[dict[str, str], list[str], list[str], dict[str, dict[str, str]]]:
-    """``(specs, learned, baselines, sweep)``: the policy spec string of every method by name
-    (``rollouts.policy_from_spec``), the learned and the baseline methods (with the tuned
-    baselines of ``tuning``), and the constant-x sweep's methods by ``x``. Raises
+def method_specs(checkpoints: Sequence, policy_names: Sequence[str], *, sweep: bool,
+                 tuning: Mapping | None = None, name_path: Callable[[Path], str] = str,
+                 ) -> tuple[dict[str, object], list[str], list[str], dict[str, dict[str, str]]]:
+    """``(specs, learned, baselines, sweep)``: the policy spec of every method by name
+    (``rollouts.policy_from_spec``: a checkpoint's is its ``VerifiedArchive``, read once here
+    from a path, or handed on as given, so that evaluating it reads no file again), the
+    learned and the baseline methods (with the tuned baselines of ``tuning``), and the
+    constant-x sweep's methods by ``x``. Several checkpoints are told apart by their paths,
+    as ``name_path`` names them (``result_paths.PathNamer.name`` in a report). Raises
     ``ValueError`` on a bad name or checkpoint. The sweep is ``{family: {label: method}}``
     (``sweep_families``)."""
-    from .rollouts import CHECKPOINT_PREFIX, policy_from_spec
+    from ..rl.checkpoint import open_checkpoint
+    from .rollouts import policy_from_spec
 
     specs, learned, baselines = {}, [], []
-    for path in checkpoints:
-        spec = CHECKPOINT_PREFIX + str(path)
-        policy_from_spec(spec)  # fails here, not in a worker
-        name = learned_name(path)
-        name = f"{name}:{path}" if len(checkpoints) > 1 else name
-        specs[name] = spec
+    for checkpoint in checkpoints:
+        archive = open_checkpoint(checkpoint)
+        policy_from_spec(archive)  # fails here, not in a worker
+        name = learned_name(archive)
+        name = f"{name}:{name_path(archive.path)}" if len(checkpoints) > 1 else name
+        specs[name] = archive
         learned.append(name)
     for name in policy_names:
         policy_from_spec(name)
@@ -132,7 +136,7 @@ def floor_summary(scenario: str, starts: np.ndarray, overrides: Mapping, seed: i
 
 def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int, beam: int,
                cache_dir: Path | None, starts: np.ndarray | None, overrides: Mapping,
-               records: Mapping[str, list], specs: Mapping[str, str], learned: Sequence[str],
+               records: Mapping[str, list], specs: Mapping[str, object], learned: Sequence[str],
                analytic: bool, space: str = "mix", baseline: str = "A-JM",
                progress: Callable[[int], None] | None = None) -> tuple[dict, list]:
     """The oracle's search in ``space`` (``mix`` or ``mix_gain``) on the first ``oracle_episodes``
@@ -140,7 +144,8 @@ def run_oracle(*, scenario: str, seed: int, episodes: int, oracle_episodes: int,
     method of ``specs``, or A-JM). The share compares like with like: analytic runs of the
     baseline and the learned policies on the oracle's episodes (``records`` reused when the
     evaluation itself was ``analytic``)."""
-    from .oracle import baseline_laws, oracle_records, oracle_search, share_of_gain
+    from .oracle import baseline_laws, oracle_search
+    from .oracle_replay import oracle_records, share_of_gain
     from .rollouts import evaluate
 
     count = min(int(oracle_episodes), int(episodes))
@@ -195,9 +200,9 @@ def load_or_tune(path: str | Path, *, scenario: str, overrides: Mapping, episode
     return tuning
 
 
-def env_overrides(checkpoints: Sequence[str], gain: float | None, dynamics: str) -> dict:
+def env_overrides(checkpoints: Sequence, gain: float | None, dynamics: str) -> dict:
     """The env options of every method: ``dynamics``, and the gain (``gain``, else the first
-    checkpoint's, else the loop's default)."""
+    checkpoint's, a path or a ``VerifiedArchive``, else the loop's default)."""
     from ..control.law import check_gain
     from ..rl.checkpoint import read_checkpoint
 

@@ -43,7 +43,7 @@ from foxglove.messages import (
 from ..sim import robot
 from ..sim.camera import CameraIntrinsics
 from ..sim.scenarios import CameraScenario, load_scenario
-from ..sim.simulator import SimConfig
+from ..sim.sim_config import SimConfig
 from ..sim.target import DISC_THICKNESS, MARKER_COLOURS
 
 WORLD_FRAME, BASE_FRAME, CAMERA_FRAME = "world", "base_link", "camera"

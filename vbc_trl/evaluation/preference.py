@@ -22,25 +22,28 @@ def weight_label(weight: float) -> str:
     return f"w={weight:g}"
 
 
-def preference_front(checkpoint: str, weights: Sequence[float], ladder: Mapping, progress=None) -> dict:
+def preference_front(checkpoint, weights: Sequence[float], ladder: Mapping, progress=None) -> dict:
     """The checkpoint's summary at each weight on the starts of ``ladder`` (a ladder's
     ``results.json``: its scenario, features, dynamics, episodes and seed), its front and
     hypervolume against the ladder's reference (``statistics.frontier``: only weights at
-    which every episode converged count), beside the ladder's families."""
+    which every episode converged count), beside the ladder's families. ``checkpoint`` is a
+    path or a ``VerifiedArchive``; it is read once, every weight evaluated from that read."""
+    from ..rl.checkpoint import open_checkpoint
     from .metrics import summarise
-    from .rollouts import CHECKPOINT_PREFIX, evaluate
+    from .rollouts import evaluate
 
+    archive = open_checkpoint(checkpoint)
     config = ladder["config"]
     summaries = {}
     for weight in weights:
         name = weight_label(weight)
-        records = evaluate({name: CHECKPOINT_PREFIX + str(checkpoint)}, scenario=config["scenario"],
+        records = evaluate({name: archive}, scenario=config["scenario"],
                            features=config["features"], episodes=int(config["episodes"]), seed=int(config["seed"]),
                            dynamics=config["dynamics"], w_fluctuation=float(weight), on_cycles=progress)[name]
         summaries[name] = summarise(records, seed=int(config["seed"]))
     front = frontier(summaries, {FAMILY: {name: name for name in summaries}}, ladder["frontier"]["reference"])
     return {
-        "checkpoint": str(checkpoint), "scenario": config["scenario"], "episodes": int(config["episodes"]),
+        "checkpoint": str(archive.path), "scenario": config["scenario"], "episodes": int(config["episodes"]),
         "seed": int(config["seed"]), "weights": [float(w) for w in weights], "summaries": summaries,
         **front["families"][FAMILY], "reference": front["reference"],
         "families": {name: family["hypervolume"] for name, family in ladder["frontier"]["families"].items()},

@@ -20,6 +20,9 @@ from .metrics import episode_metrics
 from .statistics import MIN_CI_SAMPLES, frontier
 
 BOUND = "oracle (bound)"
+#: The version of the result schema (``docs/result_schema.md``): ``results.json`` of ``--out``
+#: and the file of ``--json`` hold the same document, ``schema_version`` first.
+SCHEMA_VERSION = 2
 #: The mark of an interval over fewer than ``statistics.MIN_CI_SAMPLES`` values, and its note.
 SMALL_SAMPLE_MARK = "†"
 SMALL_SAMPLE_NOTE = (f"{SMALL_SAMPLE_MARK} an interval over fewer than {MIN_CI_SAMPLES} values (converged "
@@ -166,8 +169,11 @@ class Report:
         return "\n".join(lines)
 
     def document(self) -> dict:
-        """``results.json``."""
-        document = {"command": self.command, "config": self.config, "methods": self.rows,
+        """``results.json``, and the file of ``--json``: one schema (``SCHEMA_VERSION``), whose
+        ``methods`` are every method's row, the oracle's bound (``kind`` ``bound``) and the
+        floor (``kind`` ``floor``) included."""
+        document = {"schema_version": SCHEMA_VERSION, "command": self.command, "config": self.config,
+                    "methods": self.rows,
                     "comparisons": self.comparisons,
                     "skipped_starts": [dict(r.as_dict(), reason="not visible") for r in self.skipped],
                     "oracle": self.oracle, "episodes": self.episode_rows()}
@@ -246,6 +252,11 @@ class Report:
         return [*md, ""]
 
 
+def report_json(report: Report) -> str:
+    """``report.document()`` as the text of ``results.json`` and of ``--json``."""
+    return json.dumps(report.document(), indent=2, default=float)
+
+
 def write_report(report: Report, out: Path) -> list[str]:
     """Write the result set of ``report`` into the folder ``out``: the tables, the figures and
     an MCAP file for each method with an image rollout; returns the file names. Files of
@@ -256,7 +267,7 @@ def write_report(report: Report, out: Path) -> list[str]:
 
     out.mkdir(parents=True, exist_ok=True)
     with atomic_output(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(report.document(), indent=2, default=float))
+        tmp.write_text(report_json(report))
     rows, episodes = report.rows, report.episode_rows()
     keys = ["kind", *report.summaries[next(iter(report.summaries))].keys()]
     for path, fields, data in ((out / "results.csv", keys, rows),

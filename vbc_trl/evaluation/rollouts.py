@@ -13,8 +13,10 @@ an evaluation of 50 are those of an evaluation of 10. A numpy rollout of the sam
 
 Methods can run in worker processes (``workers > 1``): each worker builds its own env with
 the same seed and batch size, so the pairing is the same as in one process. A policy that
-crosses a process boundary is given as a *spec* string (``policy_from_spec``): a fixed
-policy name (``c-jm``, ``d-jm``, ``a-jm``, ``const:<x>``) or ``checkpoint:<path>``.
+crosses a process boundary is given as a *spec* (``policy_from_spec``): a fixed policy name
+(``c-jm``, ``d-jm``, ``a-jm``, ``const:<x>``), ``checkpoint:<path>``, or a checkpoint read
+and verified before (``VerifiedArchive``, its bytes: the file is not read again). A method
+reads its checkpoint once: its env options and its actor come from that one read.
 """
 
 from __future__ import annotations
@@ -99,26 +101,43 @@ def _keep_images(td: TensorDictBase, images: list[list[bytes]]) -> None:
 POLICY_ENV_OPTIONS = ("action", "observation", "gain_min", "gain_max", "mix", "base", "residual_scale")
 
 
-def policy_from_spec(spec: str):
-    """What a spec string names: ``checkpoint:<path>``, the trained actor (TorchRL), or a
-    classical controller by name (``vbc_trl.control.controllers.controller_from_name``,
-    numpy). Raises ``ValueError`` on a bad name or an unreadable checkpoint."""
+def read_policy(spec):
+    """The checkpoint a spec names, read once and verified (``rl.checkpoint.open_checkpoint``):
+    ``checkpoint:<path>`` read now, a ``VerifiedArchive`` read before handed back; any other
+    spec (a classical controller's name) as it is."""
+    from ..store.checkpoint_archive import VerifiedArchive
+
+    if isinstance(spec, VerifiedArchive):
+        return spec
     if spec.startswith(CHECKPOINT_PREFIX):
-        from ..rl.checkpoint import actor_from_checkpoint
+        from ..rl.checkpoint import open_checkpoint
 
-        actor, _ = actor_from_checkpoint(spec[len(CHECKPOINT_PREFIX) :])
-        return actor
-    return controller_from_name(spec)
+        return open_checkpoint(spec[len(CHECKPOINT_PREFIX) :])
+    return spec
 
 
-def policy_env_options(spec: str) -> dict:
+def policy_from_spec(spec):
+    """What a spec names: a checkpoint (``checkpoint:<path>`` or a ``VerifiedArchive``), the
+    trained actor (TorchRL), or a classical controller by name
+    (``vbc_trl.control.controllers.controller_from_name``, numpy). Raises ``ValueError`` on a
+    bad name or an unreadable checkpoint."""
+    spec = read_policy(spec)
+    if isinstance(spec, str):
+        return controller_from_name(spec)
+    from ..rl.checkpoint import actor_from_checkpoint
+
+    return actor_from_checkpoint(spec)[0]
+
+
+def policy_env_options(spec) -> dict:
     """The env options a checkpoint's policy was trained with (``POLICY_ENV_OPTIONS``), so it
     is evaluated with the observation and action it knows; none for other specs."""
-    if not spec.startswith(CHECKPOINT_PREFIX):
+    spec = read_policy(spec)
+    if isinstance(spec, str):
         return {}
     from ..rl.checkpoint import read_checkpoint
 
-    trained = read_checkpoint(spec[len(CHECKPOINT_PREFIX) :])["env"]["make_env"]
+    trained = read_checkpoint(spec)["env"]["make_env"]
     return {k: trained[k] for k in POLICY_ENV_OPTIONS if k in trained}
 
 
@@ -135,7 +154,7 @@ class MethodResult:
 def work_units(methods: int, image_rollouts: int = 0, scenario: str = "paper", **env_overrides) -> int:
     """The total ``evaluate_methods`` reports to ``on_cycles``: ``max_steps`` cycles per
     batched rollout and per image rollout."""
-    from ..sim.simulator import SimConfig
+    from ..sim.sim_config import SimConfig
 
     steps = SimConfig(scenario=scenario, features="analytic", max_steps=env_overrides.get("max_steps")).max_steps
     return (methods + image_rollouts) * int(steps)
@@ -194,7 +213,8 @@ def _run_method(
 ) -> MethodResult:
     """One method's paired episodes and its image rollout: a classical controller through the
     numpy loop, a TorchRL policy (or checkpoint) through the env, with its own interface."""
-    if isinstance(policy, str):
+    if _is_spec(policy):  # a checkpoint is read once here, its options and its actor from that read
+        policy = read_policy(policy)
         overrides = {**overrides, **policy_env_options(policy)}
         policy = policy_from_spec(policy)
     image_options = {"render_window": "target"} if load_scenario(scenario).kind == "planar" else {
@@ -223,6 +243,14 @@ def _run_method(
         finally:
             env.close()
     return MethodResult(records, image_record)
+
+
+def _is_spec(policy) -> bool:
+    """Whether ``policy`` is a spec (a name, ``checkpoint:<path>``, a ``VerifiedArchive``):
+    plain data that crosses a process boundary, not a live policy."""
+    from ..store.checkpoint_archive import VerifiedArchive
+
+    return isinstance(policy, str | VerifiedArchive)
 
 
 class _QueueCounter:
@@ -259,8 +287,8 @@ def evaluate_methods(
 ) -> dict[str, MethodResult]:
     """Every policy on the same starts and noise (see the module doc), in the order given.
 
-    ``policies`` maps a method name to a policy or a spec string; with ``workers > 1`` the
-    spec strings run in a pool of that many spawned processes (the others in this process).
+    ``policies`` maps a method name to a policy or a spec; with ``workers > 1`` the
+    specs run in a pool of that many spawned processes (the others in this process).
     ``image_rollouts`` names the methods that also get one rendered single-episode rollout
     with camera images from their first episode's start. ``progress(name)`` is called when a
     method is done; ``on_cycles(n)`` as the rollouts advance, ``work_units(...)`` in all.
@@ -279,7 +307,7 @@ def evaluate_methods(
         raise ValueError(f"image_rollouts names unknown methods: {', '.join(sorted(unknown))}")
     args = (scenario, features, int(episodes), seed, starts, dict(env_overrides))
     results: dict[str, MethodResult] = {}
-    remote = [n for n, p in policies.items() if isinstance(p, str)] if workers > 1 else []
+    remote = [n for n, p in policies.items() if _is_spec(p)] if workers > 1 else []
     local = [n for n in policies if n not in remote]
 
     def run_local() -> None:

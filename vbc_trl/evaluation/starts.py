@@ -119,7 +119,7 @@ def split_visible(
     A geometric check: no simulator is built."""
     from ..sim.robot import camera_height
     from ..sim.scenarios import load_scenario
-    from ..sim.simulator import SimConfig
+    from ..sim.sim_config import SimConfig
     from ..sim.target import camera_frame_points
     from ..sim.visibility import visible_with_margin
 

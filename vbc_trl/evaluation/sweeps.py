@@ -23,12 +23,14 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..store.checkpoint_archive import VerifiedArchive
 from ..store.options import LEARNER_NAMES
+from .result_paths import PathNamer
 from .statistics import CONFIDENCE, NUM_RESAMPLES
 from .trained_run import final_checkpoint
 
@@ -42,10 +44,12 @@ CURVE_METRIC, TIME_METRIC = "eval/cycles_mean", "time/elapsed_s"
 
 @dataclass(frozen=True)
 class Run:
-    """One training run: its final checkpoint and what it says about the run."""
+    """One training run: its final checkpoint (its path, and the ``VerifiedArchive`` of the
+    one read of it that every later use takes) and what it says about the run."""
 
     run_dir: Path
     checkpoint: Path
+    archive: VerifiedArchive = field(repr=False, compare=False)
     learner: str
     seed: int
     frames: int
@@ -79,7 +83,7 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     """The runs under ``paths``: every folder holding ``checkpoints/epoch_*.ckpt``, with its
     highest epoch's checkpoint. Raises ``ValueError`` when a path holds none, or when two
     runs of one arm share a seed (a comparison over seeds needs distinct ones)."""
-    from ..rl.checkpoint import read_checkpoint
+    from ..rl.checkpoint import open_checkpoint, read_checkpoint
 
     run_dirs: dict[Path, None] = {}
     for path in paths:
@@ -90,9 +94,10 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     runs = []
     for run_dir in run_dirs:
         final = final_checkpoint(run_dir)
-        info = read_checkpoint(final)
+        archive = open_checkpoint(final)
+        info = read_checkpoint(archive)
         env = info["env"]["make_env"]
-        runs.append(Run(run_dir, final, info["env"].get("learner", "dspg"), int(info["config"]["seed"]),
+        runs.append(Run(run_dir, final, archive, info["env"].get("learner", "dspg"), int(info["config"]["seed"]),
                         int(info["progress"]["frames"]), env["scenario"], float(env.get("step_cost", 0.0)),
                         env.get("action", ""), float(env.get("reward_scale", PAPER_REWARD_SCALE)),
                         float(env.get("w_fluctuation", 0.0))))
@@ -103,15 +108,6 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
             raise ValueError(f"two {run.arm} runs with seed {run.seed}: {other} and {run.run_dir}")
     return sorted(runs, key=lambda r: (list(LEARNER_NAMES).index(r.learner), r.action == "residual", r.step_cost,
                                        -r.reward_scale, r.w_fluctuation, r.seed))
-
-
-def _shown(path: Path) -> str:
-    """``path`` relative to the working directory when it lies below it (as a report shows
-    it), else absolute."""
-    try:
-        return str(Path(path).relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
 
 
 def iqm(values: Sequence[float]) -> float:
@@ -202,23 +198,26 @@ def training_score(records: Sequence, max_steps: int) -> float:
 
 def compare_learners(runs: Sequence[Run], *, scenario: str, tuning: Mapping, episodes: int = 50,
                      seed: int = 0, oracle_episodes: int = 10, cache_dir: Path | None = None,
-                     progress=None) -> dict:
+                     progress=None, names: PathNamer | None = None) -> dict:
     """The comparison described in the module doc, as one JSON-ready dict: ``runs`` (each
     run's held-out summary and training score), ``learners`` (the aggregates over seeds, the
     best seed and its paired comparisons), ``baselines`` (the tuned gains' summaries),
-    ``oracle``, ``floor`` and ``curves``. Every run must be of ``scenario``."""
-    from ..sim.simulator import SimConfig
+    ``oracle``, ``floor`` and ``curves``. Every run must be of ``scenario``. The checkpoints
+    and the oracle's cache are named by ``names`` (``result_paths``: relative to the current
+    directory, else to the run root ``RUNS``; by default relative to the current directory)."""
+    from ..sim.sim_config import SimConfig
     from .compare import floor_summary, reference_method, run_oracle, tuned_names
     from .metrics import convergence_cycles, summarise
     from .report import BOUND
-    from .rollouts import CHECKPOINT_PREFIX, evaluate
+    from .rollouts import evaluate
     from .statistics import paired_difference
     from .tuning import TRAIN_SEED
 
+    names = names or PathNamer()
     wrong = [str(r.run_dir) for r in runs if r.scenario != scenario]
     if wrong:
         raise ValueError(f"runs not trained on {scenario}: {', '.join(wrong)}")
-    specs = {r.name: CHECKPOINT_PREFIX + str(r.checkpoint) for r in runs}
+    specs = {r.name: r.archive for r in runs}  # read once by find_runs, each evaluation from that read
     held_out = evaluate(specs, scenario=scenario, features="analytic", episodes=episodes, seed=seed,
                         on_cycles=progress)
     trained = evaluate(specs, scenario=scenario, features="analytic", episodes=episodes, seed=TRAIN_SEED,
@@ -242,7 +241,7 @@ def compare_learners(runs: Sequence[Run], *, scenario: str, tuning: Mapping, epi
     for run in runs:
         per_run.append({"name": run.name, "arm": run.arm, "learner": run.learner, "seed": run.seed,
                         "step_cost": run.step_cost, "frames": run.frames,
-                        "checkpoint": _shown(run.checkpoint), "training_score": training_score(trained[run.name], max_steps),
+                        "checkpoint": names.name(run.checkpoint), "training_score": training_score(trained[run.name], max_steps),
                         "training_success_rate": float(np.mean([r.success for r in trained[run.name]])),
                         "summary": summarise(held_out[run.name], seed=seed)})
     learners = {}
@@ -264,7 +263,7 @@ def compare_learners(runs: Sequence[Run], *, scenario: str, tuning: Mapping, epi
         "runs": per_run, "learners": learners,
         "baselines": {name: summarise(records, seed=seed) for name, records in baselines.items()},
         "reference": reference,
-        "oracle": {**oracle, "summary": summarise(bound, seed=seed), "method": BOUND,
+        "oracle": {**oracle, "cache_path": oracle["cache_path"] and names.name(oracle["cache_path"]), "summary": summarise(bound, seed=seed), "method": BOUND,
                    "reference_vs_oracle": paired_difference(cycles(baselines[reference][: len(bound)]),
                                                             cycles(bound), seed=seed)},
         "floor": floor_row,

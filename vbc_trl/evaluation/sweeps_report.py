@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..store.files import write_texts
-from .report import fmt, interval, small_sample_note
+from .report import SCHEMA_VERSION, fmt, interval, small_sample_note
 from .statistics import small_sample
 
 
@@ -77,10 +77,12 @@ def markdown(result: Mapping, command: str) -> str:
 
 
 def write_comparison(result: Mapping, command: str, out: Path) -> list[Path]:
-    """``results.json``, ``results.md`` and the learning curves in the folder ``out``."""
+    """``results.json`` (``schema_version`` first, ``report.SCHEMA_VERSION``), ``results.md``
+    and the learning curves in the folder ``out``."""
     from .plots import plot_learning_curves
 
-    written = write_texts(out, {"results.json": json.dumps({"command": command, **result}, indent=2, default=float),
+    document = {"schema_version": SCHEMA_VERSION, "command": command, **result}
+    written = write_texts(out, {"results.json": json.dumps(document, indent=2, default=float),
                                 "results.md": markdown(result, command)})
     references = {result["reference"]: result["baselines"][result["reference"]]["cycles_mean"],
                   "oracle (first episodes)": result["oracle"]["summary"]["cycles_mean"]}

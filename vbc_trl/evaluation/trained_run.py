@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..store import options
+from ..store.checkpoint_archive import VerifiedArchive, read_verified
 
 #: The evaluation settings a run gives, each the value of ``env.<name>`` in its config.
 RUN_SETTINGS = ("scenario", "features", "gain", "dynamics")
@@ -21,10 +22,13 @@ RUN_SETTINGS = ("scenario", "features", "gain", "dynamics")
 
 @dataclass(frozen=True)
 class TrainedRun:
-    """A run's final checkpoint and its ``env.*`` values of ``RUN_SETTINGS``."""
+    """A run's final checkpoint and its ``env.*`` values of ``RUN_SETTINGS``; ``archive``, the
+    checkpoint as read and verified when the run was given as a checkpoint file (a run
+    directory's settings come from its config, and its checkpoint is not read here)."""
 
     checkpoint: Path
     settings: dict
+    archive: VerifiedArchive | None = None
 
 
 def final_checkpoint(run_dir: Path) -> Path | None:
@@ -62,10 +66,10 @@ def read_run_config(run: Path, config_file: Path) -> dict:
         raise ValueError(f"{where} is unreadable ({' '.join(str(err).split())[:200]})") from None
 
 
-def read_run(path: str | Path) -> TrainedRun:
-    """The run at ``path`` (a run directory or a checkpoint file). Raises ``ValueError``
-    naming ``path`` when it is neither, has no config or no checkpoint, or its config lacks
-    one of the settings."""
+def read_run(path: str | Path, key: bytes | None = None) -> TrainedRun:
+    """The run at ``path`` (a run directory or a checkpoint file, read once and verified, with
+    ``key`` its signature too). Raises ``ValueError`` naming ``path`` when it is neither, has
+    no config or no checkpoint, or its config lacks one of the settings."""
     path = Path(path)
     if path.is_dir():
         config_file = path / ".hydra" / "config.yaml"
@@ -79,10 +83,10 @@ def read_run(path: str | Path) -> TrainedRun:
         if checkpoint is None:
             raise ValueError(f"--run {path}: no checkpoints/epoch_*.ckpt in the run")
         config = read_run_config(path, config_file)
+        archive = None
     elif path.is_file():
-        from ..rl.checkpoint import read_checkpoint
-
-        checkpoint, config = path, read_checkpoint(path)["config"]
+        archive = read_verified(path, key=key)
+        checkpoint, config = path, archive.json_part("config")
     else:
         raise ValueError(f"--run {path}: no such run directory or checkpoint")
     env = config.get("env") if isinstance(config, dict) else None
@@ -96,4 +100,4 @@ def read_run(path: str | Path) -> TrainedRun:
                     "dynamics": options.dynamics_switch(env["dynamics"])}
     except options.OptionError as err:
         raise ValueError(f"--run {path}: {err}") from None
-    return TrainedRun(checkpoint, settings)
+    return TrainedRun(checkpoint, settings, archive)

@@ -14,6 +14,10 @@ training against frames and wall time, mean and band over seeds), as a whole set
 (``vbc_trl.store.files.atomic_folder``; the folders inside DIR, other sets, are kept); a DIR that
 holds files is refused unless ``--overwrite``, and one that cannot take the set (read-only,
 forbidden, full) before any work. Then the tables are printed (``vbc_trl.runs.cli.show``).
+
+The files name no absolute path of the machine (``vbc_trl.evaluation.result_paths``): a path
+below the current directory relative to it, one below the run root (the deepest folder
+holding every RUNS folder given) as ``RUNS/...``; ``docs/result_schema.md``.
 """
 
 from __future__ import annotations
@@ -59,10 +63,12 @@ def main(argv=None) -> int:
 
     from vbc_trl.evaluation.compare import load_or_tune
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
+    from vbc_trl.evaluation.result_paths import PathNamer, run_root
     from vbc_trl.evaluation.sweeps import compare_learners, find_runs
     from vbc_trl.evaluation.sweeps_report import markdown, write_comparison
 
-    command = command_line("compare_learners", argv)
+    names = PathNamer(runs=run_root(args.runs))
+    command = command_line("compare_learners", names.arguments(argv))
     try:
         runs = find_runs(args.runs)
         for run in runs:
@@ -77,7 +83,7 @@ def main(argv=None) -> int:
         with tqdm.tqdm(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
             result = compare_learners(runs, scenario=scenarios[0], tuning=tuning, episodes=args.episodes,
                                       seed=args.seed, oracle_episodes=args.oracle_episodes, cache_dir=cache,
-                                      progress=bar.update)
+                                      progress=bar.update, names=names)
     except ValueError as err:  # no runs, duplicate seeds, an unreadable checkpoint or tuning file
         fail(str(err))
     wrote = write_result_set(args.out, lambda folder: write_comparison(result, command, folder)) if args.out else ""

@@ -33,9 +33,17 @@ that holds files is refused (one line, exit 2) unless ``--overwrite``, and so is
 ``--json`` folder that cannot take the set (read-only, forbidden, or with less room than
 ``set_size`` estimates), before any work; a ``--tune-baselines`` file inside DIR is part of
 the set (read from the set it replaces, or, with ``--retune`` or missing, tuned into the new
-one). ``--json FILE`` is one file, replaced whole (atomically). The set and the JSON file are
-written whole before the tables are printed (``vbc_trl.runs.cli.show``: a closed stdout or a narrow
-encoding loses nothing).
+one). ``--json FILE`` is one file, replaced whole (atomically), holding the document of
+``results.json`` (``vbc_trl.evaluation.report.Report.document``, one schema with its
+``schema_version``: every method's row, the oracle's bound and the floor included;
+``docs/result_schema.md``). The set and the JSON file are written whole before the tables are
+printed (``vbc_trl.runs.cli.show``: a closed stdout or a narrow encoding loses nothing).
+
+Each checkpoint is read once and verified (with ``--require-signature``, its signature too)
+before any use; what the evaluation uses of it comes from that read. The results name no
+absolute path of the machine (``vbc_trl.evaluation.result_paths``): a path below the current
+directory relative to it, one below the run root (the deepest folder holding the runs of
+``--run`` and ``--checkpoint``) as ``RUNS/...``.
 
 ``--starts FILE.csv`` (columns ``x_m,y_m,yaw_deg``) gives one episode per row; rows that do not
 see the target are skipped and reported. ``--oracle`` adds a clairvoyant bound on the first
@@ -46,7 +54,6 @@ start; ``vbc_trl.evaluation.oracle``); ``--floor`` the time-optimal floor.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -61,7 +68,6 @@ from vbc_trl.runs.cli import (
     add_signature_flags,
     check_out_dir,
     check_run_finished,
-    check_signatures,
     check_writable,
     command_line,
     fail,
@@ -69,6 +75,7 @@ from vbc_trl.runs.cli import (
     result_folder,
     show,
 )
+from vbc_trl.store import options
 from vbc_trl.store.options import DYNAMICS_SWITCHES, FEATURE_MODES, dynamics_switch, scenario_names
 
 
@@ -155,7 +162,8 @@ def make_parser(defaults: dict) -> ArgumentParser:
                         "written beside it and swapped in whole)")
     p.add_argument("--no-mcap", action="store_true", help="with --out: skip the MCAP rollouts")
     p.add_argument("--json", default=None, metavar="FILE.json",
-                   help="write the summaries to this JSON file (replaced whole if it exists)")
+                   help="write the document of --out's results.json (every method's row, the bound and the "
+                        "floor included; docs/result_schema.md) to this file (replaced whole if it exists)")
     add_signature_flags(p)
     add_incomplete_flag(p, "with --run: evaluate")
     return p
@@ -163,25 +171,32 @@ def make_parser(defaults: dict) -> ArgumentParser:
 
 def parse_args(argv):
     """The flags of ``argv``, the settings left out taken from ``--run``, else from
-    ``training_defaults()``; bad input is one line and exit 2."""
+    ``training_defaults()``; every checkpoint read once and verified (with
+    ``--require-signature``, its signature too) into ``args.archives``, which the evaluation
+    uses, so no checkpoint file is read twice; bad input is one line and exit 2."""
+    from vbc_trl.store.checkpoint_archive import read_verified
+
     defaults = training_defaults()
     args = make_parser(defaults).parse_args(argv)
     if args.retune and not args.tune_baselines:
         fail("--retune needs --tune-baselines FILE.json: the tuning file to make anew")
-    check_signatures(args, [*args.checkpoint, *([args.run] if args.run and Path(args.run).is_file() else [])])
     try:
-        run = read_run(args.run) if args.run else None
-    except ValueError as err:  # not a run, no checkpoint, a config without the settings
+        key = options.required_key(args.signing_key, args.require_signature, ("--signing-key", "--require-signature"))
+        run = read_run(args.run, key) if args.run else None
+        archives = [read_verified(path, key=key) for path in args.checkpoint]
+        if run:
+            archives.insert(0, run.archive or read_verified(run.checkpoint, key=key))
+    except ValueError as err:  # a bad key, not a run, a refused checkpoint, a config without the settings
         fail(str(err))
     given = run.settings if run else defaults
-    for key in RUN_SETTINGS:
-        if getattr(args, key) is None:
-            setattr(args, key, given[key])
+    for key_name in RUN_SETTINGS:
+        if getattr(args, key_name) is None:
+            setattr(args, key_name, given[key_name])
     if run and Path(args.run).is_dir():
         check_run_finished(args.run, run.checkpoint, args.allow_incomplete, f"--run {args.run}")
     if run:
-        check_signatures(args, [run.checkpoint])
         args.checkpoint = [str(run.checkpoint), *args.checkpoint]
+    args.archives = archives
     return args
 
 
@@ -198,7 +213,7 @@ def main(argv=None) -> int:
         check_out_dir(args.out, args.overwrite, size=set_size(args))
     if args.json:
         check_writable(args.json, "--json")
-    from vbc_trl.evaluation.report import write_report
+    from vbc_trl.evaluation.report import report_json, write_report
     from vbc_trl.store.files import atomic_output
 
     with result_folder(args.out) as staging:
@@ -207,8 +222,7 @@ def main(argv=None) -> int:
             write_report(report, staging)
     if args.json:
         with result_folder(None), atomic_output(args.json) as tmp:
-            tmp.write_text(json.dumps({"args": vars(args), "methods": list(report.summaries.values()),
-                                       "comparisons": report.comparisons}, indent=2))
+            tmp.write_text(report_json(report))
     show(report.text())
     if args.out:
         show(f"\nwrote {args.out}/results.md, results.json, results.csv and plots")
@@ -222,7 +236,7 @@ def set_size(args) -> int:
     checkpoint and the Pareto figure of ``--sweep``, and a row per episode of every method."""
     from vbc_trl.evaluation.compare import sweep_families
     from vbc_trl.evaluation.report import estimated_set_bytes
-    from vbc_trl.sim.simulator import SimConfig
+    from vbc_trl.sim.sim_config import SimConfig
 
     main_methods = len(args.checkpoint) + len(args.policy) + (2 if args.tune_baselines else 0)
     swept = sum(len(family) for family in sweep_families().values()) if args.sweep else 0
@@ -275,18 +289,20 @@ def evaluate(args, argv: list[str], staging: Path | None):
     from vbc_trl.evaluation.metrics import summarise
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
     from vbc_trl.evaluation.report import BOUND, Report
+    from vbc_trl.evaluation.result_paths import PathNamer, run_root
     from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
 
+    names = PathNamer(runs=run_root(args.checkpoint))  # how the results name paths
     try:
-        overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
+        overrides = env_overrides(args.archives, args.gain, args.dynamics)
         tuning = None
         if args.tune_baselines:
             tuning = load_or_tune(file_of_the_set(args.tune_baselines, args.out, staging, carry=not args.retune),
                                   scenario=args.scenario, overrides=overrides, episodes=args.tune_episodes,
                                   seed=args.seed, log=lambda line: print(line, file=sys.stderr),
                                   retune=args.retune)
-        specs, learned, baselines, sweep = method_specs(args.checkpoint, args.policy, sweep=args.sweep,
-                                                        tuning=tuning)
+        specs, learned, baselines, sweep = method_specs(args.archives, args.policy, sweep=args.sweep,
+                                                        tuning=tuning, name_path=names.name)
         if not specs:
             fail("no policy to evaluate: give --policy and/or --checkpoint")
         starts, skipped = evaluation_starts(args.starts, args.scenario, args.seed)
@@ -329,11 +345,15 @@ def evaluate(args, argv: list[str], staging: Path | None):
     except ValueError as err:  # bad names, checkpoints, start files, tuning files and option values
         fail(str(err))
 
+    if oracle is not None and oracle["cache_path"] is not None:
+        oracle["cache_path"] = names.name(oracle["cache_path"])
     return Report(
-        command=command_line("evaluate", argv),
+        command=command_line("evaluate", names.arguments(argv)),
         config={"scenario": args.scenario, "features": args.features, "dynamics": args.dynamics,
-                "episodes": episodes, "seed": args.seed, "starts": args.starts, "gain": args.gain,
-                "run": args.run, "checkpoints": args.checkpoint},
+                "episodes": episodes, "seed": args.seed, "gain": args.gain,
+                **{key: None if path is None else names.name(path) for key, path in (("starts", args.starts),
+                                                                                   ("run", args.run))},
+                "checkpoints": [names.name(path) for path in args.checkpoint]},
         results=results, summaries=summaries,
         comparisons=paired_comparisons(results, learned, baselines, args.seed, reference_method(tuning),
                                        extra={BOUND: bound} if bound else None),

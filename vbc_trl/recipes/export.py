@@ -8,8 +8,9 @@ runs them with numpy and onnxruntime only (``vbc_trl.rl.policy_export``)::
     vbc-export runs/<run>/checkpoints/epoch_001000.ckpt exported/
     python -m vbc_trl.recipes.export CKPT exported/ --overwrite
 
-A checkpoint that cannot be read (damaged, or holding anything the writer does not write:
-``vbc_trl.store.checkpoint_archive.verify``), one not signed with ``--signing-key`` under
+The checkpoint is read once and verified (``vbc_trl.store.checkpoint_archive.read_verified``),
+and the export made from that read. A checkpoint that cannot be read (damaged, or holding
+anything the writer does not write), one not signed with ``--signing-key`` under
 ``--require-signature``, or an OUT_DIR that exists and is not an empty folder (without
 ``--overwrite``), is one line on stderr and exit code 2, before anything is written.
 """
@@ -24,7 +25,6 @@ from ..runs.cli import (
     ArgumentParser,
     add_signature_flags,
     check_out_dir,
-    check_signatures,
     fail,
     show,
 )
@@ -44,13 +44,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     out_dir = Path(args.out_dir)
     check_out_dir(out_dir, args.overwrite, flag="OUT_DIR")
-    check_signatures(args, [args.checkpoint])
+    from ..store import options
+    from ..store.checkpoint_archive import read_verified
+
+    try:  # a bad key setting; a damaged or unsigned checkpoint, read once here and handed on
+        key = options.required_key(args.signing_key, args.require_signature, ("--signing-key", "--require-signature"))
+        archive = read_verified(args.checkpoint, key=key)
+    except ValueError as err:
+        fail(str(err))
     from ..rl.checkpoint import read_checkpoint
     from ..rl.policy_export import export_checkpoint
 
-    try:  # a damaged checkpoint, or one whose policy does not fit its env part
-        read_checkpoint(args.checkpoint)
-        export_checkpoint(args.checkpoint, out_dir)
+    try:  # parts a reader needs missing, or a policy that does not fit its env part
+        read_checkpoint(archive)
+        export_checkpoint(archive, out_dir)
     except ValueError as err:
         fail(str(err))
     show(f"wrote {out_dir}/: policy.pt2, policy.onnx, controller.json")

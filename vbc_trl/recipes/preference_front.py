@@ -51,10 +51,11 @@ def main(argv=None) -> int:
     import tqdm
 
     from vbc_trl.evaluation.preference import markdown, preference_front, write_front
-    from vbc_trl.rl.checkpoint import read_checkpoint
+    from vbc_trl.rl.checkpoint import open_checkpoint, read_checkpoint
 
-    try:
-        trained = read_checkpoint(args.checkpoint)["env"]["make_env"]
+    try:  # read once: the checks below and every weight's evaluation use this read
+        archive = open_checkpoint(args.checkpoint)
+        trained = read_checkpoint(archive)["env"]["make_env"]
     except ValueError as err:
         fail(str(err))
     if trained.get("observation") != "preference":
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
         fail(f"{args.checkpoint}: trained on {trained['scenario']}, the ladder is on {ladder['config']['scenario']}")
     command = command_line("preference_front", argv)
     with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
-        result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
+        result = preference_front(archive, args.weights, ladder, progress=bar.update)
     wrote = write_result_set(args.out, lambda folder: write_front(result, command, folder)) if args.out else ""
     show(markdown(result, command))
     if wrote:

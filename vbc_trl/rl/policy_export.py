@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from ..deploy.spec import ONNX_FILE, ControllerSpec
 from ..store.files import atomic_folder
 from .actors import mean_network
-from .checkpoint import actor_from_checkpoint, read_checkpoint
+from .checkpoint import CheckpointSource, actor_from_checkpoint, open_checkpoint, read_checkpoint
 from .env import VisualServoEnv, make_env
 
 PROGRAM_FILE = "policy.pt2"
@@ -114,17 +114,19 @@ def controller_spec(env: VisualServoEnv, meta: dict, source: dict) -> Controller
     )
 
 
-def export_checkpoint(checkpoint: str | Path, out_dir: str | Path) -> Path:
-    """Write ``policy.pt2``, ``policy.onnx`` and ``controller.json`` of ``checkpoint`` into
-    ``out_dir`` at once (replacing what is there: the caller decides whether it may); returns
-    ``out_dir``. Raises ``ValueError`` on an unreadable checkpoint, ``RuntimeError`` if the
-    ONNX policy is not the torch one."""
-    info = read_checkpoint(checkpoint)
-    actor, meta = actor_from_checkpoint(checkpoint)
+def export_checkpoint(checkpoint: CheckpointSource, out_dir: str | Path) -> Path:
+    """Write ``policy.pt2``, ``policy.onnx`` and ``controller.json`` of ``checkpoint`` (a path,
+    or the ``VerifiedArchive`` of a read done before) into ``out_dir`` at once (replacing what
+    is there: the caller decides whether it may); returns ``out_dir``. The checkpoint is read
+    once. Raises ``ValueError`` on an unreadable checkpoint, ``RuntimeError`` if the ONNX
+    policy is not the torch one."""
+    archive = open_checkpoint(checkpoint)
+    info = read_checkpoint(archive)
+    actor, meta = actor_from_checkpoint(archive)
     make_env_kwargs = {**meta["make_env"], "batch_size": 1}
     env = make_env(**make_env_kwargs)
     try:
-        source = {"checkpoint": str(Path(checkpoint).resolve()), "learner": meta.get("learner", "dspg"),
+        source = {"checkpoint": str(archive.path.resolve()), "learner": meta.get("learner", "dspg"),
                   "epoch": info["progress"].get("epoch"), "scenario": make_env_kwargs["scenario"],
                   "features": make_env_kwargs["features"]}
         spec = controller_spec(env, meta, source)

@@ -12,19 +12,25 @@ or missing file, which the CRC of the rebuilt archive would not. That is an inte
 not a signature: whoever edits an archive can recompute it. ``add_signature`` adds, with a
 key, an HMAC of the record (``vbc_trl.store.signing``), which only a key holder can make.
 
-``verify`` checks all of it before any component is used: the ZIP's entries and every
+``read_verified`` reads the file once and checks all of it before any component is used: the ZIP's entries and every
 member's name, size and type (``vbc_trl.store.archive_layout``: nothing the writer does not write,
 so no tensordict entry that would be unpickled), the hashes, the manifest and each state's
-layout, and, given a key, the signature. It names the file and what is wrong.
+layout, and, given a key, the signature. It names the file and what is wrong, and returns the
+``VerifiedArchive``: the bytes it checked, which every later use of that checkpoint reads
+(its JSON parts, its states), so that one use reads the file once.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import shutil
+import tempfile
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import archive_layout, signing
@@ -85,19 +91,63 @@ def sign_existing(path: str | Path, key: bytes) -> None:
         add_signature(tmp, key)
 
 
-def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *, key: bytes | None = None) -> dict:
-    """Check the archive at ``path``: its layout (``archive_layout``), every member against
-    its integrity record, that its manifest lists ``components``, and with ``key`` its
-    signature; returns the manifest. Raises ``CheckpointDamaged``."""
+@dataclass(frozen=True)
+class VerifiedArchive:
+    """A checkpoint archive read from its file once and verified (``read_verified``): its
+    bytes as they were checked, and its manifest. Every later use reads these bytes, never the
+    file again, so what is used is what was verified even if the file changes meanwhile; it is
+    plain data (bytes, JSON, a path), so it crosses a process boundary as it is."""
+
+    path: Path
+    data: bytes = field(repr=False)
+    manifest: dict = field(repr=False)
+
+    def holds(self, components: Iterable[str]) -> None:
+        """Raise ``CheckpointDamaged`` for the first of ``components`` the archive lacks."""
+        held = self.manifest["components"]
+        for name in components:
+            if name not in held:
+                raise CheckpointDamaged(f"checkpoint {str(self.path)!r} has no {name} component "
+                                        f"(it holds {', '.join(sorted(held))})")
+
+    def json_part(self, name: str) -> object:
+        """The JSON part ``name`` (``config``, ``progress``, ...), from the verified bytes."""
+        self.holds((name,))
+        record = self.manifest["components"][name]
+        with zipfile.ZipFile(io.BytesIO(self.data)) as archive:
+            return archive_layout.load_json(archive.read(f"{record['path']}/value.json"), f"the {name} part")
+
+    @contextmanager
+    def local_copy(self) -> Iterator[Path]:
+        """A private file holding the verified bytes, for a reader that takes a path
+        (``torchrl.checkpoint.Checkpoint.load``); removed on exit."""
+        folder = Path(tempfile.mkdtemp(prefix="vbc-trl-checkpoint-"))
+        try:
+            copy = folder / self.path.name
+            copy.write_bytes(self.data)
+            yield copy
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def read_verified(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *,
+                  key: bytes | None = None) -> VerifiedArchive:
+    """Read the archive at ``path`` once and check it: its layout (``archive_layout``), every
+    member against its integrity record, that its manifest lists ``components``, and with
+    ``key`` its signature. Raises ``CheckpointDamaged`` naming the file."""
     path = Path(path)
     where = f"checkpoint {str(path)!r}"
     if not path.exists():
         raise CheckpointDamaged(f"{where} does not exist")
-    if not path.is_file() or not zipfile.is_zipfile(path):
+    try:
+        data = path.read_bytes() if path.is_file() else b""
+    except OSError as err:
+        raise CheckpointDamaged(f"{where} is unreadable ({err.strerror})") from None
+    if not zipfile.is_zipfile(io.BytesIO(data)):
         raise CheckpointDamaged(f"{where} is not a readable vbc-trl checkpoint (not a ZIP archive)")
     try:
-        with zipfile.ZipFile(path) as archive:
-            names = set(archive_layout.check_entries(archive, path.stat().st_size))
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            names = set(archive_layout.check_entries(archive, len(data)))
             if INTEGRITY_MEMBER not in names:
                 raise CheckpointDamaged(f"{where} has no integrity record ({INTEGRITY_MEMBER}): it was not "
                                         "written by vbc-trl, or was rebuilt since")
@@ -118,10 +168,14 @@ def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *,
         if isinstance(err, CheckpointDamaged):
             raise
         raise CheckpointDamaged(f"{where}: its integrity record or manifest is malformed ({err})") from None
-    for name in components:
-        if name not in held:
-            raise CheckpointDamaged(f"{where} has no {name} component (it holds {', '.join(sorted(held))})")
-    return manifest
+    verified = VerifiedArchive(path, data, manifest)
+    verified.holds(components)
+    return verified
+
+
+def verify(path: str | Path, components: Iterable[str] = REQUIRED_COMPONENTS, *, key: bytes | None = None) -> dict:
+    """Check the archive at ``path`` as ``read_verified`` does; returns the manifest."""
+    return read_verified(path, components, key=key).manifest
 
 
 def _check_record(archive: zipfile.ZipFile, names: set[str], record: object, where: str) -> dict[str, bytes]:
@@ -221,10 +275,7 @@ def check_parts(path: str | Path, parts: dict, names: Iterable[str] = ("progress
 def read_json_part(path: str | Path, name: str) -> object:
     """The JSON part ``name`` (``config``, ``progress``, ...) of the verified checkpoint at
     ``path``, read from the archive without torch."""
-    manifest = verify(path, (name,))
-    record = manifest["components"][name]
-    with zipfile.ZipFile(path) as archive:
-        return archive_layout.load_json(archive.read(f"{record['path']}/value.json"), f"the {name} part")
+    return read_verified(path, (name,)).json_part(name)
 
 
 def remove_leftovers(directory: str | Path) -> list[Path]:
