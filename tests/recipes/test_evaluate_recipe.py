@@ -165,29 +165,33 @@ def test_json_and_out_write_one_schema_with_the_floor_and_the_oracle_as_method_r
 
 
 def test_results_name_the_checkpoints_from_the_run_root_not_the_machine(tmp_path, checkpoint, capsys, monkeypatch):
-    """A run root outside the current directory: the files name its checkpoints ``RUNS/...``,
-    which resolve back to them with the root put in place, and no path of the machine."""
+    """A run root outside the current directory: the files name its checkpoints ``RUNS/...``
+    (in the settings, the command and the method names of several checkpoints), which resolve
+    back to them with the root put in place, and no path of the machine."""
     from vbc_trl.evaluation.result_paths import PathNamer
 
     monkeypatch.chdir(ROOT)
     runs = tmp_path / "scratch" / "runs"
-    placed = runs / "ppo_random_seed0" / "checkpoints" / "epoch_000001.ckpt"
-    placed.parent.mkdir(parents=True)
-    placed.write_bytes(checkpoint.read_bytes())
+    placed = [runs / f"ppo_random_seed{seed}" / "checkpoints" / "epoch_000001.ckpt" for seed in (0, 1)]
+    for path in placed:
+        path.parent.mkdir(parents=True)
+        path.write_bytes(checkpoint.read_bytes())
     out = tmp_path / "out"
-    argv = ["--checkpoint", str(placed), "--policy", "a-jm", "--episodes", "1", "--scenario", "random",
-            "--out", str(out), "--json", str(tmp_path / "single.json"), *FAST]
+    argv = ["--checkpoint", str(placed[0]), "--checkpoint", str(placed[1]), "--policy", "", "--episodes", "1",
+            "--scenario", "random", "--out", str(out), "--json", str(tmp_path / "single.json"), *FAST]
     code, _, err = run_main(argv, capsys)
     assert code == 0, err
     absolute = re.compile(r"(?<![\w.])(" + re.escape(str(tmp_path)) + "|" + re.escape(str(ROOT)) + ")")
     for path in (out / "results.json", out / "results.md", tmp_path / "single.json"):
         assert not absolute.search(path.read_text()), path  # "../../tmp/...": relative, from the clone
     doc = json.loads((out / "results.json").read_text())
-    (named,) = doc["config"]["checkpoints"]
-    assert named == "RUNS/ppo_random_seed0/checkpoints/epoch_000001.ckpt"
-    assert PathNamer(ROOT).resolve(named, runs).samefile(placed)
+    named = doc["config"]["checkpoints"]
+    assert named == [f"RUNS/ppo_random_seed{seed}/checkpoints/epoch_000001.ckpt" for seed in (0, 1)]
+    assert [m["method"] for m in doc["methods"]] == [f"VBC-DSPG:{name}" for name in named]
+    for name, path in zip(named, placed, strict=True):
+        assert PathNamer(ROOT).resolve(name, runs).samefile(path)
     command = shlex.split(doc["command"])
-    assert command[command.index("--checkpoint") + 1] == named
+    assert [command[i + 1] for i, token in enumerate(command) if token == "--checkpoint"] == named
     assert (ROOT / command[command.index("--out") + 1]).resolve() == out.resolve()  # relative to the clone
 
 
