@@ -54,6 +54,7 @@ nav:
   - Use it:
       - Train: training.md
       - Evaluate: evaluation.md
+      - Result files: result_schema.md
       - Export a controller: export.md
       - Gymnasium and SB3: gymnasium.md
       - Ray: distributed.md
