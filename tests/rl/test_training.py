@@ -6,11 +6,10 @@ import pytest
 import torch
 from factories import recipe_config, with_overrides
 
+from vbc_trl.rl.ranking import BEST_BY, checkpoint_score
 from vbc_trl.rl.training import (
-    BEST_BY,
     CheckpointWriter,
     Progress,
-    checkpoint_score,
     derive_seed,
     exploration_std,
     make_optimizer,

@@ -275,9 +275,9 @@ def test_frame_bytes_bound_a_real_collector_batch(learner, overrides, tmp_path):
     """Every entry of a real collector batch (observation, next observation, features,
     action and its distribution, reward, done flags, the collector's own keys) per frame
     stays under ``FRAME_BYTES``, and the bound is at most 4 times what is measured."""
-    from vbc_trl.runs.config import FRAME_BYTES
     from vbc_trl.rl.learners import make_models
     from vbc_trl.rl.training import make_training_collector
+    from vbc_trl.runs.config import FRAME_BYTES
 
     cfg = with_overrides(recipe_config(learner), **{"collector.num_workers": 1, "env.batch_size": 2,
                                                     "collector.steps_per_batch": 4, **overrides})

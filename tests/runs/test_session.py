@@ -1,8 +1,7 @@
 """The recipes' session: the collector seeded from (seed, epoch), a dead worker as one line and
 exit 1 with the collector shut down, a signal as the checkpoint of the last complete epoch and
 exit 128 + its number, a disk that refuses the checkpoint and the state as one line and exit
-1, the run's state file, and the final checkpoint with its learning curve and the run's
-summary."""
+1, and the run's state file."""
 
 import errno
 import json
@@ -22,7 +21,7 @@ from vbc_trl.rl.learners import make_models
 from vbc_trl.rl.training import CheckpointWriter, Progress, derive_seed, make_training_collector
 from vbc_trl.runs.run_state import process_identity
 from vbc_trl.runs.seed_runs import Run
-from vbc_trl.runs.session import finish, record_state, start_collector, training
+from vbc_trl.runs.session import record_state, start_collector, training
 from vbc_trl.runs.stop_requests import StopRequests
 
 TINY = {"collector.num_workers": 1, "env.batch_size": 2, "collector.steps_per_batch": 5}
@@ -95,31 +94,6 @@ def test_the_collector_is_shut_down_when_the_loop_ends(tmp_path):
     with training(collector, [Run(tmp_path, Progress(), None)]):
         pass
     assert collector.shut_down
-
-
-def test_finish_writes_the_final_checkpoint_the_learning_curve_and_the_summary(tmp_path, capsys):
-    """The summary block: the run directory, the last epoch's train and eval metrics, the
-    final checkpoint (the line ci/smoke_train.sh reads), the best checkpoint (DSPG's config
-    does not evaluate: the highest train/return of the checkpoints written) and the logger."""
-    models = make_models(recipe_config("dspg"), "dspg")
-    writer = _writer(tmp_path, models)
-    returns = {1: -3.0, 2: -1.5}
-    saved = {e: writer.save(Progress(epoch=e), {"epoch": e, "train/return": r}) for e, r in returns.items()}
-    progress = Progress(epoch=3, frames=30, history=[{"epoch": e, "return": -e, "success_rate": 0.5}
-                                                      for e in (1, 2, 3)])
-    last = {"epoch": 3, "frames": 30, "train/return": -2.25, "train/success_rate": 0.5, "train/lr": 0.1,
-            "train/episode_length": 12.0, "eval/cycles_mean": 44.5, "eval/success_rate": 1.0}
-    (final,) = finish([Run(tmp_path, progress, writer)], [last])
-    assert final == tmp_path / "checkpoints" / "epoch_000003.ckpt" and final.is_file()
-    assert (tmp_path / "learning_curve.png").stat().st_size > 1000
-    assert capsys.readouterr().out.strip().splitlines() == [
-        f"run directory: {tmp_path}",
-        "final metrics (epoch 3, 30 frames): train/return -2.25, train/success_rate 0.5, "
-        "train/episode_length 12, eval/cycles_mean 44.5, eval/success_rate 1",
-        f"final checkpoint: {final}",
-        f"best checkpoint: {saved[max(returns, key=returns.get)]} (epoch 2: train/return -1.5)",
-        f"logger: csv, {tmp_path / 'logs'}",
-    ]
 
 
 def test_the_state_file_keeps_the_start_and_is_replaced_whole(tmp_path):

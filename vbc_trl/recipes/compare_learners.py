@@ -55,12 +55,11 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.out:
         check_out_dir(args.out, args.overwrite)
-    import tqdm
-
     from vbc_trl.evaluation.compare import load_or_tune
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
     from vbc_trl.evaluation.sweeps import compare_learners, find_runs
     from vbc_trl.evaluation.sweeps_report import markdown, write_comparison
+    from vbc_trl.runs.progress import progress
 
     command = command_line("compare_learners", argv)
     try:
@@ -74,7 +73,7 @@ def main(argv=None) -> int:
                               episodes=args.episodes, seed=args.seed, log=lambda line: print(line, file=sys.stderr))
         cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
         cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
-        with tqdm.tqdm(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
+        with progress(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
             result = compare_learners(runs, scenario=scenarios[0], tuning=tuning, episodes=args.episodes,
                                       seed=args.seed, oracle_episodes=args.oracle_episodes, cache_dir=cache,
                                       progress=bar.update)

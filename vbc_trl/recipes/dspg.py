@@ -16,8 +16,10 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vbc_trl.recipes import CONFIG_DIR, training_command
+from vbc_trl.runs.finish import finish
+from vbc_trl.runs.progress import ProgressBar
 from vbc_trl.runs.seed_runs import Run
-from vbc_trl.runs.session import finish, reading_checkpoint, start_collector, training
+from vbc_trl.runs.session import reading_checkpoint, start_collector, training
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="dspg", version_base="1.3")
@@ -33,7 +35,6 @@ def main(cfg: DictConfig) -> None:
     from vbc_trl.rl.training import (
         CheckpointWriter,
         EpochClock,
-        ProgressBar,
         end_epoch,
         epoch_metrics,
         eval_options,

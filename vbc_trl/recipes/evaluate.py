@@ -260,7 +260,6 @@ def evaluate(args, argv: list[str], staging: Path | None):
     """Run every method of ``args`` and return the ``Report``; ``staging`` is the folder the
     result set of ``--out`` is being written to (``None`` without ``--out``)."""
     import numpy as np
-    import tqdm
 
     from vbc_trl.evaluation.compare import (
         env_overrides,
@@ -276,6 +275,7 @@ def evaluate(args, argv: list[str], staging: Path | None):
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
     from vbc_trl.evaluation.report import BOUND, Report
     from vbc_trl.evaluation.rollouts import evaluate_methods, work_units
+    from vbc_trl.runs.progress import progress
 
     try:
         overrides = env_overrides(args.checkpoint, args.gain, args.dynamics)
@@ -297,7 +297,7 @@ def evaluate(args, argv: list[str], staging: Path | None):
         workers = args.workers or (min(2, os.cpu_count() or 1) if args.features == "rendered" else 1)
         main_methods = [n for n in specs if n in learned or n in baselines]
         images = main_methods if args.out and not args.no_mcap else []
-        with tqdm.tqdm(total=work_units(len(specs), len(images), args.scenario, **overrides), unit="cycle",
+        with progress(total=work_units(len(specs), len(images), args.scenario, **overrides), unit="cycle",
                        desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
             results = evaluate_methods(
                 specs, scenario=args.scenario, features=args.features, episodes=episodes,
@@ -310,7 +310,7 @@ def evaluate(args, argv: list[str], staging: Path | None):
             cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
             cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
             count = min(args.oracle_episodes, episodes)
-            with tqdm.tqdm(total=count, desc="oracle", unit="start", file=sys.stderr) as bar:
+            with progress(total=count, desc="oracle", unit="start", file=sys.stderr) as bar:
                 oracle, bound = run_oracle(
                     scenario=args.scenario, seed=args.seed, episodes=episodes,
                     oracle_episodes=count, beam=args.oracle_beam, cache_dir=cache, starts=starts,

@@ -70,9 +70,8 @@ def main(argv=None) -> int:
     ladder = read_ladder(args.ladder, "oracle", "an oracle", "evaluate.py --tune-baselines ... --sweep")
     if not ladder["oracle"].get("per_episode"):
         fail(f"--ladder {args.ladder}: its oracle holds no schedules")
-    import tqdm
-
     from vbc_trl.evaluation.oracle import noise_blind_schedules, replay_with_other_noise
+    from vbc_trl.runs.progress import progress
 
     config, oracle = ladder["config"], ladder["oracle"]
     baseline = oracle["baseline"].removeprefix("tuned ")
@@ -81,7 +80,7 @@ def main(argv=None) -> int:
     try:
         schedules = {}
         if args.blind_draws:
-            with tqdm.tqdm(total=len(oracle["per_episode"]), desc="noise-blind search", unit="start",
+            with progress(total=len(oracle["per_episode"]), desc="noise-blind search", unit="start",
                            file=sys.stderr) as bar:
                 schedules["noise_blind"] = noise_blind_schedules(
                     oracle, scenario=config["scenario"], baseline=baseline, draws=args.blind_draws,

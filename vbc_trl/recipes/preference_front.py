@@ -48,10 +48,9 @@ def main(argv=None) -> int:
     if args.out:
         check_out_dir(args.out, args.overwrite)
     ladder = read_ladder(args.ladder, "frontier", "a frontier", "evaluate.py --sweep --tune-baselines")
-    import tqdm
-
     from vbc_trl.evaluation.preference import markdown, preference_front, write_front
     from vbc_trl.rl.checkpoint import read_checkpoint
+    from vbc_trl.runs.progress import progress
 
     try:
         trained = read_checkpoint(args.checkpoint)["env"]["make_env"]
@@ -63,7 +62,7 @@ def main(argv=None) -> int:
     if trained["scenario"] != ladder["config"]["scenario"]:
         fail(f"{args.checkpoint}: trained on {trained['scenario']}, the ladder is on {ladder['config']['scenario']}")
     command = command_line("preference_front", argv)
-    with tqdm.tqdm(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
+    with progress(desc=f"{len(args.weights)} weights", unit="cycle", file=sys.stderr) as bar:
         result = preference_front(args.checkpoint, args.weights, ladder, progress=bar.update)
     wrote = write_result_set(args.out, lambda folder: write_front(result, command, folder)) if args.out else ""
     show(markdown(result, command))

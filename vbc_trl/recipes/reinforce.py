@@ -31,8 +31,8 @@ def main(cfg: DictConfig) -> None:
     from vbc_trl.rl.learners import make_linear_scheduler, make_reinforce_loss, make_seed_models
     from vbc_trl.rl.seeds import per_seed_mean, seed_gradient_step
     from vbc_trl.rl.training import make_optimizer
+    from vbc_trl.runs.batch_training import train_on_batches
     from vbc_trl.runs.config import run_iterations, run_seeds
-    from vbc_trl.runs.session import train_on_batches
 
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
 

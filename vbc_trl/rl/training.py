@@ -27,6 +27,7 @@ from ..store.files import naming_writes
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
+from .ranking import checkpoint_score, ranking_of
 from .tracking import flat_hparams, open_logger
 
 
@@ -159,26 +160,9 @@ def resume(path, actor, optimizer, scheduler, critic=None) -> Progress:
     return Progress(int(progress["epoch"]), int(progress["frames"]), list(progress.get("history", [])))
 
 
-#: How a run ranks its checkpoints, by the metrics each one was saved with, in order of
-#: precedence (+1: higher is better, -1: lower): by the evaluation when the run evaluates
-#: (``eval.every`` > 0), by the training return otherwise.
-BEST_BY = {"eval": (("eval/success_rate", 1), ("eval/cycles_mean", -1)),
-           "train": (("train/return", 1),)}
-
-
-def checkpoint_score(metrics: Mapping, ranking: tuple) -> tuple[float, ...] | None:
-    """``metrics`` as a tuple that compares as ``ranking`` ranks them (a missing or NaN
-    value after the first counts as the worst); ``None`` when the first is missing or NaN
-    (an epoch not evaluated, or one in which no episode ended)."""
-    values = [float(metrics.get(key, math.nan)) for key, _ in ranking]
-    if not math.isfinite(values[0]):
-        return None
-    return tuple(sign * v if math.isfinite(v) else -math.inf for v, (_, sign) in zip(values, ranking, strict=True))
-
-
 class CheckpointWriter:
     """Writes ``checkpoints/epoch_<epoch>.ckpt`` of one run with its fixed parts, keeps the
-    best of those it wrote (``BEST_BY``: by the evaluation when ``config`` evaluates; the
+    best of those it wrote (``vbc_trl.rl.ranking.BEST_BY``: by the evaluation when ``config`` evaluates; the
     earliest of equals), and removes the others but the last ``checkpoint.keep_last`` (0:
     none removed). At start it removes the leftovers of killed writes from its folder
     (``checkpoint_archive.remove_leftovers``; the folder is the run's own). ``parts``: live
@@ -198,7 +182,7 @@ class CheckpointWriter:
         key_file = config["checkpoint"].get("signing_key")
         self.signing_key = signing.read_key(key_file) if key_file else None
         self.keep_last = int(config["checkpoint"].get("keep_last", 0))
-        self.ranking = BEST_BY["eval" if int(config["eval"]["every"]) else "train"]
+        self.ranking = ranking_of(config)
         #: ``(score, path, metrics)`` of the best checkpoint written; ``None`` before one ranks.
         self.best: tuple[tuple, Path, dict] | None = None
 
@@ -336,27 +320,6 @@ def end_epoch(cfg: Mapping, metrics: dict, *, progress: Progress, epochs: int, l
     progress.finish_epoch(metrics)
     if progress.epoch % int(cfg["checkpoint"]["every"]) == 0 and progress.epoch < epochs:
         checkpoints.save(progress, metrics)
-
-
-class ProgressBar:
-    """A job's epochs on a ``tqdm`` bar, which shows the last epoch's return, success rate
-    and LR (the means over the job's seeds)."""
-
-    def __init__(self, start: int, epochs: int, desc: str | None = None) -> None:
-        import tqdm
-
-        self.bar = tqdm.tqdm(range(start, epochs), initial=start, total=epochs, dynamic_ncols=True, desc=desc)
-
-    def __iter__(self) -> Iterator[int]:
-        return iter(self.bar)
-
-    def show(self, metrics: Sequence[Mapping]) -> None:
-        def mean(key: str) -> float:
-            values = [float(m[key]) for m in metrics if math.isfinite(float(m[key]))]
-            return sum(values) / len(values) if values else math.nan
-
-        self.bar.set_postfix(ret=f"{mean('train/return'):.2f}", success=f"{mean('train/success_rate'):.2f}",
-                             lr=f"{float(metrics[0]['train/lr']):.3g}")
 
 
 #: The training env's options an evaluation during training keeps.

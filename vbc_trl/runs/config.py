@@ -238,8 +238,8 @@ def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) ->
 
 
 def _check_resumed_checkpoint(path: str, resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
-    from ..store.checkpoint_archive import verify
     from ..rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
+    from ..store.checkpoint_archive import verify
 
     try:
         verify(path, (), key=key)

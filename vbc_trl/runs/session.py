@@ -1,7 +1,7 @@
 """What every training recipe's ``main`` does the same way, around its learner: start the
 collector, keep the main loop's failures and signals to one line, record the run's state in
 ``state.json``, and end the run with its final checkpoint, learning curve, closed logger and
-summary. A recipe reads top to bottom with these calls in it.
+summary (``vbc_trl.runs.finish``). A recipe reads top to bottom with these calls in it.
 
 The state file of a run directory is ``running`` (with the process's identity,
 ``vbc_trl.runs.run_state.process_identity``, its start time and command) from the collector's
@@ -26,8 +26,8 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from .cli import fail, show
 from ..store.files import WRITE_ERRNOS, atomic_output, describe_errno, refusal_line
+from .cli import fail
 from .run_state import STATE_FILE, process_identity
 from .seed_runs import Run
 from .stop_requests import StopRequests, signals_ignored, spawning
@@ -312,130 +312,3 @@ def _stopped(name: str, run_dirs: Sequence[Path], paths, epoch: int, collector, 
 def _first_line(err: BaseException) -> str:
     text = str(err).strip()
     return text.splitlines()[0] if text else type(err).__name__
-
-
-#: The training metrics the run's summary reports (with every ``eval/`` metric of the last
-#: epoch).
-SUMMARY_METRICS = ("train/return", "train/success_rate", "train/episode_length")
-
-
-def finish(runs: Sequence[Run], metrics: Sequence[dict]) -> list[Path]:
-    """Each run's final checkpoint (of its last epoch's ``metrics``) and
-    ``learning_curve.png``, its logger closed (its files complete), and its summary printed
-    (``summary_lines``); the final checkpoints."""
-    from ..evaluation.plots import plot_learning_curve
-    from ..rl.tracking import close_logger
-
-    finals = []
-    for run, last in zip(runs, metrics, strict=True):
-        final = run.checkpoints.save(run.progress, last)
-        record_state(run.run_dir, "finished", checkpoint=str(final), epoch=run.progress.epoch)
-        if run.progress.history:
-            plot_learning_curve(run.progress.history, run.run_dir / "learning_curve.png")
-        if run.logger is not None:
-            close_logger(run.logger)
-        show("\n".join(summary_lines(run.checkpoints, last, final, run.run_dir)))
-        finals.append(final)
-    return finals
-
-
-def summary_lines(checkpoints, metrics: Mapping, final: Path, run_dir: Path) -> list[str]:
-    """Where a finished run stands, a line each: its directory, its last epoch's metrics,
-    ``final checkpoint: <path>``, the best checkpoint (by the metrics ``checkpoints`` ranks
-    with) and where the logger wrote."""
-    from ..rl.tracking import logger_location
-
-    shown = [k for k in metrics if k in SUMMARY_METRICS or k.startswith("eval/")]
-    ranked = ", ".join(key for key, _ in checkpoints.ranking)
-    if checkpoints.best is None:
-        best = f"none (no checkpoint has {ranked})"
-    else:
-        _, path, best_metrics = checkpoints.best
-        best = f"{path} (epoch {best_metrics['epoch']}: {_values(best_metrics, [k for k, _ in checkpoints.ranking])})"
-    logger_cfg = checkpoints.config["logger"]
-    logged = (f"{logger_cfg['backend']}, {logger_location(logger_cfg, run_dir)}" if logger_cfg["backend"]
-              else "none (logger.backend is empty)")
-    return [f"run directory: {run_dir}",
-            f"final metrics (epoch {metrics['epoch']}, {metrics['frames']} frames): {_values(metrics, shown)}",
-            f"final checkpoint: {final}",
-            f"best checkpoint: {best}",
-            f"logger: {logged}"]
-
-
-def _values(metrics: Mapping, keys) -> str:
-    return ", ".join(f"{key} {float(metrics[key]):.4g}" for key in keys)
-
-
-def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optimizer, scheduler,
-                     update) -> list[Path]:
-    """The main loop of a learner that trains the seeds of a job on the collector's batches
-    (REINFORCE, PPO; ``models``: ``vbc_trl.rl.learners.SeedModels``): resume from
-    ``cfg.resume`` if given (a one-seed run), then one epoch per batch: ``update(batch)`` on
-    the batch laid out ``[S, ...]`` (``vbc_trl.rl.seeds.seed_major``; its loss statistics,
-    ``[S]`` each), the LR schedule's step, the new weights to the workers, each seed's
-    metrics (with the episodes that ended in its part of the batch), an evaluation every
-    ``eval.every`` epochs, each seed's log and a checkpoint every ``checkpoint.every``, in its
-    own run directory (``vbc_trl.runs.seed_runs``). Returns the final checkpoints."""
-    from omegaconf import OmegaConf
-
-    from .config import run_iterations
-    from ..evaluation.rollouts import eval_metrics
-    from ..rl.continuation import seed_collections
-    from ..rl.episodes import EpisodeTally
-    from ..rl.seeds import SeedOptimizerState, seed_major
-    from ..rl.training import (
-        EpochClock,
-        Progress,
-        ProgressBar,
-        batch_metrics,
-        end_epoch,
-        eval_options,
-        resume,
-    )
-    from .seed_runs import job_checkpoints, make_seed_runs, seed_run_dirs
-
-    config = OmegaConf.to_container(cfg, resolve=True)
-    S = models.num_seeds
-    progresses = [Progress() for _ in range(S)]
-    # a one-seed run's checkpoint, or a batched job's folder: its seeds' checkpoints of one epoch
-    resumed = job_checkpoints(cfg["resume"]) if cfg["resume"] and Path(cfg["resume"]).is_dir() else \
-        [cfg["resume"]] if cfg["resume"] else []
-    for k, path in enumerate(resumed):
-        with reading_checkpoint():
-            progresses[k] = resume(path, models.solo[k].actor, SeedOptimizerState(optimizer, k, S), scheduler,
-                                   critic=models.solo[k].critic)
-        models.read_solo(k)
-        models.rng.capture(k)
-    collector = start_collector(cfg, models.actor, run_dir, progresses[0], seed_run_dirs(run_dir, config),
-                                models.seeds)
-    tallies = [EpisodeTally() for _ in range(S)]
-    with reading_checkpoint():  # the generator states each checkpoint restores are those captured above
-        collections = seed_collections(collector.collector, tallies, resumed)
-    runs = make_seed_runs(config, run_dir, models=models, optimizer=optimizer, scheduler=scheduler,
-                          progresses=progresses, collections=collections)
-    epochs = run_iterations(cfg)
-    metrics: list[dict] = [{} for _ in runs]
-    bar = ProgressBar(progresses[0].epoch, epochs, learner)
-    clock = EpochClock()
-    with training(collector, runs) as loop:
-        for epoch in loop.epochs(bar):
-            with clock.timing("collect"):
-                batch = seed_major(next(collector), S)
-            lr = optimizer.param_groups[0]["lr"]
-            with clock.timing("update"):
-                stats = update(batch)
-                scheduler.step()
-            with clock.timing("sync"):
-                collector.update_policy_weights_()
-            times = clock.metrics()
-            for k, run in enumerate(runs):
-                run.progress.frames += batch[k].numel()
-                metrics[k] = batch_metrics(epoch, run.progress, {key: float(v[k]) for key, v in stats.items()},
-                                           tallies[k].add(batch[k]), lr, times)
-                if cfg["eval"]["every"] and (epoch + 1) % cfg["eval"]["every"] == 0:
-                    actor = models.write_solo(k).actor
-                    metrics[k].update(eval_metrics(actor, eval_options(run.config, epoch), run.seed))
-                end_epoch(cfg, metrics[k], progress=run.progress, epochs=epochs, logger=run.logger,
-                          checkpoints=run.checkpoints)
-            bar.show(metrics)
-        return finish(runs, metrics)
