@@ -1,6 +1,7 @@
 """The package as pip builds it: the wheel carries the scenarios and the URDF of
 ``envs/`` (as ``vbc_trl/envs``), the recipes'
-configs and ``py.typed``; every console script names a function that exists; every
+configs and ``py.typed``; every console script names a function that exists (a recipe's,
+or the run browser's); every
 third-party import of the package is a declared dependency (runtime or an extra), and the
 runtime ones hold nothing that only the tests use. ``ci/smoke_wheel.sh`` installs the wheel
 and trains from outside the clone."""
@@ -61,16 +62,23 @@ def test_the_wheel_carries_every_module(wheel):
     assert modules == {n for n in wheel.namelist() if n.endswith(".py")}
 
 
-def test_every_console_script_is_a_recipe_function(wheel):
+#: The console scripts that are no recipe: the run browser.
+OTHER_SCRIPTS = {"vbc-runs": "vbc_trl.runs.browser:main"}
+
+
+def test_every_console_script_is_a_recipe_function_or_the_run_browser(wheel):
     info = next(n for n in wheel.namelist() if n.endswith(".dist-info/entry_points.txt"))
     parser = ConfigParser()
     parser.read_string(wheel.read(info).decode())
     scripts = dict(parser["console_scripts"])
     recipes = sorted(p.stem for p in (PACKAGE / "recipes").glob("*.py") if p.stem != "__init__")
-    assert sorted(scripts) == sorted(f"vbc-{name.replace('_', '-')}" for name in recipes)
+    assert sorted(scripts) == sorted([*(f"vbc-{name.replace('_', '-')}" for name in recipes), *OTHER_SCRIPTS])
     for script, target in scripts.items():
         module, _, function = target.partition(":")
-        assert module == f"vbc_trl.recipes.{script[4:].replace('-', '_')}"
+        if script in OTHER_SCRIPTS:
+            assert target == OTHER_SCRIPTS[script]
+        else:
+            assert module == f"vbc_trl.recipes.{script[4:].replace('-', '_')}"
         assert callable(getattr(importlib.import_module(module), function))
 
 

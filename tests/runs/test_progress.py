@@ -1,12 +1,14 @@
 """Progress on a terminal and elsewhere: the schedule of the plain lines (every
 ``LINE_EVERY_FRACTION`` of the total, fixed from 0, or every ``LINE_EVERY_S`` seconds, one at
 the end), their text, tqdm's bar on a real terminal (a pseudo-terminal), and the epochs of a
-training job through ``ProgressBar``."""
+training job through ``ProgressBar``, and a real training run logged to a file."""
 
 import io
 import os
+import re
 
 import tqdm
+from recipe_runs import ROOT, Runs
 
 from vbc_trl.runs.progress import LINE_EVERY_S, LineSchedule, ProgressBar, ProgressLines, progress
 
@@ -98,3 +100,33 @@ def test_the_epochs_of_a_resumed_job_with_the_last_epochs_metrics():
     assert len(lines) == 8  # 65%, 70%, ..., 100%
     assert lines[-1].startswith("ppo: 100/100 epochs (100%), ")
     assert lines[-1].endswith(", ret -99.00, success 0.50, lr 0.01")
+
+
+EPOCHS = 100
+PROGRESS_LINE = re.compile(r"reinforce: (\d+)/100 epochs \((\d+)%\), (\d+):(\d\d):(\d\d) elapsed, ret \S+, "
+                           r"success \S+, lr \S+")
+
+
+def test_a_training_run_logged_to_a_file_writes_a_line_every_twentieth_and_no_refresh(tmp_path):
+    """A real REINFORCE run of 100 short epochs with stdout and stderr sent to files: no
+    carriage return anywhere, one progress line per 5 % (plus at most one per
+    ``LINE_EVERY_S`` of the run's own elapsed time), the last at 100 %."""
+    runs = Runs(tmp_path, ROOT / "recipes" / "reinforce.py")
+    try:
+        runs.start("run", ["collector.num_workers=1", "env.batch_size=2", "collector.steps_per_batch=4",
+                           f"collector.total_frames={EPOCHS * 8}", "env.max_steps=12", "eval.every=0",
+                           "logger.backend=", "checkpoint.every=1000"])
+        result = runs.wait("run").check()
+    finally:
+        runs.kill_all()
+    assert "\r" not in result.stdout + result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("reinforce: ")]
+    found = [PROGRESS_LINE.fullmatch(line) for line in lines]
+    assert all(found), lines
+    counts = [int(m[1]) for m in found]
+    h, mm, ss = (int(v) for v in found[-1].groups()[2:])
+    allowed_by_time = (3600 * h + 60 * mm + ss) // LINE_EVERY_S
+    assert set(range(5, EPOCHS + 1, 5)) <= set(counts)
+    assert len(lines) <= EPOCHS // 5 + allowed_by_time
+    assert counts == sorted(counts)
+    assert counts[-1] == EPOCHS

@@ -12,8 +12,10 @@ import shlex
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from omegaconf import DictConfig
+if TYPE_CHECKING:  # the annotation only: the run browser reads runs without loading OmegaConf
+    from omegaconf import DictConfig
 
 EXIT_USAGE = 2
 
