@@ -105,8 +105,11 @@ def test_a_last_row_cut_short_is_left_out(tmp_path):
     ("yaml", "{run}/.hydra/config.yaml is not YAML"),
     ("csv", "{run}/logs/scalars/train/return.csv line 2 is not a step,value row of a CSV log"),
     ("hydra", "{run}/.hydra/hydra.yaml names no hydra.job.config_name"),
+    ("hydra_list", "{run}/.hydra/hydra.yaml names no hydra.job.config_name"),
     ("state", "{run}/state.json is no run state vbc-trl writes"),
     ("no_config", "{run} has no .hydra/config.yaml: not a training run's directory"),
+    ("deep_yaml", "{run}/.hydra/config.yaml is nested deeper than a trainer writes"),
+    ("deep_state", "{run}/state.json is no run state vbc-trl writes"),
 ])
 def test_a_file_that_is_not_what_a_trainer_writes_is_named(tmp_path, damage, reason):
     run = _run(tmp_path / "run", state={"state": "finished", "epoch": 1}, checkpoints=(1,),
@@ -121,8 +124,14 @@ def test_a_file_that_is_not_what_a_trainer_writes_is_named(tmp_path, damage, rea
             file.write("20,-1.0,extra\n")
     elif damage == "hydra":
         (run / ".hydra" / "hydra.yaml").write_text("hydra: {job: {}}\n")
+    elif damage == "hydra_list":
+        (run / ".hydra" / "hydra.yaml").write_text("hydra: [job]\n")
     elif damage == "state":
         (run / "state.json").write_text('{"state": "paused"}')
+    elif damage == "deep_yaml":
+        config.write_text("[" * 100_000 + "]" * 100_000)
+    elif damage == "deep_state":
+        (run / "state.json").write_text("[" * 30_000 + "]" * 30_000)
     else:
         config.unlink()
     with pytest.raises(Unreadable) as err:

@@ -114,8 +114,9 @@ def test_a_folder_without_a_state_file_has_no_state(tmp_path):
 
 
 @pytest.mark.parametrize("text", ["not json", "[1, 2]", '{"state": "resting"}', '{"pid": 1}',
-                                  json.dumps({"state": "running", "pad": "x" * MAX_STATE_BYTES})],
-                         ids=["text", "list", "unknown_state", "no_state", "too_large"])
+                                  json.dumps({"state": "running", "pad": "x" * MAX_STATE_BYTES}),
+                                  "[" * 30_000 + "]" * 30_000],
+                         ids=["text", "list", "unknown_state", "no_state", "too_large", "nested_deep"])
 def test_a_file_that_is_no_run_state_is_one_error_naming_it(tmp_path, text):
     (tmp_path / "state.json").write_text(text)
     with pytest.raises(ValueError, match="no run state vbc-trl writes") as err:

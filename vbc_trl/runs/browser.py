@@ -108,7 +108,7 @@ def read_entry(folder: Path):
             return read_record(folder)
         job = Job(folder, learner_of(folder), config["env"]["scenario"], list(config["seeds"]))
     except (Unreadable, OSError) as err:
-        return Broken(folder, str(err) if isinstance(err, Unreadable) else f"cannot be read ({describe_errno(err)})")
+        return _broken(folder, err)
     for seed in job.seeds:
         seed_dir = folder / f"seed{seed}"
         if not seed_dir.is_dir():
@@ -117,9 +117,15 @@ def read_entry(folder: Path):
         try:
             job.runs.append(read_record(seed_dir, folder))
         except (Unreadable, OSError) as err:
-            job.runs.append(Broken(seed_dir, str(err) if isinstance(err, Unreadable)
-                                   else f"cannot be read ({describe_errno(err)})"))
+            job.runs.append(_broken(seed_dir, err))
     return job
+
+
+def _broken(folder: Path, err: Exception) -> Broken:
+    """``folder`` listed as unreadable: the file ``err`` names, or the system's reason."""
+    if isinstance(err, OSError):
+        return Broken(folder, f"{err.filename or folder} cannot be read ({describe_errno(err)})")
+    return Broken(folder, str(err))
 
 
 # JSON ----------------------------------------------------------------------------------------

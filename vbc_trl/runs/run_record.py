@@ -77,6 +77,8 @@ def read_yaml(path: Path) -> dict:
         data = yaml.safe_load(read_bounded(path, MAX_YAML_BYTES))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise Unreadable(f"{path} is not YAML ({' '.join(str(err).split())[:120]})") from None
+    except RecursionError:
+        raise Unreadable(f"{path} is nested deeper than a trainer writes") from None
     if not isinstance(data, dict):
         raise Unreadable(f"{path} holds no mapping")
     return data
@@ -108,7 +110,9 @@ def learner_of(*run_dirs: Path) -> str | None:
     for run_dir in run_dirs:
         path = run_dir / ".hydra" / "hydra.yaml"
         if path.is_file():
-            name = read_yaml(path).get("hydra", {}).get("job", {}).get("config_name")
+            name = read_yaml(path)
+            for key in ("hydra", "job", "config_name"):
+                name = name.get(key) if isinstance(name, dict) else None
             if not isinstance(name, str):
                 raise Unreadable(f"{path} names no hydra.job.config_name")
             return name
@@ -193,7 +197,8 @@ def read_record(run_dir: Path, job_dir: Path | None = None) -> RunRecord:
     record.frames = logged[-1][0] if logged else None
     record.ranked_by = ranking_of(config)
     if not scalars:
-        backend = (config.get("logger") or {}).get("backend")
+        logger = config.get("logger")
+        backend = logger.get("backend") if isinstance(logger, dict) else None
         record.best_note = f"no CSV log to rank by (logger.backend={backend or 'empty'})"
     elif start is None:
         record.best_note = "its log's epochs are unknown (a job resumed from its folder, not ended)"

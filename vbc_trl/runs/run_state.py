@@ -103,7 +103,7 @@ def read_run_state(run_dir: str | Path) -> RunState:
         data = file.read(MAX_STATE_BYTES + 1)
     try:
         recorded = json.loads(data) if len(data) <= MAX_STATE_BYTES else None
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):  # RecursionError: arrays nested some 30,000 deep
         recorded = None
     if not isinstance(recorded, dict) or recorded.get("state") not in RECORDED_STATES:
         raise ValueError(f"{path} is no run state vbc-trl writes: a JSON object of at most {MAX_STATE_BYTES} "
