@@ -86,7 +86,7 @@ def main(cfg: DictConfig) -> None:
     # Main loop ------------------------------------------------------------------------------
     epochs = int(cfg.optim.epochs)
     metrics: dict = {}
-    bar = ProgressBar(progress.epoch, epochs)
+    bar = ProgressBar(progress.epoch, epochs, "dspg")
     clock = EpochClock()
     with training(collector, [run]) as loop:
         for epoch in loop.epochs(bar):

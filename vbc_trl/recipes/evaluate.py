@@ -298,7 +298,7 @@ def evaluate(args, argv: list[str], staging: Path | None):
         main_methods = [n for n in specs if n in learned or n in baselines]
         images = main_methods if args.out and not args.no_mcap else []
         with progress(total=work_units(len(specs), len(images), args.scenario, **overrides), unit="cycle",
-                       desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
+                      desc=f"{len(specs)} methods x {episodes} episodes", file=sys.stderr) as bar:
             results = evaluate_methods(
                 specs, scenario=args.scenario, features=args.features, episodes=episodes,
                 seed=args.seed, starts=starts, on_cycles=bar.update, image_rollouts=images,

@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         schedules = {}
         if args.blind_draws:
             with progress(total=len(oracle["per_episode"]), desc="noise-blind search", unit="start",
-                           file=sys.stderr) as bar:
+                          file=sys.stderr) as bar:
                 schedules["noise_blind"] = noise_blind_schedules(
                     oracle, scenario=config["scenario"], baseline=baseline, draws=args.blind_draws,
                     overrides=overrides, gain_range=gain_range, progress=bar.update)

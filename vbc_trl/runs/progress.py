@@ -124,13 +124,13 @@ def progress(total: int | None = None, *, desc: str = "", unit: str = "it", init
 
 
 class ProgressBar:
-    """A job's epochs ``start`` to ``epochs`` through ``progress``, with the last epoch's
-    return, success rate and LR (the means over the job's seeds): iterate it for the epochs,
-    ``show`` each epoch's metrics at its end."""
+    """A job's epochs ``start`` to ``epochs`` through ``progress``, named ``desc`` (the
+    learner), with the last epoch's return, success rate and LR (the means over the job's
+    seeds): iterate it for the epochs, ``show`` each epoch's metrics at its end."""
 
-    def __init__(self, start: int, epochs: int, desc: str | None = None, file: TextIO | None = None) -> None:
+    def __init__(self, start: int, epochs: int, desc: str, file: TextIO | None = None) -> None:
         self.start, self.epochs = int(start), int(epochs)
-        self.bar = progress(self.epochs, initial=self.start, desc=desc or "training", unit="epoch", file=file)
+        self.bar = progress(self.epochs, initial=self.start, desc=desc, unit="epoch", file=file)
 
     def __iter__(self) -> Iterator[int]:
         try:
