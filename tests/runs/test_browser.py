@@ -72,7 +72,7 @@ def _json(folder: Path, capsys) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def _table(folder: Path, capsys) -> list[list[str]]:
+def _table(folder: Path, capsys) -> str:
     assert browser.main([str(folder)]) == 0
     out = capsys.readouterr().out
     assert "\r" not in out
@@ -233,3 +233,10 @@ def test_without_dir_the_folder_the_recipes_write_to(small_run, tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     assert browser.main([]) == 0
     assert _parse(capsys.readouterr().out)["a_run"]["STATE"] == "finished"
+
+
+def test_a_dir_that_is_a_run_lists_that_run(small_run, capsys):
+    (entry,) = _json(small_run, capsys)["entries"]
+    assert (entry["kind"], entry["path"], entry["state"], entry["learner"]) == ("run", str(small_run), "finished",
+                                                                               "dspg")
+    assert _parse(_table(small_run, capsys))["."]["STATE"] == "finished"

@@ -87,7 +87,9 @@ def test_a_seed_of_a_job_takes_the_learner_from_the_jobs_folder(tmp_path):
     job = _run(tmp_path / "job", seeds=[3])
     seed = _run(job / "seed3", learner=None)
     assert read_record(seed, job).learner == "ppo"
-    assert read_record(seed).learner is None
+    assert read_record(seed).learner == "ppo"
+    alone = _run(tmp_path / "alone", learner=None)
+    assert read_record(alone).learner is None
 
 
 def test_a_last_row_cut_short_is_left_out(tmp_path):

@@ -5,8 +5,8 @@ scenario, seed, state (``vbc_trl.runs.run_state``: running, finished, interrupte
 last and best checkpoint (``vbc_trl.runs.run_record``); ``--json`` prints the same as one JSON
 document (``SCHEMA``, ``SCHEMA_VERSION``) for scripts.
 
-A folder under DIR is a run when it holds ``.hydra/config.yaml``, ``state.json`` or
-``checkpoints/``; a batched job's folder (its config lists ``seeds``) is listed with its seeds'
+A folder under DIR (or DIR itself) is a run when it holds ``.hydra/config.yaml``,
+``state.json`` or ``checkpoints/``; a batched job's folder (its config lists ``seeds``) is listed with its seeds'
 run directories ``seed<k>/`` under it; any other folder is searched for runs
 (``MAX_DEPTH`` levels: a sweep's folder, a folder of studies). A folder that holds no run, or
 whose files are not what a trainer writes, is listed as unreadable with the reason. Hidden
@@ -67,8 +67,10 @@ def is_run(folder: Path) -> bool:
 
 
 def find_entries(root: Path) -> list:
-    """The runs, jobs and unreadable folders under ``root``, by path. Raises ``OSError`` when
-    ``root`` cannot be listed."""
+    """The runs, jobs and unreadable folders under ``root``, by path (``root`` itself when it
+    is a run or a job). Raises ``OSError`` when ``root`` cannot be listed."""
+    if is_run(root):
+        return [read_entry(root)]
     return _search(root, 1, top=True)
 
 
@@ -205,7 +207,7 @@ def table(root: Path, entries: list) -> str:
     finished and each unreadable folder."""
     rows, notes = [list(COLUMNS)], []
     for entry in entries:
-        name = str(entry.path.relative_to(root))
+        name = str(entry.path.relative_to(root))  # "." for DIR itself
         rows.append(_row(entry, name))
         notes.append(_note(entry, name))
         for run in entry.runs if isinstance(entry, Job) else []:

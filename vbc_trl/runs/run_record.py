@@ -177,14 +177,15 @@ def _by_epoch(scalars: dict, key: str, start: int, every: int) -> dict[int, floa
 
 
 def read_record(run_dir: Path, job_dir: Path | None = None) -> RunRecord:
-    """The record of the run in ``run_dir`` (a seed of the batched job in ``job_dir``).
+    """The record of the run in ``run_dir`` (a seed of the batched job in ``job_dir``; by
+    default the learner of a run without its own Hydra record is its parent folder's).
     Raises ``Unreadable`` naming the file that is not what a trainer writes."""
     config = read_config(run_dir)
     try:
         state = read_run_state(run_dir)
     except ValueError as err:
         raise Unreadable(str(err)) from None
-    learner = learner_of(run_dir, *([job_dir] if job_dir else []))
+    learner = learner_of(run_dir, job_dir or run_dir.parent)  # a seed's: its job's
     record = RunRecord(run_dir, learner, config["env"]["scenario"], config["seed"], state)
     checkpoints = checkpoint_epochs(run_dir)
     record.last_checkpoint = checkpoints[max(checkpoints)] if checkpoints else None
