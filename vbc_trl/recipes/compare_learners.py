@@ -59,13 +59,12 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.out:
         check_out_dir(args.out, args.overwrite)
-    import tqdm
-
     from vbc_trl.evaluation.compare import load_or_tune
     from vbc_trl.evaluation.oracle import DEFAULT_CACHE_DIR
     from vbc_trl.evaluation.result_paths import PathNamer, run_root
     from vbc_trl.evaluation.sweeps import compare_learners, find_runs
     from vbc_trl.evaluation.sweeps_report import markdown, write_comparison
+    from vbc_trl.runs.progress import progress
 
     names = PathNamer(runs=run_root(args.runs))
     command = command_line("compare_learners", names.arguments(argv))
@@ -80,7 +79,7 @@ def main(argv=None) -> int:
                               episodes=args.episodes, seed=args.seed, log=lambda line: print(line, file=sys.stderr))
         cache = DEFAULT_CACHE_DIR if args.oracle_cache is None else args.oracle_cache
         cache = None if str(cache).lower() == "none" else Path(cache).expanduser()
-        with tqdm.tqdm(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
+        with progress(desc=f"{len(runs)} runs", unit="cycle", file=sys.stderr) as bar:
             result = compare_learners(runs, scenario=scenarios[0], tuning=tuning, episodes=args.episodes,
                                       seed=args.seed, oracle_episodes=args.oracle_episodes, cache_dir=cache,
                                       progress=bar.update, names=names)
