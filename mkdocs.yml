@@ -53,6 +53,7 @@ nav:
   - Home: index.md
   - Use it:
       - Train: training.md
+      - Browse runs: runs.md
       - Evaluate: evaluation.md
       - Result files: result_schema.md
       - Export a controller: export.md

@@ -22,7 +22,7 @@ from vbc_trl.sim.target import MARKER_COLOURS, camera_frame_points
 
 def visible_poses(k, n: int, seed: int) -> np.ndarray:
     """``n`` random poses around the target, any yaw, from which every disc lies two radii
-    inside the image (``tests/test_scene.py::random_visible_poses``)."""
+    inside the image (``tests/sim/test_scene.py::random_visible_poses``)."""
     margin = 2 * TARGET.marker_radius * k.fx / DEPTH
     rng = np.random.default_rng(seed)
     centre = TARGET.markers_xy.mean(axis=0)
@@ -64,7 +64,6 @@ def measure_size(
 ) -> list[dict]:
     camera = CameraModel(width=width, height=height)
     k = camera.intrinsics()
-    radius = TARGET.marker_radius * k.fx / DEPTH
     projector = AnalyticProjector(k, marker_radius_m=TARGET.marker_radius)
     poses = visible_poses(k, n_poses, seed)
     truth = k.project(camera_frame_points(poses, TARGET, camera_height()))

@@ -13,7 +13,7 @@ measures, over the same poses:
   the baseline's centroids; depth error against the true depth, 2.0 m;
 * lost markers near the border: the target slid towards each border in ``--sweep-step`` px
   steps around the place where the leading disc reaches it (as in
-  ``tests/test_features.py``); the number of sweep poses whose ``found`` differs from the
+  ``tests/sim/test_features.py``); the number of sweep poses whose ``found`` differs from the
   baseline's, and from the analytic projector's.
 
 It also profiles the baseline's parts on one pose and measures which fraction of the image

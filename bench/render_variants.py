@@ -23,7 +23,7 @@ from vbc_trl.sim.target import MARKER_COLOURS
 SCENARIO = "paper"
 TARGET = load_scenario(SCENARIO).target
 DEPTH = TARGET.ceiling_height - camera_height()
-#: (direction of the robot's slide in the world, yaw in degrees), as in tests/test_features.py
+#: (direction of the robot's slide in the world, yaw in degrees), as in tests/sim/test_features.py
 SWEEPS = (((1, 0), 0.0), ((-1, 0), 0.0), ((0, 1), 0.0), ((0, -1), 0.0), ((0.6, 0.8), 25.0))
 
 

@@ -2,7 +2,7 @@
 a one-seed job is the one-seed run bit for bit; a job of two seeds writes one run directory
 per seed with what a one-seed run writes, which ``compare_learners``'s run finder, ``resume=``
 and the evaluation take as they take one-seed runs; a signal writes every seed's checkpoint;
-a multirun of batched jobs gives one job per point (bad ``seeds``: ``tests/test_bad_config.py``).
+a multirun of batched jobs gives one job per point (bad ``seeds``: ``tests/runs/test_bad_config.py``).
 
 Every run is tiny (4 robots a seed, 8 steps a batch); the runs start together when the
 fixture is first used."""

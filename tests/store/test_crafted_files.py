@@ -4,7 +4,7 @@ file and what is wrong, exit code 2, its payload never run (the canary file neve
 and nothing written; a resumed run writes only into its own folder under the user's
 ``checkpoint.dir``, whatever its checkpoint stored. A representative subset of
 ``crafted.CRAFTS`` (every vector goes through every library reader in
-``tests/test_archive_layout.py``), since each command costs seconds."""
+``tests/store/test_archive_layout.py``), since each command costs seconds."""
 
 from __future__ import annotations
 

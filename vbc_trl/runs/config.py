@@ -26,7 +26,7 @@ MAX_ROBOTS_PER_ENV = 10_000
 #: Bytes of one frame of a collector batch (the training entries of the observation and the
 #: next one, the action and its distribution, reward, done flags, the trajectory ids), rounded
 #: up over the scenario kinds, observations and actions (86 to 170 measured);
-#: ``tests/test_config.py`` measures real batches against it.
+#: ``tests/runs/test_config.py`` measures real batches against it.
 FRAME_BYTES = 320
 #: Bytes the simulator holds per robot (its three random streams, a block of noise rows,
 #: poses and dynamics state), rounded up over the shipped scenarios; measured the same way.
@@ -239,11 +239,10 @@ def _check_resume(resume: str, learner: str, cfg: Mapping, key: bytes | None) ->
 
 def _check_resumed_checkpoint(path: str, resume: str, learner: str, cfg: Mapping, key: bytes | None) -> None:
     from ..rl.checkpoint import read_checkpoint  # TorchRL: only once there is a file to read
-    from ..store.checkpoint_archive import verify
+    from ..store.checkpoint_archive import read_verified
 
-    try:
-        verify(path, (), key=key)
-        info = read_checkpoint(path)
+    try:  # read once: its signature, layout and parts checked on the same bytes
+        info = read_checkpoint(read_verified(path, (), key=key))
     except ValueError as err:
         raise OptionError(f"resume={resume!r} is not allowed: {err}") from None
     trained = info["env"].get("learner", "dspg")

@@ -5,8 +5,8 @@ where it writes, what it connects to and what it trusts, which come from the use
 the overrides of ``RESUME_OVERRIDES`` taken from the command line: those that cannot change
 the model, the optimiser or the data a run collects. Any other override is refused in one
 line naming it and the allowed ones (exit code 2), and so is a checkpoint that fails its
-checks (``checkpoint_archive.verify``; with ``checkpoint.require_signature``, its signature)
-or lacks what resuming needs. The run length stays the checkpoint's too (``optim.epochs``,
+checks (``checkpoint_archive.read_verified``, one read per checkpoint; with
+``checkpoint.require_signature``, its signature) or lacks what resuming needs. The run length stays the checkpoint's too (``optim.epochs``,
 ``collector.total_frames``): it fixes the LR schedule.
 
 The keys of ``USER_KEYS`` (``checkpoint.dir``, the signing settings, ``logger.*``,
@@ -45,8 +45,7 @@ from ..store.checkpoint_archive import (
     RESUME_COMPONENTS,
     CheckpointDamaged,
     check_parts,
-    read_json_part,
-    verify,
+    read_verified,
 )
 from .cli import fail, open_run_state
 from .seed_runs import job_checkpoints
@@ -113,12 +112,11 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
                                                                        "checkpoint.require_signature")))
     except options.OptionError as err:
         fail(str(err))
-    try:
+    try:  # each checkpoint read once: every check below reads these verified bytes
         checkpoints = job_checkpoints(resume) if Path(resume).is_dir() else [resume]
-        for path in checkpoints:
-            verify(path, (), key=key)
-        env = read_json_part(checkpoints[0], "env")
-        stored = read_json_part(checkpoints[0], "config")
+        archives = [read_verified(path, (), key=key) for path in checkpoints]
+        env = archives[0].json_part("env")
+        stored = archives[0].json_part("config")
     except (CheckpointDamaged, ValueError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
     if not isinstance(env, Mapping) or not isinstance(stored, Mapping):
@@ -133,15 +131,15 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
              f"config; the command line may set only {', '.join(RESUME_OVERRIDES)}")
     _check_stored(resume, stored)
     try:
-        for path in checkpoints:
-            verify(path, components_to_resume(trained, stored))
-            parts = {"config": stored, "env": env, "progress": read_json_part(path, "progress")}
-            check_parts(path, parts, ("progress", "resume", "env"))
+        for archive in archives:
+            archive.holds(components_to_resume(trained, stored))
+            parts = {"config": stored, "env": env, "progress": archive.json_part("progress")}
+            check_parts(archive.path, parts, ("progress", "resume", "env"))
     except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
     _name_unfinished_runs(resume, checkpoints)
     if len(checkpoints) > 1 or Path(resume).is_dir():  # a batched job: its seeds, in its order
-        seeds = [read_json_part(path, "config").get("seed") for path in checkpoints]
+        seeds = [archive.json_part("config").get("seed") for archive in archives]
         stored = {**stored, "seed": defaults["seed"], "seeds": seeds}
     overrides = [*stored_overrides(defaults, config_name, stored, set(own)), _record(stored),
                  *(o.input_line for o in parsed)]
