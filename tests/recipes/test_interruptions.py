@@ -25,6 +25,7 @@ import psutil
 import pytest
 from recipe_runs import ROOT, Runs, load_recipe, read_scalar, run_recipe_main
 
+from vbc_trl.evaluation.result_paths import PathNamer, run_root
 from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.runs.run_state import read_run_state
 
@@ -309,7 +310,8 @@ def test_a_killed_trainer_reads_died_and_is_refused_unless_allowed(runs, tmp_pat
     code, _, err = run_recipe_main(evaluate, [*flags, "--allow-incomplete"], capsys)
     assert code == 0, err[-2000:]
     assert err.count(f"note: --run {run_dir}: {died}; using its last checkpoint, {last}\n") == 1
-    assert json.loads(out.read_text())["args"]["checkpoint"] == [str(last)]
+    named = json.loads(out.read_text())["config"]["checkpoints"]
+    assert [PathNamer().resolve(name, run_root([last])) for name in named] == [Path(last)]
 
     stage = _leftover(run_dir, 10)
     tuned = tmp_path / "tuned.json"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
@@ -28,6 +29,7 @@ from recipe_runs import (
 )
 from torchrl.checkpoint import Checkpoint
 
+from vbc_trl.evaluation.result_paths import PathNamer, run_root
 from vbc_trl.rl.checkpoint import read_checkpoint
 
 EPOCHS, FRAMES = 4, 32
@@ -190,8 +192,9 @@ def test_evaluate_run_takes_the_runs_settings_unless_given(runs, tmp_path, capsy
                                                   "--json", out], capsys)
         assert code == 0, err[-2000:]
         doc = json.loads(out.read_text())
-        args = doc["args"]
-        assert (args["scenario"], args["features"], args["gain"], args["dynamics"]) == expected
-        assert args["checkpoint"] == [str(checkpoints(run_dir)[EPOCHS])]
+        config = doc["config"]
+        assert (config["scenario"], config["features"], config["gain"], config["dynamics"]) == expected
+        final = checkpoints(run_dir)[EPOCHS]
+        assert [PathNamer().resolve(name, run_root([final])) for name in config["checkpoints"]] == [Path(final)]
         assert [m["method"] for m in doc["methods"]] == [{"ppo": "PPO", "reinforce": "REINFORCE"}[runs.learner]]
 
