@@ -8,6 +8,7 @@ unreadable and a foreign folder; bad ``DIR``."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -100,7 +101,8 @@ def _check_against_files(run: dict, run_dir: Path) -> None:
     returns = read_scalar(run_dir, "train/return")
     checkpoints = sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))
     assert run["frames"] == returns[-1][0]
-    assert run["metrics"]["train/return"] == pytest.approx(returns[-1][1])
+    last = returns[-1][1]  # NaN for an epoch in which no episode ended: null in the JSON
+    assert run["metrics"]["train/return"] == (pytest.approx(last) if math.isfinite(last) else None)
     assert run["last_checkpoint"] == str(checkpoints[-1])
     assert run["best_checkpoint"]["checkpoint"] == str(_best_by_return(run_dir))
     assert run["best_by"] == ["train/return"]

@@ -173,7 +173,7 @@ def _number(value) -> str:
     if value is None:
         return "-"
     if isinstance(value, float):
-        return f"{value:.4g}" if math.isfinite(value) else str(value)
+        return f"{value:.4g}" if math.isfinite(value) else "-"  # as the JSON's null
     return str(value)
 
 
