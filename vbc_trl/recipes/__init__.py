@@ -33,6 +33,7 @@ from omegaconf import OmegaConf
 
 from vbc_trl.runs import schema
 from vbc_trl.runs.cli import fail
+from vbc_trl.runs.sweep_check import register_launcher
 from vbc_trl.store.files import WRITE_ERRNOS, make_unique_dir, refusal_line
 
 
@@ -79,21 +80,25 @@ MKL_CBWR = "AUTO,STRICT"
 #: The Hydra config directory of the training mains.
 CONFIG_DIR = str(Path(__file__).resolve().parent / "config")
 schema.register()
+register_launcher()
 
 
 def training_command(main: Callable[[], None], config_name: str) -> Callable[[], None]:
     """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
     console script, ``python -m`` and the clone's wrapper): the config and the overrides of
     ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run. With
-    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.runs.resume.continued_argv``)."""
-    from vbc_trl.runs.cli import load_recipe_config
+    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.runs.resume.continued_argv``); a
+    sweep on a Ray cluster is checked too (``vbc_trl.runs.sweep_check``)."""
+    from vbc_trl.runs.cli import load_recipe_configs
     from vbc_trl.runs.resume import continued_argv
+    from vbc_trl.runs.sweep_check import check_cluster_sweep
 
     def run() -> None:
         os.environ.setdefault("WEIGHT_SYNC_TIMEOUT", str(WEIGHT_SYNC_TIMEOUT_S))
         os.environ.setdefault("MKL_CBWR", MKL_CBWR)
         sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
-        load_recipe_config(CONFIG_DIR, config_name, sys.argv[1:])
+        configs = load_recipe_configs(CONFIG_DIR, config_name, sys.argv[1:])
+        check_cluster_sweep(CONFIG_DIR, config_name, sys.argv[1:], configs)
         main()
 
     return run

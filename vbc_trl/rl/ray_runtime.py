@@ -114,11 +114,13 @@ class RayRuntime:
     a short temp dir: Ray's unix socket paths must stay under ~107 characters) and stop it,
     and every process it started, in :meth:`stop`. ``address`` ``host:port``: join that
     cluster (on loopback too when ``host`` is a loopback address) and leave it running.
+    ``label`` names the setting the address came from in an error.
     """
 
     def __init__(self, address: str = "", *, num_cpus: int | None = None,
-                 log_dir: str | Path | None = None) -> None:
+                 log_dir: str | Path | None = None, label: str = "collector.ray_address") -> None:
         self.address = str(address or "").strip()
+        self.label = label
         self.num_cpus = num_cpus
         self.log_dir = Path(log_dir) if log_dir else None
         self.temp_dir: str | None = None
@@ -133,12 +135,12 @@ class RayRuntime:
         kwargs: dict[str, Any] = {"configure_logging": True, "logging_level": "warning",
                                   "log_to_driver": False, "include_dashboard": False}
         if self.address:
-            host, port = options.ray_address(self.address)
+            host, port = options.ray_address(self.address, self.label)
             try:
                 socket.create_connection((host, port), timeout=5.0).close()
             except OSError as err:
                 raise RayAddressError(
-                    f"collector.ray_address={self.address!r} is unreachable: {err}"
+                    f"{self.label}={self.address!r} is unreachable: {err}"
                 ) from None
             if is_loopback(host):
                 use_loopback()
@@ -172,7 +174,7 @@ class RayRuntime:
         return pids
 
     def _init(self, kwargs: dict) -> None:
-        where = f"collector.ray_address={self.address!r}" if self.address else "local Ray"
+        where = f"{self.label}={self.address!r}" if self.address else "local Ray"
         if self.address:  # a port that answers but is no Ray head: give up within ~20 s
             os.environ.setdefault("RAY_gcs_rpc_server_reconnect_timeout_s", str(int(INIT_TIMEOUT_S)))
         try:

@@ -303,11 +303,11 @@ def _refusal(err: Exception, learner: str) -> str:
     return f"{cause.full_key}={cause.value!r} is not allowed: {reason}"
 
 
-def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
+def load_recipe_configs(config_dir: str, config_name: str, argv: Sequence[str]) -> list[DictConfig]:
     """Compose the recipe's Hydra config with the command-line overrides and validate it
     (``vbc_trl.runs.config.validate_config``, the learner being the config's name); an unknown
     key, a malformed override or a bad value exits with code 2. With ``-m``/``--multirun``
-    every combination of the sweep's values is checked, and the first config returned."""
+    every combination of the sweep's values is checked; the configs of every job are returned."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
@@ -329,7 +329,13 @@ def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -
             validate_config(cfg, config_name)
         except (ValueError, TypeError) as err:  # OptionError is a ValueError
             fail(str(err))
-    return configs[0]
+    return configs
+
+
+def load_recipe_config(config_dir: str, config_name: str, argv: Sequence[str]) -> DictConfig:
+    """The recipe's config checked as :func:`load_recipe_configs` checks it (the first job's
+    for a multirun)."""
+    return load_recipe_configs(config_dir, config_name, argv)[0]
 
 
 def _check_one_seed_key(overrides: Sequence[str]) -> None:
