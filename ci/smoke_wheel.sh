@@ -54,6 +54,21 @@ assert scenario_names() == ["hard", "paper", "random", "visp_random", "visp_tuto
 print(f"vbc_trl from {Path(vbc_trl.__file__).parent}")
 PY
 
+step "Hydra's own plugin scan finds the sweep launcher in the installed wheel"
+python - "$VENV" <<'PY'
+import sys
+from pathlib import Path
+
+from hydra.core.plugins import Plugins
+from hydra.plugins.launcher import Launcher
+
+found = {cls.__name__: cls for cls in Plugins.instance().discover(Launcher)}
+assert "RayClusterLauncher" in found, sorted(found)
+where = Path(sys.modules[found["RayClusterLauncher"].__module__].__file__).resolve()
+assert where.is_relative_to(Path(sys.argv[1]).resolve()), where
+print(f"launcher ray_cluster from {where}")
+PY
+
 step "train with vbc-dspg: 3 epochs, 2 workers"
 vbc-dspg seed=0 optim.epochs=3 checkpoint.every=3 checkpoint.dir="$WORK/runs" \
   collector.num_workers=2 env.batch_size=4 collector.episodes_per_epoch=4 \

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -110,6 +111,49 @@ class Runs:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
+
+
+#: Runs each case as ``python recipes/<learner>.py`` would, in its own working directory.
+_HARNESS = """
+import contextlib, io, json, os, runpy, sys
+results = {}
+for name, (learner, argv, workdir) in json.loads(sys.argv[1]).items():
+    os.chdir(workdir)
+    sys.argv = [f"{learner}.py", *argv]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()) as out:
+        try:
+            runpy.run_path(os.path.join(ROOT, "recipes", f"{learner}.py"),
+                           run_name="__main__")
+            code = 0
+        except SystemExit as done:
+            code = done.code
+    results[name] = {"code": code, "stderr": err.getvalue(), "stdout": out.getvalue(),
+                     "torch": "torch" in sys.modules}
+print(json.dumps(results))
+"""
+
+
+
+def run_in_turn(root: Path, cases: dict) -> dict:
+    """Each case ``name: (learner, overrides)`` run in turn in one subprocess, as ``python
+    recipes/<learner>.py`` runs it (``runpy`` with ``sys.argv`` set), each in its own working
+    directory ``root/<name>`` with ``checkpoint.dir`` under it: ``{name: {code, stderr, stdout,
+    torch (imported), written (what the working directory holds after)}}``. The cases share
+    the interpreter's start-up, so a list of refusals takes seconds."""
+    jobs = {}
+    for name, (learner, overrides) in cases.items():
+        workdir = root / name
+        workdir.mkdir()
+        jobs[name] = (learner, [*overrides, f"checkpoint.dir={workdir / 'runs'}"], str(workdir))
+    code = f"ROOT = {str(ROOT)!r}\n" + _HARNESS
+    proc = subprocess.run([sys.executable, "-c", code, json.dumps(jobs)], capture_output=True, text=True,
+                          cwd=root, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    results = json.loads(proc.stdout)
+    for name, (_, _, workdir) in jobs.items():
+        results[name]["written"] = sorted(p.name for p in Path(workdir).iterdir())
+    return results
 
 
 def sentinel_dir(path: Path) -> Path:

@@ -1,6 +1,6 @@
 """The package as pip builds it: the wheel carries the scenarios and the URDF of
 ``envs/`` (as ``vbc_trl/envs``), the recipes'
-configs and ``py.typed``; every console script names a function that exists (a recipe's,
+configs and ``py.typed``, and the sweep launcher where Hydra finds plugins; every console script names a function that exists (a recipe's,
 or the run browser's); every
 third-party import of the package is a declared dependency (runtime or an extra), and the
 runtime ones hold nothing that only the tests use. ``ci/smoke_wheel.sh`` installs the wheel
@@ -24,6 +24,8 @@ from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vbc_trl"
+#: The sweep launcher, in the namespace package where Hydra looks for plugins.
+PLUGIN = ROOT / "hydra_plugins" / "vbc_trl_launcher"
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 #: Import names whose distribution is named otherwise.
 DISTRIBUTIONS = {"cv2": "opencv-python-headless", "yaml": "pyyaml", "foxglove": "foxglove-sdk",
@@ -41,6 +43,7 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
     shutil.copy(ROOT / "README.md", src)
     shutil.copytree(PACKAGE, src / "vbc_trl", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "envs", src / "envs")
+    shutil.copytree(PLUGIN, src / "hydra_plugins" / PLUGIN.name, ignore=shutil.ignore_patterns("__pycache__"))
     code = f"import setuptools.build_meta as b; print(b.build_wheel({str(out)!r}))"
     proc = subprocess.run([sys.executable, "-c", code], cwd=src, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -57,9 +60,10 @@ def test_the_wheel_carries_the_data_files(wheel):
     assert {f"vbc_trl/envs/{p.name}" for p in envs} <= names
 
 
-def test_the_wheel_carries_every_module(wheel):
-    modules = {str(p.relative_to(ROOT)) for p in PACKAGE.rglob("*.py")}
+def test_the_wheel_carries_every_module_and_the_launcher_in_hydra_s_plugin_namespace(wheel):
+    modules = {str(p.relative_to(ROOT)) for folder in (PACKAGE, PLUGIN) for p in folder.rglob("*.py")}
     assert modules == {n for n in wheel.namelist() if n.endswith(".py")}
+    assert "hydra_plugins/__init__.py" not in modules  # a namespace package, shared with other plugins
 
 
 #: The console scripts that are no recipe: the run browser.
@@ -86,13 +90,13 @@ def _third_party_imports() -> set[str]:
     """Top-level names of every module the package imports that is neither the standard
     library nor the package itself (imports inside functions included)."""
     found = set()
-    for path in PACKAGE.rglob("*.py"):
+    for path in [*PACKAGE.rglob("*.py"), *PLUGIN.rglob("*.py")]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 found |= {a.name.split(".")[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
                 found.add(node.module.split(".")[0])
-    return found - set(sys.stdlib_module_names) - {"vbc_trl", "__future__"}
+    return found - set(sys.stdlib_module_names) - {"vbc_trl", "hydra_plugins", "__future__"}
 
 
 def _requirements(lines) -> dict[str, Requirement]:

@@ -20,25 +20,22 @@ marked ``long``, run with ``python -m pytest tests/rl/test_ray_two_nodes.py -m l
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
-import signal
-import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("ray")
-psutil = pytest.importorskip("psutil")
+pytest.importorskip("psutil")
 
-import ray  # noqa: E402
-from ray.cluster_utils import Cluster  # noqa: E402
+import ray_nodes  # noqa: E402
+from ray_nodes import TwoNodes, still_alive  # noqa: E402
 from recipe_runs import ROOT, Runs  # noqa: E402
 
-from vbc_trl.rl import ray_runtime  # noqa: E402
 from vbc_trl.rl.checkpoint import read_checkpoint  # noqa: E402
+
+two_nodes = ray_nodes.two_nodes
 
 pytestmark = pytest.mark.long
 
@@ -48,127 +45,6 @@ TINY = ["collector.backend=ray", "collector.num_workers=2", "collector.cpus_per_
 STARTUP_S = 240   # the recipe imports torch, joins the cluster and starts two worker actors
 EXIT_S = 30       # from the node's loss to the run's exit
 LOOPBACK = ("127.0.0.1", "::ffff:127.0.0.1", "::1")
-
-
-class TwoNodes:
-    """A head of ``head_cpus`` CPUs and a second node of one CPU on 127.0.0.1 (``Cluster``), in
-    a short temp dir. The head's CPUs beyond one are held by a placeholder actor until
-    :meth:`release_head`, so the run's workers see one free CPU per node."""
-
-    def __init__(self, head_cpus: int, temp_dir: Path) -> None:
-        common = dict(node_ip_address="127.0.0.1", temp_dir=str(temp_dir))
-        before = _tree(os.getpid())
-        self.cluster = Cluster(initialize_head=True, head_node_args=dict(
-            num_cpus=head_cpus, include_dashboard=False, resources={"head": head_cpus}, **common))
-        self.second = self.cluster.add_node(num_cpus=1, **common)
-        self.started = _tree(os.getpid()) - before
-        self.address = self.cluster.address
-        self._holder = None
-        if head_cpus > 1:
-            self._hold_head(head_cpus - 1)
-
-    def _hold_head(self, cpus: int) -> None:
-        ray.init(address=self.address, _node_ip_address="127.0.0.1", log_to_driver=False,
-                 configure_logging=True, logging_level="warning")
-
-        @ray.remote
-        class Placeholder:
-            def pid(self) -> int:
-                return os.getpid()
-
-        self._holder = Placeholder.options(num_cpus=cpus, resources={"head": cpus}).remote()
-        ray.get(self._holder.pid.remote(), timeout=60)
-
-    def release_head(self) -> None:
-        """Free the CPUs the placeholder held (the run's replacement worker needs one)."""
-        if self._holder is not None:
-            ray.kill(self._holder, no_restart=True)
-            self._holder = None
-            ray.shutdown()
-
-    def raylet(self, node) -> int:
-        return node.all_processes["raylet"][0].process.pid
-
-    def collectors(self, node) -> list[int]:
-        """PIDs of the run's worker actors under ``node``'s raylet."""
-        return [p.pid for p in psutil.Process(self.raylet(node)).children(recursive=True)
-                if p.name().startswith("ray::Collector")]
-
-    def kill_second_node(self) -> None:
-        """SIGKILL the second node's raylet and every process under it, as a lost machine."""
-        raylet = psutil.Process(self.raylet(self.second))
-        for proc in [raylet, *raylet.children(recursive=True)]:
-            try:
-                proc.kill()
-            except psutil.NoSuchProcess:
-                pass
-
-    def listening(self) -> list[tuple[int, str]]:
-        """``(pid, address)`` of every listening socket of the cluster's processes."""
-        seen = []
-        for pid in _tree(os.getpid()) - {os.getpid()}:
-            try:
-                conns = psutil.Process(pid).net_connections(kind="inet")
-            except psutil.Error:
-                continue
-            seen += [(pid, c.laddr.ip) for c in conns if c.status == psutil.CONN_LISTEN]
-        return seen
-
-    def shutdown(self) -> None:
-        self.release_head()
-        if ray.is_initialized():
-            ray.shutdown()
-        try:
-            self.cluster.shutdown()
-        finally:
-            leftover = _alive(self.started)
-            for pid in leftover:
-                os.kill(pid, signal.SIGKILL)
-        assert leftover == [], f"processes of the cluster left after cluster.shutdown(): {leftover}"
-
-
-def _tree(pid: int) -> set[int]:
-    try:
-        return {pid} | {p.pid for p in psutil.Process(pid).children(recursive=True)}
-    except psutil.NoSuchProcess:
-        return set()
-
-
-def _alive(pids, grace_s: float = 10.0) -> list[int]:
-    """Those of ``pids`` still running (not zombies) after ``grace_s``."""
-    deadline = time.monotonic() + grace_s
-    while True:
-        alive = []
-        for pid in pids:
-            try:
-                if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                    alive.append(pid)
-            except psutil.NoSuchProcess:
-                pass
-        if not alive or time.monotonic() > deadline:
-            return sorted(alive)
-        time.sleep(0.2)
-
-
-@pytest.fixture
-def two_nodes(request, monkeypatch):
-    """:class:`TwoNodes` with ``request.param`` head CPUs, in a short temp dir (Ray's unix
-    socket paths must stay under ~107 characters) that also takes Ray's
-    ``ray_current_cluster`` file (``RAY_TMPDIR``), removed afterwards."""
-    ray_runtime.use_loopback()
-    ray_runtime.no_auto_init()
-    ray_runtime.use_private_token()  # the cluster, this process and the recipe share it
-    temp_dir = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))
-    try:
-        (temp_dir / "ray").mkdir()
-        monkeypatch.setenv("RAY_TMPDIR", str(temp_dir))
-        nodes = TwoNodes(request.param, temp_dir / "ray")
-        try:
-            yield nodes
-        finally:
-            nodes.shutdown()
-    finally:
-        shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 @pytest.fixture
@@ -218,7 +94,7 @@ def test_a_lost_node_stops_the_run_naming_its_worker_and_the_last_checkpoint(two
     assert last == max((run_dir / "checkpoints").glob("epoch_*.ckpt"))
     assert read_checkpoint(last)["progress"]["epoch"] >= 1
     assert "Traceback" not in result.stderr + result.stdout
-    assert _alive(on_head) == []  # the run's worker on the head is stopped with the run
+    assert still_alive(on_head) == []  # the run's worker on the head is stopped with the run
     state = _state(run_dir)
     assert state["state"] == "failed" and state["error"] == errors[0].removeprefix("error: ")
     print(f"exit {result.returncode} {elapsed:.1f} s after the node was killed")
@@ -250,6 +126,6 @@ def test_a_lost_node_s_worker_is_replaced_on_the_head_and_the_run_finishes(two_n
     assert read_checkpoint(final)["progress"]["epoch"] == epochs
     state = _state(run_dir)
     assert (state["state"], state["checkpoint"]) == ("finished", str(final))
-    assert _alive(replaced) == []  # the run's workers are stopped when it ends
+    assert still_alive(replaced) == []  # the run's workers are stopped when it ends
     print(f"worker replaced on the head {replaced_s:.1f} s and the run finished {elapsed:.1f} s after the node "
           "was killed")

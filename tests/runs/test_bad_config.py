@@ -9,12 +9,8 @@ was imported; the cases share the interpreter's start-up, so the whole list take
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
-from recipe_runs import ROOT
+from recipe_runs import run_in_turn
 
 #: ``(learner, overrides, the keys the line must name)``; the first group is the list of
 #: the fault-tolerance issue, the others more values per group and learner.
@@ -77,43 +73,10 @@ CASES = {
     "reinforce_backend_unknown": ("reinforce", ["collector.backend=slurm"], ["collector.backend"]),
 }
 
-#: Runs each case as ``python recipes/<learner>.py`` would, in its own working directory.
-_HARNESS = """
-import contextlib, io, json, os, runpy, sys
-results = {}
-for name, (learner, argv, workdir) in json.loads(sys.argv[1]).items():
-    os.chdir(workdir)
-    sys.argv = [f"{learner}.py", *argv]
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()) as out:
-        try:
-            runpy.run_path(os.path.join(ROOT, "recipes", f"{learner}.py"),
-                           run_name="__main__")
-            code = 0
-        except SystemExit as done:
-            code = done.code
-    results[name] = {"code": code, "stderr": err.getvalue(), "stdout": out.getvalue(),
-                     "torch": "torch" in sys.modules}
-print(json.dumps(results))
-"""
-
-
 @pytest.fixture(scope="module")
 def refusals(tmp_path_factory) -> dict:
     root = tmp_path_factory.mktemp("bad_config")
-    jobs = {}
-    for name, (learner, overrides, _) in CASES.items():
-        workdir = root / name
-        workdir.mkdir()
-        jobs[name] = (learner, [*overrides, f"checkpoint.dir={workdir / 'runs'}"], str(workdir))
-    code = f"ROOT = {str(ROOT)!r}\n" + _HARNESS
-    proc = subprocess.run([sys.executable, "-c", code, json.dumps(jobs)], capture_output=True, text=True,
-                          cwd=root, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    results = json.loads(proc.stdout)
-    for name, (_, _, workdir) in jobs.items():
-        results[name]["written"] = sorted(p.name for p in root.joinpath(workdir).iterdir())
-    return results
+    return run_in_turn(root, {name: (learner, overrides) for name, (learner, overrides, _) in CASES.items()})
 
 
 @pytest.mark.parametrize("case", list(CASES))
