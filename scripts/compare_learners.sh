@@ -22,11 +22,15 @@
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), LEARNERS
 # (dspg reinforce ppo), PRICED (ppo), STEP_COST (1.0), SEEDS (0,1,2,3,4), FRAMES (500000),
 # FAILURE (-100), DSPG_FRAMES_PER_EPOCH (4800 on hard, 1200 on visp_random, else 4800),
-# RUNS (runs/learners/<time>), OUT (docs/learners).
+# RUNS (runs/learners/<time>), OUT (docs/learners), RAY_SWEEP (empty: each seed sweep's jobs
+# one after the other on this machine; HEAD:PORT: every job on the Ray cluster at that address;
+# local: on a private Ray cluster of this machine's CPUs; scripts/sweep_setting.sh,
+# docs/distributed.md "Sweeps on a cluster").
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
+source scripts/sweep_setting.sh
 python=${PYTHON:-python}
 scenarios=${SCENARIOS:-hard visp_random}
 learners=${LEARNERS:-dspg reinforce ppo}
@@ -56,7 +60,7 @@ train() {  # train SCENARIO LEARNER FOLDER [OVERRIDE...]: the learner's seed swe
         [[ $learner == ppo ]] && length+=(loss.mini_batch_size=512)
     fi
     echo "== $scenario: $folder, seeds $seeds =="
-    "$python" "recipes/$learner.py" -m "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
+    "$python" "recipes/$learner.py" "${multirun[@]}" "seed=$seeds" "env.scenario=$scenario" "eval.scenario=$scenario" \
         "${task[@]}" "${length[@]}" "checkpoint.dir=$runs/$scenario/$folder" "$@"
 }
 

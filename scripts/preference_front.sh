@@ -13,11 +13,15 @@
 #
 # Environment overrides: PYTHON (python), SCENARIOS (hard visp_random), SEED (0),
 # FRAMES (500000), FAILURE (-100), STEP_COST (1.0), W_MAX (20), WEIGHTS (0,2,5,10,20),
-# RUNS (runs/preference/<time>), OUT (docs/learners).
+# RUNS (runs/preference/<time>), OUT (docs/learners), RAY_SWEEP (empty: the run on this machine;
+# HEAD:PORT: on the Ray cluster at that address, as a sweep of one job; local: on a private Ray
+# cluster of this machine's CPUs; scripts/sweep_setting.sh, docs/distributed.md "Sweeps on a
+# cluster").
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
+source scripts/sweep_setting.sh
 python=${PYTHON:-python}
 scenarios=${SCENARIOS:-hard visp_random}
 seed=${SEED:-0}
@@ -31,7 +35,7 @@ out=${OUT:-docs/learners}
 
 for scenario in $scenarios; do
     echo "== $scenario: PPO conditioned on the fluctuation weight, seed $seed =="
-    "$python" recipes/ppo.py "seed=$seed" "env.scenario=$scenario" "eval.scenario=$scenario" \
+    "$python" recipes/ppo.py "${one_job[@]}" "seed=$seed" "env.scenario=$scenario" "eval.scenario=$scenario" \
         env.action=mix_gain env.observation=preference "loss.failure_reward=$failure" \
         "loss.step_cost=$step_cost" loss.w_fluctuation=0 "loss.w_fluctuation_max=$w_max" \
         "collector.total_frames=$frames" env.batch_size=16 collector.steps_per_batch=64 loss.mini_batch_size=512 \

@@ -18,11 +18,15 @@
 # NAME (score_reward), ACTION (mix_gain, or residual), SCALE (10: eq. 17's R; 0: no shaping,
 # the return is the score itself), FLUCTUATION (0: loss.w_fluctuation, the price of the
 # velocity fluctuation in cycles per unit), BATCHED (0: one job per seed, a multirun; 1: the
-# seeds side by side in one job, seeds=[SEEDS]).
+# seeds side by side in one job, seeds=[SEEDS]), RAY_SWEEP (empty: on this machine; HEAD:PORT:
+# every job on the Ray cluster at that address, the one job of BATCHED=1 too, as a sweep of one
+# job; local: on a private Ray cluster of this machine's CPUs; scripts/sweep_setting.sh,
+# docs/distributed.md "Sweeps on a cluster").
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
+source scripts/sweep_setting.sh
 python=${PYTHON:-python}
 learner=${LEARNER:-ppo}
 case "$learner" in
@@ -43,8 +47,8 @@ action=${ACTION:-mix_gain}
 scale=${SCALE:-10}
 fluctuation=${FLUCTUATION:-0}
 case "${BATCHED:-0}" in
-    0) seeding=(-m "seed=$seeds") ;;
-    1) seeding=("seeds=[$seeds]") ;;
+    0) seeding=("${multirun[@]}" "seed=$seeds") ;;
+    1) seeding=("${one_job[@]}" "seeds=[$seeds]") ;;
     *) echo "BATCHED=$BATCHED: expected 0 or 1" >&2; exit 2 ;;
 esac
 
