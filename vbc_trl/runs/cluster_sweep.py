@@ -67,12 +67,15 @@ def cluster_cpus() -> float:
     return max((node["Resources"].get("CPU", 0.0) for node in ray.nodes() if node.get("Alive")), default=0.0)
 
 
-def check_job_cpus(jobs: Sequence[SweepJob], most: float) -> None:
-    """A job that declares more CPUs than any node has would wait for good: one line, exit 2."""
+def check_job_cpus(jobs: Sequence[SweepJob], most: float, launcher_cpus: float | None) -> None:
+    """A job that declares more CPUs than any node has would wait for good: one line naming
+    where its CPUs came from, exit 2."""
     for job in jobs:
         if job.cpus > most:
-            fail(f"hydra.launcher.cpus_per_job={job.cpus:g} ({job.label()}) is more than any node of the "
-                 f"cluster has (at most {most:g} CPUs): lower it, or collector.num_workers")
+            given = (f"hydra.launcher.cpus_per_job={job.cpus:g}" if launcher_cpus else
+                     f"collector.num_workers={job.cpus:g} (one CPU each; hydra.launcher.cpus_per_job sets a job's CPUs)")
+            fail(f"{job.label()} declares {job.cpus:g} CPUs, from {given}, more than any node of the cluster has "
+                 f"(at most {most:g})")
 
 
 def job_cpus(launcher_cpus: float | None, config) -> float:
@@ -80,6 +83,11 @@ def job_cpus(launcher_cpus: float | None, config) -> float:
     if launcher_cpus:
         return float(launcher_cpus)
     return float(max(1, int(config["collector"]["num_workers"])))
+
+
+def plural(count: int, noun: str, nouns: str | None = None) -> str:
+    """``1 job``, ``2 jobs`` (``nouns``: the plural when it is not ``noun + "s"``)."""
+    return f"{count} {noun}" if count == 1 else f"{count} {nouns or noun + 's'}"
 
 
 def launch(launcher, job_overrides: Sequence[Sequence[str]], initial_job_idx: int):
@@ -101,7 +109,8 @@ def launch(launcher, job_overrides: Sequence[Sequence[str]], initial_job_idx: in
         jobs.append(SweepJob(number, name, list(overrides), sweep_dir / name, job_cpus(launcher.cpus_per_job, config)))
         configs.append(config)
     learner = str(launcher.config.hydra.job.config_name)
-    ClusterSweep(learner, jobs, sweep_dir, address=launcher.address, max_retries=launcher.max_retries).run()
+    ClusterSweep(learner, jobs, sweep_dir, address=launcher.address, max_retries=launcher.max_retries,
+                 launcher_cpus=launcher.cpus_per_job).run()
     returns = []
     for job, config in zip(jobs, configs, strict=True):
         ret = JobReturn(overrides=job.overrides, cfg=config, hydra_cfg=config, working_dir=str(job.job_dir),
@@ -116,9 +125,9 @@ class ClusterSweep:
     CPUs on loopback, stopped at the end), each tried at most ``1 + max_retries`` times."""
 
     def __init__(self, learner: str, jobs: Sequence[SweepJob], sweep_dir: Path, *, address: str,
-                 max_retries: int) -> None:
+                 max_retries: int, launcher_cpus: float | None = None) -> None:
         self.learner, self.jobs, self.sweep_dir = learner, list(jobs), Path(sweep_dir)
-        self.address, self.max_retries = address, int(max_retries)
+        self.address, self.max_retries, self.launcher_cpus = address, int(max_retries), launcher_cpus
         self.cwd = os.getcwd()
         self._running: dict = {}  # ObjectRef -> SweepJob
 
@@ -135,12 +144,12 @@ class ClusterSweep:
             fail(str(err))
         stop = StopRequests().install()
         try:
-            check_job_cpus(self.jobs, cluster_cpus())
+            check_job_cpus(self.jobs, cluster_cpus(), self.launcher_cpus)
             self.sweep_dir.mkdir(parents=True, exist_ok=True)
             with atomic_output(self.sweep_dir / MARKER) as tmp:
                 tmp.write_text(f"{self.sweep_dir}\n")
-            print(f"sweep of {len(self.jobs)} jobs on {self.address or 'a local Ray cluster'}: {self.sweep_dir}",
-                  flush=True)
+            print(f"sweep of {plural(len(self.jobs), 'job')} on {self.address or 'a local Ray cluster'}: "
+                  f"{self.sweep_dir}", flush=True)
             for job in self.jobs:
                 self._submit(job)
             self._wait(stop.arm())
@@ -236,11 +245,11 @@ class ClusterSweep:
         failed = [job for job in self.jobs if job.state == "failed"]
         for job in failed:
             log = job.outcome.get("log")
-            print(f"error: {job.label()} failed after {job.attempts} attempts: "
+            print(f"error: {job.label()} failed after {plural(job.attempts, 'attempt')}: "
                   f"{job.outcome.get('error') or 'exit ' + str(job.outcome.get('returncode'))}; last checkpoint: "
                   f"{job_checkpoint(job.job_dir) or 'none'}{f'; log: {log}' if log else ''}",
                   file=sys.stderr, flush=True)
         if failed:
             sys.exit(1)
-        print(f"sweep finished: {len(self.jobs)} jobs in {self.sweep_dir}", flush=True)
+        print(f"sweep finished: {plural(len(self.jobs), 'job')} in {self.sweep_dir}", flush=True)
 

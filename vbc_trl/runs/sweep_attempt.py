@@ -75,11 +75,11 @@ def attempt_command(learner: str, overrides: Sequence[str], job_dir: Path, resum
 
 def _clear(job_dir: Path) -> None:
     """Remove what an attempt that left no checkpoint wrote (renamed aside first, so the
-    folder is never seen half-removed)."""
+    folder is never seen half-removed; a removal that fails fails the attempt)."""
     if job_dir.exists():
         aside = job_dir.with_name(f".{job_dir.name}.{uuid.uuid4().hex}.cleared")
         os.replace(job_dir, aside)
-        shutil.rmtree(aside, ignore_errors=True)
+        shutil.rmtree(aside)
 
 
 def run_attempt(learner: str, overrides: Sequence[str], job_dir: str, sweep_dir: str, cwd: str,

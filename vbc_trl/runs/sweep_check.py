@@ -61,7 +61,8 @@ def check_cluster_sweep(config_dir: str, config_name: str, argv: Sequence[str], 
     from .cluster_sweep import check_job_cpus, job_cpus
 
     most = _most_cpus(str(launcher.address))
-    check_job_cpus([_Job(n, job_cpus(launcher.cpus_per_job, cfg)) for n, cfg in enumerate(configs)], most)
+    check_job_cpus([_Job(n, job_cpus(launcher.cpus_per_job, cfg)) for n, cfg in enumerate(configs)], most,
+                   launcher.cpus_per_job)
     _check_sweep_folder(hydra_cfg, bool(launcher.overwrite))
 
 
@@ -126,6 +127,8 @@ def _check_sweep_folder(hydra_cfg, overwrite: bool) -> None:
     (its entries renamed aside, then removed)."""
     from omegaconf import OmegaConf
 
+    from .cluster_sweep import plural
+
     raw = OmegaConf.to_container(hydra_cfg.sweep, resolve=False)["dir"]
     if FRESH_FOLDER in str(raw):
         return
@@ -134,8 +137,8 @@ def _check_sweep_folder(hydra_cfg, overwrite: bool) -> None:
     if not held:
         return
     if not overwrite:
-        fail(f"hydra.sweep.dir={str(folder)!r} already holds results ({len(held)} entries, e.g. {held[0].name}): "
-             "give a new folder, or hydra.launcher.overwrite=true to replace them")
+        fail(f"hydra.sweep.dir={str(folder)!r} already holds results ({plural(len(held), 'entry', 'entries')}, "
+             f"e.g. {held[0].name}): give a new folder, or hydra.launcher.overwrite=true to replace them")
     aside = folder.with_name(f".{folder.name}.{uuid.uuid4().hex}.replaced")
     aside.mkdir()
     for entry in held:
