@@ -12,11 +12,14 @@ the driver a real recipe command line.
   recipe process left on any node.
 * *(long)* A job whose recipe is killed on every attempt is reported by name with its last
   checkpoint and its log once the other job has finished, exit 1 (on a private local cluster).
+* *(long)* Ctrl-C at the terminal (SIGINT to the driver's whole process group, a private
+  local cluster's processes in it): every job stops with its checkpoint, exit 130.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import time
@@ -202,3 +205,22 @@ def test_a_job_that_keeps_failing_is_named_with_its_last_checkpoint_once_the_oth
     assert Path(found[2]).is_file()
     assert FINISHED.search(result.stdout)[1] == "0"
     assert json.loads((result.run_dir / "seed0_0" / "state.json").read_text())["state"] == "finished"
+
+
+@pytest.mark.long
+def test_ctrl_c_at_the_terminal_stops_a_private_cluster_s_jobs_with_their_checkpoints(runs):
+    frames = f"collector.total_frames={100_000 * FRAMES_PER_EPOCH}"
+    proc = runs.start("terminal", ["-m", LAUNCHER, "hydra.launcher.cpus_per_job=1", *TINY, frames,
+                                   "checkpoint.every=1", "seed=0,1"], own_group=True)
+    running = _wait_for("two jobs with a checkpoint each", lambda: (lambda found: found if len(found) == 2 else [])(
+        [d for d in _recipes().values() if checkpoints(d)]), proc)
+    os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole foreground group
+    result = runs.wait("terminal")
+
+    assert result.returncode == 128 + signal.SIGINT, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr
+    assert result.stderr.splitlines()[-1].startswith("interrupted by SIGINT"), result.stderr[-3000:]
+    for job in running:
+        state = json.loads((job / "state.json").read_text())
+        assert (state["state"], state["checkpoint"]) == ("interrupted", str(max(checkpoints(job).values())))
+    assert ray_nodes.still_alive(list(_recipes())) == []

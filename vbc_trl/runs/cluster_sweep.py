@@ -34,7 +34,7 @@ from pathlib import Path
 
 from ..store.files import atomic_output
 from .cli import fail
-from .stop_requests import StopRequests
+from .stop_requests import StopRequests, spawning
 from .sweep_attempt import MARKER, job_checkpoint, run_attempt
 
 #: Bad input a recipe refused (``vbc_trl.runs.cli.fail``): trying again would not help.
@@ -139,7 +139,8 @@ class ClusterSweep:
 
         runtime = RayRuntime(self.address, num_cpus=os.cpu_count(), label="hydra.launcher.address")
         try:
-            runtime.start()
+            with spawning():  # a private cluster's processes start with SIGINT blocked: a terminal's
+                runtime.start()  # Ctrl-C reaches only the driver, which stops the jobs
         except RayAddressError as err:
             fail(str(err))
         stop = StopRequests().install()
