@@ -186,6 +186,23 @@ def test_rotation_keeps_the_last_k_and_the_best_and_clears_killed_writes(tmp_pat
     assert writer.best[1] == paths[best] and writer.last() == paths[6]
 
 
+def test_a_writer_ranks_the_checkpoints_its_folder_holds(tmp_path):
+    """A run continued in its own folder (a new writer after epoch 3) ranks the checkpoints
+    there by the metrics they were saved with, so its rotation keeps what the writer of the
+    whole run keeps."""
+    returns = {1: -5.0, 2: -1.0, 3: -4.0, 4: -3.0, 5: -2.0}
+    whole = _writer(tmp_path / "whole", eval_every=0, keep_last=2)
+    _save_all(whole, {e: {"train/return": r} for e, r in returns.items()})
+    first = _writer(tmp_path / "continued", eval_every=0, keep_last=2)
+    _save_all(first, {e: {"train/return": r} for e, r in returns.items() if e <= 3})
+    again = _writer(tmp_path / "continued", eval_every=0, keep_last=2)
+    assert again.best == first.best
+    _save_all(again, {e: {"train/return": r} for e, r in returns.items() if e > 3})
+    names = [sorted(p.name for p in (tmp_path / run / "checkpoints").iterdir()) for run in ("whole", "continued")]
+    assert names[0] == names[1] == ["epoch_000002.ckpt", "epoch_000004.ckpt", "epoch_000005.ckpt"]
+    assert again.best[1].name == whole.best[1].name == "epoch_000002.ckpt"
+
+
 def test_no_best_checkpoint_before_one_ranks(tmp_path):
     writer = _writer(tmp_path, eval_every=5)
     writer.save(Progress(epoch=1), {"epoch": 1, "train/return": 1.0})

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from vbc_trl.recipes import CONFIG_DIR, training_command
 from vbc_trl.runs.finish import finish
 from vbc_trl.runs.progress import ProgressBar
+from vbc_trl.runs.rewind import continue_in_place
 from vbc_trl.runs.seed_runs import Run
 from vbc_trl.runs.session import reading_checkpoint, start_collector, training
 
@@ -58,8 +59,10 @@ def main(cfg: DictConfig) -> None:
     loss_module = make_dspg_loss(cfg, actor)
     optimizer = make_optimizer(cfg, actor.parameters())
     scheduler = make_scheduler(cfg, optimizer)
+    # (resumed in the run directory it came from: its logs and checkpoints rewound to it)
     with reading_checkpoint():
         progress = resume(cfg.resume, actor, optimizer, scheduler)
+        continue_in_place(cfg.logger.backend, [run_dir], [cfg.resume] if cfg.resume else [], [progress])
     set_exploration_std(actor, exploration_std(cfg, progress.epoch))
 
     # Collector and pending episodes: taken up from the checkpoint when it holds them -------

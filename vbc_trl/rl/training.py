@@ -22,7 +22,7 @@ from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
 from ..store import options, signing
-from ..store.checkpoint_archive import remove_leftovers
+from ..store.checkpoint_archive import read_verified, remove_leftovers
 from ..store.files import naming_writes
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
@@ -165,7 +165,10 @@ class CheckpointWriter:
     best of those it wrote (``vbc_trl.rl.ranking.BEST_BY``: by the evaluation when ``config`` evaluates; the
     earliest of equals), and removes the others but the last ``checkpoint.keep_last`` (0:
     none removed). At start it removes the leftovers of killed writes from its folder
-    (``checkpoint_archive.remove_leftovers``; the folder is the run's own). ``parts``: live
+    (``checkpoint_archive.remove_leftovers``; the folder is the run's own) and ranks the
+    checkpoints the folder holds (those of a run continued in its own directory, by the
+    ``metrics`` part each was saved with, read as data after its integrity check), so that
+    it keeps the best the run never stopped would keep. ``parts``: live
     objects saved with each checkpoint (the run's ``collection`` state).
 
     ``torchrl.checkpoint.CheckpointRotation`` is not used: it names and writes the archives
@@ -185,6 +188,15 @@ class CheckpointWriter:
         self.ranking = ranking_of(config)
         #: ``(score, path, metrics)`` of the best checkpoint written; ``None`` before one ranks.
         self.best: tuple[tuple, Path, dict] | None = None
+        for path in sorted(self.directory.glob("epoch_*.ckpt")):  # a run continued in its own folder
+            self._rank(path, read_verified(path, ()).json_part("metrics"))
+
+    def _rank(self, path: Path, metrics: dict) -> None:
+        """Take the checkpoint ``path`` saved with ``metrics`` as the best if it ranks above
+        the best so far (the earliest of equals stays)."""
+        score = checkpoint_score(metrics, self.ranking)
+        if score is not None and (self.best is None or score > self.best[0]):
+            self.best = (score, path, dict(metrics))
 
     def save(self, progress: Progress, metrics: dict) -> Path:
         path = save_checkpoint(
@@ -192,9 +204,7 @@ class CheckpointWriter:
             progress=progress.as_dict(), config=self.config, env=self.env, metrics=metrics,
             signing_key=self.signing_key,
         )
-        score = checkpoint_score(metrics, self.ranking)
-        if score is not None and (self.best is None or score > self.best[0]):
-            self.best = (score, path, dict(metrics))
+        self._rank(path, metrics)
         self.prune()
         return path
 

@@ -16,9 +16,10 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
                      update) -> list[Path]:
     """The main loop of a learner that trains the seeds of a job on the collector's batches
     (REINFORCE, PPO; ``models``: ``vbc_trl.rl.learners.SeedModels``): resume from
-    ``cfg.resume`` if given (a one-seed run), then one epoch per batch: ``update(batch)`` on
-    the batch laid out ``[S, ...]`` (``vbc_trl.rl.seeds.seed_major``; its loss statistics,
-    ``[S]`` each), the LR schedule's step, the new weights to the workers, each seed's
+    ``cfg.resume`` if given (a one-seed run's checkpoint or a batched job's folder; in the
+    run directories it came from, rewound to it first: ``vbc_trl.runs.rewind``), then one
+    epoch per batch: ``update(batch)`` on the batch laid out ``[S, ...]``
+    (``vbc_trl.rl.seeds.seed_major``; its loss statistics, ``[S]`` each), the LR schedule's step, the new weights to the workers, each seed's
     metrics (with the episodes that ended in its part of the batch), an evaluation every
     ``eval.every`` epochs, each seed's log and a checkpoint every ``checkpoint.every``, in its
     own run directory (``vbc_trl.runs.seed_runs``). Returns the final checkpoints."""
@@ -30,6 +31,7 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
     from ..rl.seeds import SeedOptimizerState, seed_major
     from ..rl.training import EpochClock, Progress, batch_metrics, end_epoch, eval_options, resume
     from .config import run_iterations
+    from .rewind import continue_in_place
     from .seed_runs import job_checkpoints, make_seed_runs, seed_run_dirs
 
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -44,8 +46,10 @@ def train_on_batches(cfg: Mapping, learner: str, run_dir: Path, *, models, optim
                                    critic=models.solo[k].critic)
         models.read_solo(k)
         models.rng.capture(k)
-    collector = start_collector(cfg, models.actor, run_dir, progresses[0], seed_run_dirs(run_dir, config),
-                                models.seeds)
+    run_dirs = seed_run_dirs(run_dir, config)
+    with reading_checkpoint():  # in the run directories the checkpoints came from: rewound to them
+        continue_in_place(config["logger"]["backend"], run_dirs, resumed, progresses)
+    collector = start_collector(cfg, models.actor, run_dir, progresses[0], run_dirs, models.seeds)
     tallies = [EpisodeTally() for _ in range(S)]
     with reading_checkpoint():  # the generator states each checkpoint restores are those captured above
         collections = seed_collections(collector.collector, tallies, resumed)

@@ -26,7 +26,9 @@ once no process writes the run.
 Hydra composes the recipe's config itself, so ``continued_argv`` rewrites the command line
 into the overrides that turn the YAML defaults into the stored config (then the allowed
 ones), and checks that Hydra composes exactly that config from them. The run directory, its
-``.hydra/config.yaml`` and the logger's hyperparameters then all show the run as it is. Reads
+``.hydra/config.yaml`` and the logger's hyperparameters then all show the run as it is.
+A resumed run writes a new run directory unless ``hydra.run.dir`` names the one it continues;
+then it continues in place (``vbc_trl.runs.rewind``), with a logger whose files can be rewound. Reads
 the checkpoint's archive directly (``vbc_trl.store.checkpoint_archive``), so torch is not imported.
 """
 
@@ -48,6 +50,7 @@ from ..store.checkpoint_archive import (
     read_verified,
 )
 from .cli import fail, open_run_state
+from .rewind import check_in_place
 from .seed_runs import job_checkpoints
 
 #: The keys a resumed run may take from its command line (``group.*``: every key of the
@@ -138,6 +141,8 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
     except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
     _name_unfinished_runs(resume, checkpoints)
+    check_in_place(resume, flags, own.get("logger.backend", defaults["logger.backend"]),
+                   [Path(path).parent.parent for path in checkpoints])
     if len(checkpoints) > 1 or Path(resume).is_dir():  # a batched job: its seeds, in its order
         seeds = [archive.json_part("config").get("seed") for archive in archives]
         stored = {**stored, "seed": defaults["seed"], "seeds": seeds}

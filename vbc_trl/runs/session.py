@@ -40,9 +40,11 @@ RESTART_STREAM = 2
 
 def record_state(run_dir: Path, state: str, **fields) -> dict:
     """Write ``state.json`` of ``run_dir``: ``state`` with ``fields``, over what the file held
-    (so the PID, start time and command of ``running`` stay); returns what was written."""
+    (so the PID, start time and command of ``running`` stay), or, for ``running``, afresh
+    (a run continued in its own directory records nothing of its earlier end); returns what
+    was written."""
     path = Path(run_dir) / STATE_FILE
-    recorded = json.loads(path.read_text()) if path.is_file() else {}
+    recorded = json.loads(path.read_text()) if path.is_file() and state != "running" else {}
     recorded.update(fields, state=state, updated=_now())
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path) as tmp:
