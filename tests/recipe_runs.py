@@ -180,6 +180,25 @@ def tensorboard_hparams(logs: Path) -> dict:
     return {key: getattr(value, value.WhichOneof("kind")) for key, value in stored.items()}
 
 
+def checkpoint_tensors(path, component: str, rng_part: str) -> dict:
+    """The tensors of a checkpoint's component, by their dotted names (of its ``rng``, only
+    those under ``rng_part``)."""
+    import torch
+    from torchrl.checkpoint import Checkpoint
+
+    def flat(value, prefix=""):
+        if isinstance(value, torch.Tensor):
+            return {prefix: value}
+        if isinstance(value, dict):
+            return {k: v for key, item in value.items() for k, v in flat(item, f"{prefix}.{key}").items()}
+        if isinstance(value, (list, tuple)):
+            return {k: v for i, item in enumerate(value) for k, v in flat(item, f"{prefix}.{i}").items()}
+        return {}
+
+    tensors = flat(Checkpoint.read_component(path, component))
+    return {k: v for k, v in tensors.items() if component != "rng" or k.startswith(rng_part)}
+
+
 def checkpoints(run_dir: Path) -> dict[int, Path]:
     return {int(p.stem.split("_")[1]): p for p in sorted((run_dir / "checkpoints").glob("epoch_*.ckpt"))}
 

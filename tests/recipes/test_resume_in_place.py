@@ -21,8 +21,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from recipe_runs import ROOT, Runs, checkpoints, snapshot
-from torchrl.checkpoint import Checkpoint
+from recipe_runs import ROOT, Runs, checkpoint_tensors, checkpoints, snapshot
 
 from vbc_trl.rl.checkpoint import read_checkpoint
 from vbc_trl.store.checkpoint_archive import read_verified
@@ -106,7 +105,7 @@ def _assert_same_end(whole: Path, run: Path) -> None:
     components = read_verified(expected, ()).manifest["components"]
     assert sorted(read_verified(final, ()).manifest["components"]) == sorted(components)
     for component in sorted(set(components) - {"progress", "config", "env", "metrics"}):
-        ours, theirs = _tensors(final, component), _tensors(expected, component)
+        ours, theirs = (checkpoint_tensors(path, component, TORCH_STATE) for path in (final, expected))
         assert ours.keys() == theirs.keys(), component
         for key in theirs:
             torch.testing.assert_close(ours[key], theirs[key], rtol=0, atol=0, equal_nan=True,
@@ -127,21 +126,6 @@ def _assert_same_end(whole: Path, run: Path) -> None:
 
 def _untimed(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if not k.startswith("time/")}
-
-
-def _tensors(path: Path, component: str) -> dict:
-    """The tensors of a checkpoint's component by their dotted names (of ``rng``, torch's)."""
-    def flat(value, prefix=""):
-        if isinstance(value, torch.Tensor):
-            return {prefix: value}
-        if isinstance(value, dict):
-            return {k: v for key, item in value.items() for k, v in flat(item, f"{prefix}.{key}").items()}
-        if isinstance(value, (list, tuple)):
-            return {k: v for i, item in enumerate(value) for k, v in flat(item, f"{prefix}.{i}").items()}
-        return {}
-
-    tensors = flat(Checkpoint.read_component(path, component))
-    return {k: v for k, v in tensors.items() if component != "rng" or k.startswith(TORCH_STATE)}
 
 
 def test_the_kill_left_a_died_run_with_rows_beyond_its_checkpoint(one_seed):

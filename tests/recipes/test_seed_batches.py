@@ -19,8 +19,7 @@ import time
 import pytest
 import torch
 from omegaconf import OmegaConf
-from recipe_runs import ROOT, Runs, checkpoints, read_scalar
-from torchrl.checkpoint import Checkpoint
+from recipe_runs import ROOT, Runs, checkpoint_tensors, checkpoints, read_scalar
 
 from vbc_trl.evaluation.sweeps import find_runs
 from vbc_trl.rl.checkpoint import read_checkpoint
@@ -50,22 +49,6 @@ def runs(tmp_path_factory):
 TORCH_STATE = ".torch_cpu"
 
 
-def _tensors(path, component: str, rng_part: str) -> dict:
-    """The tensors of a checkpoint's component, by their dotted names (of its ``rng``, only
-    those under ``rng_part``)."""
-    def flat(value, prefix=""):
-        if isinstance(value, torch.Tensor):
-            return {prefix: value}
-        if isinstance(value, dict):
-            return {k: v for key, item in value.items() for k, v in flat(item, f"{prefix}.{key}").items()}
-        if isinstance(value, (list, tuple)):
-            return {k: v for i, item in enumerate(value) for k, v in flat(item, f"{prefix}.{i}").items()}
-        return {}
-
-    tensors = flat(Checkpoint.read_component(path, component))
-    return {k: v for k, v in tensors.items() if component != "rng" or k.startswith(rng_part)}
-
-
 def test_a_one_seed_job_is_the_one_seed_run(runs):
     """``seeds=[3]`` writes ``<job>/seed3/``, whose checkpoints are those of ``seed=3`` bit
     for bit: networks, optimiser, scheduler and torch generator states, progress and training
@@ -79,7 +62,7 @@ def test_a_one_seed_job_is_the_one_seed_run(runs):
     assert sorted(ours) == sorted(theirs) == [1, 2, 3]
     for epoch in (1, 3):
         for component in ("policy", "value", "optimizer", "scheduler", "rng"):
-            a, b = _tensors(ours[epoch], component, TORCH_STATE), _tensors(theirs[epoch], component, TORCH_STATE)
+            a, b = (checkpoint_tensors(c[epoch], component, TORCH_STATE) for c in (ours, theirs))
             assert a.keys() == b.keys(), component
             for key in a:
                 assert torch.equal(a[key], b[key]), (epoch, component, key)
@@ -142,7 +125,7 @@ def test_a_job_resumed_from_its_seeds_checkpoints_ends_as_the_job_never_stopped(
         ours, theirs = checkpoints(new_job / f"seed{seed}"), checkpoints(job / f"seed{seed}")
         assert sorted(ours) == [2, 3]
         for component in ("policy", "value", "optimizer", "scheduler", "rng"):
-            a, b = _tensors(ours[3], component, TORCH_STATE), _tensors(theirs[3], component, TORCH_STATE)
+            a, b = (checkpoint_tensors(c[3], component, TORCH_STATE) for c in (ours, theirs))
             assert a.keys() == b.keys(), component
             for key in a:
                 assert torch.equal(a[key], b[key]), (seed, component, key)
