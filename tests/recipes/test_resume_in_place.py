@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -144,6 +145,26 @@ def test_a_run_resumed_in_place_ends_as_the_run_never_stopped(one_seed):
 def test_a_job_resumed_in_place_ends_as_the_job_never_stopped(two_seeds):
     for seed in (0, 1):
         _assert_same_end(two_seeds["whole"] / f"seed{seed}", two_seeds["run"] / f"seed{seed}")
+
+
+@pytest.mark.long
+def test_a_finished_dspg_run_resumed_in_place_from_an_earlier_checkpoint_ends_as_it_was(tmp_path):
+    """DSPG: a finished run's copy resumed in place from its checkpoint of epoch 3 (those of
+    epochs 4 to 6 and the log rows after it removed first) ends as the run itself."""
+    runs = Runs(tmp_path, ROOT / "recipes" / "dspg.py")
+    try:
+        runs.start("whole", [f"optim.epochs={EPOCHS}", "collector.episodes_per_epoch=4", "eval.every=2",
+                             "eval.episodes=2", "collector.num_workers=1", "env.batch_size=4", "logger.backend=csv",
+                             "checkpoint.every=1", "checkpoint.keep_last=4", "seed=3"])
+        whole = runs.wait("whole").check().run_dir
+        copy = tmp_path / "copy" / whole.name
+        shutil.copytree(whole, copy)
+        assert 3 in checkpoints(copy)
+        runs.start("resumed", [f"resume={checkpoints(copy)[3]}", f"hydra.run.dir={copy}"], tmp_path / "copy")
+        runs.wait("resumed").check()
+    finally:
+        runs.kill_all()
+    _assert_same_end(whole, copy)
 
 
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb", "mlflow"])
