@@ -22,6 +22,7 @@ from vbc_trl.store.files import (
     is_mount_point,
     make_unique_dir,
     recover_folder,
+    remove_whole,
     write_folder,
     write_problem,
     write_texts,
@@ -49,6 +50,16 @@ def test_failure_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
         raise RuntimeError("killed mid-write")
     assert path.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_a_file_removed_whole_is_gone_with_nothing_left(tmp_path):
+    """A reader holding the file still reads it whole; the folder is left empty."""
+    path = tmp_path / "epoch_000004.ckpt"
+    path.write_bytes(b"a whole checkpoint")
+    with path.open("rb") as held:
+        remove_whole(path)
+        assert held.read() == b"a whole checkpoint"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_write_texts_makes_the_folder_and_writes_each_file_whole(tmp_path):

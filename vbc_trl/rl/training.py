@@ -9,9 +9,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
-import os
 import time
-import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +21,7 @@ from torchrl.record.loggers import Logger
 
 from ..store import options, signing
 from ..store.checkpoint_archive import read_verified, remove_leftovers
-from ..store.files import naming_writes
+from ..store.files import naming_writes, remove_whole
 from .checkpoint import restore_checkpoint, save_checkpoint
 from .collectors import make_collector
 from .env import make_env
@@ -217,9 +215,7 @@ class CheckpointWriter:
         best = self.best[1] if self.best else None
         removed = [p for p in kept[:-self.keep_last] if p != best]
         for path in removed:
-            aside = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-            os.replace(path, aside)
-            aside.unlink()
+            remove_whole(path)
         return removed
 
     def last(self) -> Path | None:

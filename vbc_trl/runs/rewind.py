@@ -10,19 +10,19 @@ the step) logged after the checkpoint's frame count are dropped, each file rewri
 (``vbc_trl.store.files.atomic_output``). The CSV logger appends to its files, so the run then
 ends with the logs, checkpoint names and state of the run never stopped. The other loggers'
 files (TensorBoard's event files, W&B's and MLflow's stores) cannot be rewound: in place,
-only ``REWINDABLE_BACKENDS`` are allowed. The standard library only.
+only ``REWINDABLE_BACKENDS`` are allowed, and never while the run's trainer still runs. The
+checkpoints kept are verified first, so a damaged one stops the rewind before any change.
+The standard library only.
 """
 
 from __future__ import annotations
 
-import os
 import re
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..store.checkpoint_archive import read_verified
-from ..store.files import atomic_output
+from ..store.files import atomic_output, remove_whole
 from .cli import fail
 from .run_state import read_run_state
 
@@ -107,14 +107,12 @@ def rewind_run(run_dir: str | Path, epoch: int, frames: int) -> None:
 
 def remove_later_checkpoints(directory: Path, epoch: int) -> list[Path]:
     """Remove the checkpoints of ``directory`` of epochs after ``epoch``, each renamed aside
-    first (so none is ever seen half-removed); the paths removed."""
+    first (``vbc_trl.store.files.remove_whole``); the paths removed."""
     removed = []
     for path in sorted(directory.glob("epoch_*.ckpt")):
         match = _CHECKPOINT_NAME.fullmatch(path.name)
         if match and int(match.group(1)) > epoch:
-            aside = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-            os.replace(path, aside)
-            aside.unlink()
+            remove_whole(path)
             removed.append(path)
     return removed
 

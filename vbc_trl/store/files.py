@@ -107,6 +107,15 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def remove_whole(path: str | os.PathLike) -> None:
+    """Remove the file ``path``, renamed aside first (``.<name>.<random>.tmp``, a leftover
+    name the run's cleanup knows), so that no reader ever sees it half-removed."""
+    path = Path(path)
+    aside = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    os.replace(path, aside)
+    aside.unlink()
+
+
 def _sibling(final: Path, kind: str, tag: str) -> Path:
     """The sibling ``.<name>.<kind>-<pid>-<random>`` of ``final`` (kind ``tmp`` or ``old``)."""
     return final.with_name(f".{final.name}.{kind}-{tag}")
