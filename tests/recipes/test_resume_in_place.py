@@ -40,6 +40,13 @@ def _rows(path: Path) -> list[str]:
     return [line for line in path.read_text().splitlines(keepends=True) if line.endswith("\n")]
 
 
+def _resume_in_place(checkpoint: Path, run_dir: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """REINFORCE resumed from ``checkpoint`` in ``run_dir``, in the foreground."""
+    return subprocess.run([sys.executable, str(ROOT / "recipes" / "reinforce.py"), f"resume={checkpoint}",
+                           f"hydra.run.dir={run_dir}", *overrides], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
 def _kill_after_a_logged_epoch(proc: subprocess.Popen, runs: Runs, name: str, seed_dir: str = "") -> None:
     """SIGKILL run ``name`` once it has logged an epoch after its last checkpoint (in its
     ``seed_dir``, for a job; frozen with SIGSTOP first, so that it dies there, mid-run)."""
@@ -73,6 +80,9 @@ def one_seed(tmp_path_factory) -> dict:
         left = {"state": json.loads((run_dir / "state.json").read_text())["state"],
                 "checkpoints": sorted(checkpoints(run_dir)), "rows": len(_rows(run_dir / "logs/scalars/train/return.csv"))}
         last = checkpoints(run_dir)[max(checkpoints(run_dir))]
+        before = snapshot(run_dir)
+        left["refused"] = _resume_in_place(last, run_dir, "logger.backend=tensorboard")
+        left["unchanged"] = snapshot(run_dir) == before
         runs.start("resumed", [f"resume={last}", f"hydra.run.dir={run_dir}"], root / "killed")
         resumed = runs.wait("resumed").check()
         return {"whole": runs.wait("whole").check().run_dir, "run": run_dir, "left": left, "resumed": resumed}
@@ -136,6 +146,14 @@ def test_the_kill_left_a_died_run_with_rows_beyond_its_checkpoint(one_seed):
     assert "died" in one_seed["resumed"].stderr
 
 
+def test_a_died_run_is_not_touched_when_its_logger_is_refused(one_seed):
+    refused = one_seed["left"]["refused"]
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    (line,) = refused.stderr.splitlines()  # no note of the died run: nothing is looked at further
+    assert line.startswith("error: logger.backend='tensorboard' is not allowed")
+    assert one_seed["left"]["unchanged"]
+
+
 def test_a_run_resumed_in_place_ends_as_the_run_never_stopped(one_seed):
     assert one_seed["resumed"].run_dir == one_seed["run"]  # no other folder
     _assert_same_end(one_seed["whole"], one_seed["run"])
@@ -172,10 +190,7 @@ def test_a_logger_that_cannot_be_rewound_is_refused_in_place(one_seed, backend):
     run = one_seed["whole"]
     before = snapshot(run)
     last = checkpoints(run)[EPOCHS]
-    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "reinforce.py"), f"resume={last}",
-                           f"hydra.run.dir={run}", f"logger.backend={backend}"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    proc = _resume_in_place(last, run, f"logger.backend={backend}")
     assert proc.returncode == 2, proc.stderr[-2000:]
     (line,) = proc.stderr.splitlines()
     assert line.startswith(f"error: logger.backend={backend!r} is not allowed")

@@ -140,9 +140,9 @@ def continued_argv(config_dir: str, config_name: str, argv: Sequence[str]) -> li
             check_parts(archive.path, parts, ("progress", "resume", "env"))
     except (CheckpointDamaged, KeyError, TypeError) as err:
         fail(f"resume={resume!r} is not allowed: {err}")
-    _name_unfinished_runs(resume, checkpoints)
     check_in_place(resume, flags, own.get("logger.backend", defaults["logger.backend"]),
-                   [Path(path).parent.parent for path in checkpoints])
+                   [Path(path).parent.parent for path in checkpoints])  # before anything is written
+    _name_unfinished_runs(resume, checkpoints)
     if len(checkpoints) > 1 or Path(resume).is_dir():  # a batched job: its seeds, in its order
         seeds = [archive.json_part("config").get("seed") for archive in archives]
         stored = {**stored, "seed": defaults["seed"], "seeds": seeds}

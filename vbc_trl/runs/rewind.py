@@ -61,7 +61,10 @@ def check_in_place(resume: str, argv_flags: Sequence[str], backend: str | None, 
         return
     check_backend(backend)
     for run_dir in run_dirs:
-        state = read_run_state(run_dir)
+        try:
+            state = read_run_state(run_dir)
+        except ValueError as err:
+            fail(f"resume={resume!r}: {err}")
         if state.state == "running":
             fail(f"hydra.run.dir={target!r} is not allowed with resume={resume!r}: the run {run_dir} "
                  f"{state.describe()}, and two trainers cannot write one run directory")
