@@ -5,7 +5,9 @@ tested on a real cluster in ``test_cluster_sweep.py``."""
 
 from __future__ import annotations
 
+import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -14,7 +16,13 @@ from pathlib import Path
 import psutil
 import pytest
 
-from vbc_trl.runs.sweep_attempt import _last_line, attempt_command, job_checkpoint
+from vbc_trl.runs.run_state import read_run_state
+from vbc_trl.runs.sweep_attempt import (
+    _last_line,
+    attempt_command,
+    close_lost_attempt,
+    job_checkpoint,
+)
 
 OVERRIDES = ["seed=3", "env.scenario=hard", "checkpoint.dir=runs/study", "logger.backend=csv",
              "checkpoint.every=2", "collector.total_frames=160"]
@@ -115,3 +123,22 @@ def test_a_wrapper_whose_parent_is_already_gone_does_not_start_the_command(tmp_p
                            "/usr/bin/touch", str(marker)], timeout=60)
     assert done.returncode == 1
     assert not marker.exists()
+
+
+def _state(run_dir: Path, **recorded) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "state.json").write_text(json.dumps(recorded))
+
+
+def test_runs_a_lost_attempt_left_running_on_another_host_are_closed_as_failed(tmp_path):
+    _state(tmp_path / "seed0", state="running", pid=4321, host="a-node-that-died")
+    _state(tmp_path / "seed1", state="finished", checkpoint="c")
+    _state(tmp_path / "seed2", state="running", pid=2**22 + 7, host=socket.gethostname())  # gone: died
+    closed = close_lost_attempt(tmp_path, "attempt 1 of its sweep job ended: NodeDiedError")
+
+    assert closed == [tmp_path / "seed0"]
+    states = {d.name: read_run_state(d) for d in sorted(tmp_path.iterdir())}
+    assert (states["seed0"].state, states["seed0"].recorded["error"]) == (
+        "failed", "attempt 1 of its sweep job ended: NodeDiedError")
+    assert states["seed1"].state == "finished"
+    assert states["seed2"].state == "died"

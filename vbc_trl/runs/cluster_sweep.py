@@ -160,14 +160,14 @@ class ClusterSweep:
             (self.sweep_dir / MARKER).unlink(missing_ok=True)
         self._report()
 
-    def _submit(self, job: SweepJob) -> None:
+    def _submit(self, job: SweepJob, previous: str = "") -> None:
         import ray
 
         job.attempts += 1
         task = ray.remote(run_attempt).options(num_cpus=job.cpus, num_gpus=0, max_retries=0,
                                                name=f"{self.learner} {job.name} attempt {job.attempts}")
         ref = task.remote(self.learner, job.overrides, str(job.job_dir), str(self.sweep_dir), self.cwd,
-                          job.attempts)
+                          job.attempts, previous)
         job.state = "running"
         self._running[ref] = job
 
@@ -207,7 +207,7 @@ class ClusterSweep:
             print(f"warning: {job.label()}: attempt {job.attempts} failed {where}: {reason}; trying again "
                   f"({job.attempts + 1}/{self.max_retries + 1}) from {job_checkpoint(job.job_dir) or 'the start'}",
                   file=sys.stderr, flush=True)
-            self._submit(job)
+            self._submit(job, reason)
             return
         job.state = "failed"
 

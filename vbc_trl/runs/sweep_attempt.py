@@ -73,6 +73,23 @@ def attempt_command(learner: str, overrides: Sequence[str], job_dir: Path, resum
     return [*head, f"resume={resume_from}", *kept, place]
 
 
+def close_lost_attempt(job_dir: Path, reason: str) -> list[Path]:
+    """Record the runs of ``job_dir`` that the last attempt left ``running`` as ``failed``
+    with ``reason`` (the driver saw that attempt end: its worker is gone, and its recipe with
+    it); the run directories changed. A record from another host cannot be judged from here
+    (``vbc_trl.runs.run_state``), and a resume in place refuses a run still ``running``."""
+    from .run_state import STATE_FILE, read_run_state
+    from .session import record_state
+
+    closed = []
+    for state_file in [job_dir / STATE_FILE, *sorted(job_dir.glob(f"seed*/{STATE_FILE}"))]:
+        run_dir = state_file.parent
+        if state_file.is_file() and read_run_state(run_dir).state == "running":
+            record_state(run_dir, "failed", error=reason)
+            closed.append(run_dir)
+    return closed
+
+
 def _clear(job_dir: Path) -> None:
     """Remove what an attempt that left no checkpoint wrote (renamed aside first, so the
     folder is never seen half-removed; a removal that fails fails the attempt)."""
@@ -83,10 +100,11 @@ def _clear(job_dir: Path) -> None:
 
 
 def run_attempt(learner: str, overrides: Sequence[str], job_dir: str, sweep_dir: str, cwd: str,
-                attempt: int) -> dict:
-    """Run one attempt of a job (the body of the Ray task); returns its outcome:
-    ``returncode`` (``None`` when the node cannot see the sweep folder), ``node`` (Ray's node
-    id), ``resumed_from`` and ``log`` (the attempt's output file)."""
+                attempt: int, previous: str = "") -> dict:
+    """Run one attempt of a job (the body of the Ray task; ``previous``: how the last attempt
+    ended); returns its outcome: ``returncode`` (``None`` when the node cannot see the sweep
+    folder), ``node`` (Ray's node id), ``resumed_from`` and ``log`` (the attempt's output
+    file)."""
     import ray
 
     node = ray.get_runtime_context().get_node_id()
@@ -94,6 +112,8 @@ def run_attempt(learner: str, overrides: Sequence[str], job_dir: str, sweep_dir:
     if not (sweep / MARKER).is_file():
         return {"returncode": None, "node": node, "resumed_from": None, "log": None,
                 "error": f"the sweep folder {sweep} is not visible on this node (a sweep folder must be shared)"}
+    if attempt > 1:
+        close_lost_attempt(job, f"attempt {attempt - 1} of its sweep job ended: {previous or 'lost'}")
     resume_from = job_checkpoint(job) if attempt > 1 else None
     if resume_from is None and attempt > 1:
         _clear(job)
