@@ -142,3 +142,17 @@ def test_runs_a_lost_attempt_left_running_on_another_host_are_closed_as_failed(t
         "failed", "attempt 1 of its sweep job ended: NodeDiedError")
     assert states["seed1"].state == "finished"
     assert states["seed2"].state == "died"
+
+
+@pytest.mark.parametrize("name", ["plain_0", "my runs, 2026", "a'b[c]=d", "tab\tand:colon"])
+def test_a_folder_s_name_reaches_the_recipe_as_hydra_reads_it(tmp_path, name):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from vbc_trl.runs.rewind import _run_dir_flag
+
+    job = tmp_path / name / "seed0_0"
+    command = attempt_command("ppo", [], job, job / "checkpoints" / "epoch_000002.ckpt")
+    parsed = OverridesParser.create().parse_overrides(command[3:])
+    assert [(o.key_or_group, o.value()) for o in parsed] == [
+        ("resume", str(job / "checkpoints" / "epoch_000002.ckpt")), ("hydra.run.dir", str(job))]
+    assert _run_dir_flag(command[4:]) == str(job)

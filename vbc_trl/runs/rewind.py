@@ -56,7 +56,7 @@ def check_in_place(resume: str, argv_flags: Sequence[str], backend: str | None, 
     cannot be rewound, or of a run whose trainer still runs (``run_dirs``: its run
     directories): one line, exit 2."""
     own = resumed_dir(resume)
-    target = next((flag.partition("=")[2] for flag in argv_flags if flag.startswith("hydra.run.dir=")), None)
+    target = _run_dir_flag(argv_flags)
     if own is None or target is None or Path(target).resolve() != own:
         return
     check_backend(backend)
@@ -68,6 +68,17 @@ def check_in_place(resume: str, argv_flags: Sequence[str], backend: str | None, 
         if state.state == "running":
             fail(f"hydra.run.dir={target!r} is not allowed with resume={resume!r}: the run {run_dir} "
                  f"{state.describe()}, and two trainers cannot write one run directory")
+
+
+def _run_dir_flag(argv_flags: Sequence[str]) -> str | None:
+    """The folder of a ``hydra.run.dir=`` flag, read as Hydra reads it (a quoted value
+    unquoted); ``None`` without one."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    flags = [flag for flag in argv_flags if flag.startswith("hydra.run.dir=")]
+    if not flags:
+        return None
+    return str(OverridesParser.create().parse_overrides(flags[-1:])[0].value())
 
 
 def check_backend(backend: str | None) -> None:

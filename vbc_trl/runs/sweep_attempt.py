@@ -24,6 +24,7 @@ attempt first looks for the driver's marker file in it and reports a node that c
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -66,11 +67,20 @@ def attempt_command(learner: str, overrides: Sequence[str], job_dir: Path, resum
     from .resume import resumable
 
     head = [sys.executable, "-m", f"vbc_trl.recipes.{learner}"]
-    place = f"hydra.run.dir={job_dir}"
+    place = f"hydra.run.dir={override_value(job_dir)}"
     if resume_from is None:
         return [*head, *overrides, place]
     kept = [o for o in overrides if resumable(o.split("=", 1)[0].lstrip("+~"))]
-    return [*head, f"resume={resume_from}", *kept, place]
+    return [*head, f"resume={override_value(resume_from)}", *kept, place]
+
+
+def override_value(path: Path) -> str:
+    """A path as a Hydra override's value: as it is, or quoted when Hydra's grammar would
+    read it otherwise (a comma makes a sweep, brackets a list, ...)."""
+    from .resume import hydra_value
+
+    text = str(path)
+    return text if re.fullmatch(r"[A-Za-z0-9_./@+-]+", text) else hydra_value(text)
 
 
 def close_lost_attempt(job_dir: Path, reason: str) -> list[Path]:
