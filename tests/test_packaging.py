@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import shutil
 import subprocess
 import sys
@@ -131,3 +132,15 @@ def test_ray_is_bounded_to_the_release_tested_and_without_the_dashboard():
     assert ray.specifier.contains(installed)
     assert not ray.specifier.contains(Version(f"{installed.major}.{installed.minor + 1}.0"))
     assert not ray.specifier.contains(Version(f"{installed.major}.{installed.minor - 1}.0"))
+
+
+def test_hydra_s_own_scan_finds_the_launcher_in_the_wheel(wheel, tmp_path):
+    """Hydra's plugin scan runs each module of the ``hydra_plugins`` namespace as it finds it
+    (not entered in ``sys.modules``): the launcher must load that way, from the wheel's files."""
+    wheel.extractall(tmp_path / "site", members=[n for n in wheel.namelist() if n.startswith("hydra_plugins/")])
+    code = ("from hydra.core.plugins import Plugins; from hydra.plugins.launcher import Launcher; "
+            "print(sorted(c.__name__ for c in Plugins.instance().discover(Launcher)))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path / "site")})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "RayClusterLauncher" in proc.stdout, proc.stdout

@@ -6,10 +6,10 @@ when its node dies (``vbc_trl.runs.cluster_sweep``).
         loss.w_fluctuation=1,2 seeds=[0,1,2,3,4]
 
 Hydra finds launchers in the ``hydra_plugins`` namespace package; this module only declares
-the launcher and its settings (importing it loads neither Ray nor torch).
+the launcher and its settings (importing it loads neither Ray nor torch). Hydra's scan runs
+the module without entering it in ``sys.modules``, where ``dataclasses`` would look up
+postponed annotations: so none are postponed here.
 """
-
-from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
