@@ -67,14 +67,14 @@ def cluster_cpus() -> float:
     return max((node["Resources"].get("CPU", 0.0) for node in ray.nodes() if node.get("Alive")), default=0.0)
 
 
-def check_job_cpus(jobs: Sequence[SweepJob], most: float, launcher_cpus: float | None) -> None:
-    """A job that declares more CPUs than any node has would wait for good: one line naming
-    where its CPUs came from, exit 2."""
-    for job in jobs:
-        if job.cpus > most:
-            given = (f"hydra.launcher.cpus_per_job={job.cpus:g}" if launcher_cpus else
-                     f"collector.num_workers={job.cpus:g} (one CPU each; hydra.launcher.cpus_per_job sets a job's CPUs)")
-            fail(f"{job.label()} declares {job.cpus:g} CPUs, from {given}, more than any node of the cluster has "
+def check_job_cpus(jobs: Sequence[tuple[str, float]], most: float, launcher_cpus: float | None) -> None:
+    """A job (``(label, CPUs it declares)``) that declares more CPUs than any node has would
+    wait for good: one line naming where its CPUs came from, exit 2."""
+    for label, cpus in jobs:
+        if cpus > most:
+            given = (f"hydra.launcher.cpus_per_job={cpus:g}" if launcher_cpus else
+                     f"collector.num_workers={cpus:g} (one CPU each; hydra.launcher.cpus_per_job sets a job's CPUs)")
+            fail(f"{label} declares {cpus:g} CPUs, from {given}, more than any node of the cluster has "
                  f"(at most {most:g})")
 
 
@@ -145,7 +145,7 @@ class ClusterSweep:
             fail(str(err))
         stop = StopRequests().install()
         try:
-            check_job_cpus(self.jobs, cluster_cpus(), self.launcher_cpus)
+            check_job_cpus([(job.label(), job.cpus) for job in self.jobs], cluster_cpus(), self.launcher_cpus)
             self.sweep_dir.mkdir(parents=True, exist_ok=True)
             with atomic_output(self.sweep_dir / MARKER) as tmp:
                 tmp.write_text(f"{self.sweep_dir}\n")

@@ -61,19 +61,9 @@ def check_cluster_sweep(config_dir: str, config_name: str, argv: Sequence[str], 
     from .cluster_sweep import check_job_cpus, job_cpus
 
     most = _most_cpus(str(launcher.address))
-    check_job_cpus([_Job(n, job_cpus(launcher.cpus_per_job, cfg)) for n, cfg in enumerate(configs)], most,
+    check_job_cpus([(f"job {n}", job_cpus(launcher.cpus_per_job, cfg)) for n, cfg in enumerate(configs)], most,
                    launcher.cpus_per_job)
     _check_sweep_folder(hydra_cfg, bool(launcher.overwrite))
-
-
-class _Job:
-    """What the CPU check names of a job before its folder is known."""
-
-    def __init__(self, number: int, cpus: float) -> None:
-        self.number, self.cpus = number, cpus
-
-    def label(self) -> str:
-        return f"job {self.number}"
 
 
 def _hydra_config(config_dir: str, config_name: str, argv: Sequence[str]):
