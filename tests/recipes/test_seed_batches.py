@@ -1,5 +1,6 @@
 """Seeds as a batch, through the real command line (``python recipes/ppo.py seeds=[...]``):
-a one-seed job is the one-seed run bit for bit; a job of two seeds writes one run directory
+a one-seed job is the one-seed run bit for bit, and so is each seed of a job of two seeds on
+two workers; a job of two seeds writes one run directory
 per seed with what a one-seed run writes, which ``compare_learners``'s run finder, ``resume=``
 and the evaluation take as they take one-seed runs; a signal writes every seed's checkpoint;
 a multirun of batched jobs gives one job per point (bad ``seeds``: ``tests/runs/test_bad_config.py``).
@@ -38,6 +39,7 @@ def runs(tmp_path_factory):
     r.start("alone", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seed=3"])
     r.start("one_seed_job", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seeds=[3]"])
     r.start("two_seeds", [*two, f"collector.total_frames={EPOCHS * 2 * FRAMES}", "seeds=[5,2]"])
+    r.start("alone_two_workers", [*two, f"collector.total_frames={EPOCHS * 2 * FRAMES}", "seed=2"])
     r.start("two_seeds_one_worker", [*one, f"collector.total_frames={EPOCHS * FRAMES}", "seeds=[5,2]",
                                      "checkpoint.keep_last=0"])
     r.start("sweep", ["-m", *one, f"collector.total_frames={FRAMES}", "loss.w_fluctuation=0,1", "seeds=[0,1]"])
@@ -49,18 +51,14 @@ def runs(tmp_path_factory):
 TORCH_STATE = ".torch_cpu"
 
 
-def test_a_one_seed_job_is_the_one_seed_run(runs):
-    """``seeds=[3]`` writes ``<job>/seed3/``, whose checkpoints are those of ``seed=3`` bit
-    for bit: networks, optimiser, scheduler and torch generator states, progress and training
-    metrics (numpy's and Python's global generators, which training does not draw from, start
-    from the system's entropy in every process)."""
-    alone = runs.wait("alone").check().run_dir
-    job = runs.wait("one_seed_job").check().run_dir
-    assert job.name.startswith("ppo_hard_seeds3_")
-    seed_dir = job / "seed3"
-    ours, theirs = checkpoints(seed_dir), checkpoints(alone)
-    assert sorted(ours) == sorted(theirs) == [1, 2, 3]
-    for epoch in (1, 3):
+def assert_same_run(ours, theirs, epochs):
+    """The checkpoints of ``epochs`` in the run directories ``ours`` and ``theirs`` hold the
+    same networks, optimiser, scheduler and torch generator states bit for bit, the same
+    progress and the same training metrics (numpy's and Python's global generators, which
+    training does not draw from, start from the system's entropy in every process)."""
+    ours, theirs = checkpoints(ours), checkpoints(theirs)
+    assert sorted(ours) == sorted(theirs) == list(range(1, EPOCHS + 1))
+    for epoch in epochs:
         for component in ("policy", "value", "optimizer", "scheduler", "rng"):
             a, b = (checkpoint_tensors(c[epoch], component, TORCH_STATE) for c in (ours, theirs))
             assert a.keys() == b.keys(), component
@@ -70,7 +68,24 @@ def test_a_one_seed_job_is_the_one_seed_run(runs):
         assert a["progress"] == b["progress"]
         assert {k: v for k, v in a["metrics"].items() if not k.startswith("time/")} == \
             {k: v for k, v in b["metrics"].items() if not k.startswith("time/")}
-        assert a["config"]["seed"] == 3 and a["config"]["seeds"] is None
+
+
+def test_a_one_seed_job_is_the_one_seed_run(runs):
+    """``seeds=[3]`` writes ``<job>/seed3/``, whose checkpoints are those of ``seed=3``."""
+    alone = runs.wait("alone").check().run_dir
+    job = runs.wait("one_seed_job").check().run_dir
+    assert job.name.startswith("ppo_hard_seeds3_")
+    assert_same_run(job / "seed3", alone, (1, EPOCHS))
+    final = read_checkpoint(checkpoints(job / "seed3")[EPOCHS])
+    assert final["config"]["seed"] == 3 and final["config"]["seeds"] is None
+
+
+def test_each_seed_of_a_job_on_two_workers_ends_as_its_one_seed_run(runs):
+    """``seeds=[5,2]`` on two workers: seed 2, second in the batch (its slices of every batched
+    tensor start at an offset), trains as ``seed=2`` on two workers, epoch after epoch."""
+    alone = runs.wait("alone_two_workers").check().run_dir
+    job = runs.wait("two_seeds").check().run_dir
+    assert_same_run(job / "seed2", alone, range(1, EPOCHS + 1))
 
 
 def test_each_seed_writes_a_one_seed_runs_directory(runs):

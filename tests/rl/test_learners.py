@@ -1,12 +1,14 @@
 """The learners' models and losses: the actor and critic each learner gets, REINFORCE's
 advantage and PPO's GAE against their definitions written out by hand, PPO's ratio at the
-collecting policy, and the linear LR decay."""
+collecting policy, PPO's diagnostics per seed against TorchRL's loss on each seed's rows
+alone, and the linear LR decay."""
 
 import numpy as np
 import pytest
 import torch
 from factories import recipe_config, with_overrides
 from tensordict import TensorDict
+from torchrl.objectives import ClipPPOLoss
 
 from vbc_trl.rl.learners import (
     Models,
@@ -115,6 +117,32 @@ def test_ppo_ratio_is_one_at_the_collecting_policy():
     assert float(out["clip_fraction"]) == 0.0
     assert abs(float(out["loss_objective"].mean())) < 1e-5
     assert (out["loss_critic"] > 0).all()
+
+
+def test_ppo_diagnostics_are_each_seeds_own():
+    """A minibatch ``[2, 6]`` of two seeds' rows, collected by a policy the current one has
+    moved away from (log-probabilities shifted by up to 0.5, about a third of the ratios
+    clipped): seed ``k``'s ``clip_fraction`` and ``kl_approx`` are what TorchRL's
+    ``ClipPPOLoss`` gives on seed ``k``'s six rows alone, and the two seeds' differ."""
+    cfg = with_overrides(recipe_config("ppo"), **{"loss.gamma": GAMMA})
+    models = make_models(cfg, "ppo")
+    loss, advantage = make_ppo_loss(cfg, models.actor, models.critic)
+    td = _batch(models, seed=5)
+    with torch.no_grad():
+        td = advantage(td)
+    shift = torch.tensor([[0.5, -0.4, 0.3, 0.0, 0.1, -0.1], [0.05, 0.0, -0.5, 0.02, 0.0, 0.0]])
+    td["action_log_prob"] = td["action_log_prob"] + shift
+    alone = ClipPPOLoss(models.actor, models.critic, clip_epsilon=float(cfg["loss"]["clip_epsilon"]),
+                        loss_critic_type="l2", normalize_advantage=True)
+    with torch.no_grad():
+        out = loss(td)
+        expected = [alone(td[k:k + 1]) for k in range(2)]
+    for key in ("clip_fraction", "kl_approx"):
+        assert out[key].shape == (2,)
+        for k in range(2):
+            torch.testing.assert_close(out[key][k], expected[k][key])
+    assert float(out["clip_fraction"][0]) != float(out["clip_fraction"][1])
+    assert float(out["kl_approx"][0]) != float(out["kl_approx"][1])
 
 
 def test_reinforce_gradient_moves_the_mean_along_the_advantage():

@@ -45,7 +45,7 @@ def main(cfg: DictConfig) -> None:
     optimizer = make_optimizer(cfg, params, lr=cfg.optim.lr)
     scheduler = make_linear_scheduler(cfg, optimizer, run_iterations(cfg))
     losses = ("loss_objective", "loss_critic", "loss_entropy")
-    diagnostics = ("clip_fraction", "kl_approx")  # over the job's minibatch, every seed's rows
+    diagnostics = ("clip_fraction", "kl_approx")
     # the entries the loss reads; only these are shuffled into minibatches
     tensor_keys = loss_module.tensor_keys
     loss_inputs = list(dict.fromkeys([*actor.in_keys, *critic.in_keys, tensor_keys.action,
@@ -71,7 +71,7 @@ def main(cfg: DictConfig) -> None:
                 for key in losses:
                     totals[key] += per_seed[key].detach()
                 for key in diagnostics:
-                    totals[key] += float(loss_td[key].detach())
+                    totals[key] += loss_td[key]
                 steps += 1
         return {key: value / steps for key, value in totals.items()}
 

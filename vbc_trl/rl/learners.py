@@ -33,7 +33,7 @@ from torchrl.objectives.value import GAE
 from .actors import actor_description, gaussian_actor_around, make_actor_of_kind, make_value_network
 from .ensemble import SeedEnsemble
 from .loss import DSPGLoss
-from .seeds import SeedRNG
+from .seeds import SeedRNG, per_seed_mean
 from .training import env_factory, env_kwargs, exploration_std
 
 #: The actor kind of each learner (``vbc_trl.rl.actors.ACTORS``).
@@ -143,14 +143,36 @@ def make_reinforce_loss(cfg: Mapping, actor, critic) -> ReinforceLoss:
     return module
 
 
+class SeedClipPPOLoss(ClipPPOLoss):
+    """TorchRL's ``ClipPPOLoss`` whose diagnostics are each seed's own: ``clip_fraction`` and
+    ``kl_approx`` ``[S]``, the means over seed ``k``'s rows of a minibatch ``[S, ...]`` of
+    what ``ClipPPOLoss`` averages over the whole minibatch (the ratio outside the clip range;
+    ``log(pi_prox / pi_theta)``), so that each seed's log shows what its one-seed run shows."""
+
+    def _log_weight(self, tensordict, adv_shape):
+        log_weight, dist, kl_approx, log_is_weight = super()._log_weight(tensordict, adv_shape)
+        self._diagnostics = log_weight.detach(), kl_approx.detach()
+        return log_weight, dist, kl_approx, log_is_weight
+
+    def forward(self, tensordict):
+        out = super().forward(tensordict)
+        log_weight, kl_approx = self._diagnostics
+        del self._diagnostics
+        clipped = log_weight.clamp(*self._clip_bounds) != log_weight
+        out.set("clip_fraction", per_seed_mean(clipped.to(log_weight.dtype)))
+        out.set("kl_approx", per_seed_mean(kl_approx))
+        return out
+
+
 def make_ppo_loss(cfg: Mapping, actor, critic) -> tuple[ClipPPOLoss, GAE]:
-    """``ClipPPOLoss`` (advantages normalised per minibatch and seed, losses per element) and
+    """``SeedClipPPOLoss`` (advantages normalised per minibatch and seed, losses per element,
+    diagnostics per seed) and
     the GAE module that writes the advantages and value targets of a batch before the passes
     over it."""
     loss = cfg["loss"]
     advantage = GAE(gamma=float(loss["gamma"]), lmbda=float(loss["gae_lambda"]), value_network=critic,
                     average_gae=False)
-    module = ClipPPOLoss(
+    module = SeedClipPPOLoss(
         actor, critic, clip_epsilon=float(loss["clip_epsilon"]),
         entropy_coeff=float(loss["entropy_coeff"]), critic_coeff=float(loss["critic_coeff"]),
         loss_critic_type="l2", normalize_advantage=True, normalize_advantage_exclude_dims=(0,),
