@@ -87,15 +87,19 @@ def training_command(main: Callable[[], None], config_name: str) -> Callable[[],
     """The command line of the Hydra main ``main`` over ``config/<config_name>.yaml`` (its
     console script, ``python -m`` and the clone's wrapper): the config and the overrides of
     ``sys.argv`` checked before torch loads (bad input: one line, exit 2), then the run. With
-    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.runs.resume.continued_argv``); a
-    sweep on a Ray cluster is checked too (``vbc_trl.runs.sweep_check``)."""
+    ``resume=CKPT`` the config is the checkpoint's (``vbc_trl.runs.resume.continued_argv``); an
+    output folder the command line names must not hold another run's files
+    (``vbc_trl.runs.given_folders``); a sweep on a Ray cluster is checked too
+    (``vbc_trl.runs.sweep_check``)."""
     from vbc_trl.runs.cli import load_recipe_configs
+    from vbc_trl.runs.given_folders import check_given_folders
     from vbc_trl.runs.resume import continued_argv
-    from vbc_trl.runs.sweep_check import check_cluster_sweep
+    from vbc_trl.runs.sweep_check import check_cluster_sweep, wants_cluster
 
     def run() -> None:
         os.environ.setdefault("WEIGHT_SYNC_TIMEOUT", str(WEIGHT_SYNC_TIMEOUT_S))
         os.environ.setdefault("MKL_CBWR", MKL_CBWR)
+        check_given_folders(CONFIG_DIR, config_name, sys.argv[1:], sweep_folder=not wants_cluster(sys.argv[1:]))
         sys.argv[1:] = continued_argv(CONFIG_DIR, config_name, sys.argv[1:])
         configs = load_recipe_configs(CONFIG_DIR, config_name, sys.argv[1:])
         check_cluster_sweep(CONFIG_DIR, config_name, sys.argv[1:], configs)

@@ -19,10 +19,9 @@ from pathlib import Path
 
 from ..store import options
 from .cli import fail
+from .given_folders import FRESH_FOLDER, held_entries, refuse_held
 
 LAUNCHER = "hydra/launcher=ray_cluster"
-#: The resolver of the configs' default sweep folder: a fresh folder each time.
-FRESH_FOLDER = "${vbc_unique_dir:"
 
 
 def register_launcher() -> None:
@@ -117,18 +116,16 @@ def _check_sweep_folder(hydra_cfg, overwrite: bool) -> None:
     (its entries renamed aside, then removed)."""
     from omegaconf import OmegaConf
 
-    from .cluster_sweep import plural
-
     raw = OmegaConf.to_container(hydra_cfg.sweep, resolve=False)["dir"]
     if FRESH_FOLDER in str(raw):
         return
     folder = Path(str(hydra_cfg.sweep.dir))
-    held = sorted(folder.iterdir()) if folder.is_dir() else []
+    held = held_entries(folder)
     if not held:
         return
     if not overwrite:
-        fail(f"hydra.sweep.dir={str(folder)!r} already holds results ({plural(len(held), 'entry', 'entries')}, "
-             f"e.g. {held[0].name}): give a new folder, or hydra.launcher.overwrite=true to replace them")
+        refuse_held("hydra.sweep.dir", folder, held, "give a new folder, or hydra.launcher.overwrite=true to "
+                                                     "replace them")
     aside = folder.with_name(f".{folder.name}.{uuid.uuid4().hex}.replaced")
     aside.mkdir()
     for entry in held:
