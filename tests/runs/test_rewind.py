@@ -12,12 +12,12 @@ from types import SimpleNamespace
 
 import pytest
 
+from vbc_trl.runs.given_folders import resumed_dir
 from vbc_trl.runs.rewind import (
     check_backend,
     check_in_place,
     continue_in_place,
     in_place,
-    resumed_dir,
     rewind_csv,
     rewind_run,
 )

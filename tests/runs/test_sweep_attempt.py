@@ -148,11 +148,11 @@ def test_runs_a_lost_attempt_left_running_on_another_host_are_closed_as_failed(t
 def test_a_folder_s_name_reaches_the_recipe_as_hydra_reads_it(tmp_path, name):
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from vbc_trl.runs.rewind import _run_dir_flag
+    from vbc_trl.runs.given_folders import flag_value
 
     job = tmp_path / name / "seed0_0"
     command = attempt_command("ppo", [], job, job / "checkpoints" / "epoch_000002.ckpt")
     parsed = OverridesParser.create().parse_overrides(command[3:])
     assert [(o.key_or_group, o.value()) for o in parsed] == [
         ("resume", str(job / "checkpoints" / "epoch_000002.ckpt")), ("hydra.run.dir", str(job))]
-    assert _run_dir_flag(command[4:]) == str(job)
+    assert flag_value(command[4:], "hydra.run.dir") == str(job)

@@ -45,11 +45,8 @@ def check_given_folders(config_dir: str, config_name: str, argv: Sequence[str], 
     if multirun:
         refuse_held(key, folder, held, "a sweep writes a folder of its own; give a new or empty folder")
     resume = flag_value(argv, "resume")
-    if resume:
-        from .rewind import resumed_dir
-
-        if resumed_dir(resume) == folder.resolve():
-            return
+    if resume and resumed_dir(resume) == folder.resolve():
+        return
     refuse_held(key, folder, held, "a run writes a folder of its own; give a new or empty folder, or resume= a "
                                    "checkpoint of the run it holds to continue that run there")
 
@@ -68,6 +65,16 @@ def flag_value(argv: Sequence[str], key: str) -> str | None:
     except HydraException:
         return None  # Hydra names a malformed override itself
     return None if override.is_sweep_override() else str(override.value())
+
+
+def resumed_dir(resume: str | Path) -> Path | None:
+    """The directory ``resume=`` continues: a batched job's folder itself, or the run
+    directory of a checkpoint in a run's ``checkpoints/`` folder (``None`` for a checkpoint
+    elsewhere)."""
+    path = Path(resume)
+    if path.is_dir():
+        return path.resolve()
+    return path.resolve().parent.parent if path.parent.name == "checkpoints" else None
 
 
 def held_entries(folder: Path) -> list[Path]:

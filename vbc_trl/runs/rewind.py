@@ -24,6 +24,7 @@ from pathlib import Path
 from ..store.checkpoint_archive import read_verified
 from ..store.files import atomic_output, remove_whole
 from .cli import fail
+from .given_folders import flag_value, resumed_dir
 from .run_state import read_run_state
 
 #: The ``logger.backend`` values a run resumed in place may use: the CSV logger (its rows
@@ -32,16 +33,6 @@ REWINDABLE_BACKENDS = ("csv", "")
 #: Where a run directory's CSV logs are (TorchRL's ``CSVLogger`` under ``logs/``).
 SCALARS = Path("logs") / "scalars"
 _CHECKPOINT_NAME = re.compile(r"epoch_(\d{6})\.ckpt")
-
-
-def resumed_dir(resume: str | Path) -> Path | None:
-    """The directory ``resume=`` continues: a batched job's folder itself, or the run
-    directory of a checkpoint in a run's ``checkpoints/`` folder (``None`` for a checkpoint
-    elsewhere)."""
-    path = Path(resume)
-    if path.is_dir():
-        return path.resolve()
-    return path.resolve().parent.parent if path.parent.name == "checkpoints" else None
 
 
 def in_place(run_dir: str | Path, checkpoint: str | Path) -> bool:
@@ -56,7 +47,7 @@ def check_in_place(resume: str, argv_flags: Sequence[str], backend: str | None, 
     cannot be rewound, or of a run whose trainer still runs (``run_dirs``: its run
     directories): one line, exit 2."""
     own = resumed_dir(resume)
-    target = _run_dir_flag(argv_flags)
+    target = flag_value(argv_flags, "hydra.run.dir")
     if own is None or target is None or Path(target).resolve() != own:
         return
     check_backend(backend)
@@ -68,17 +59,6 @@ def check_in_place(resume: str, argv_flags: Sequence[str], backend: str | None, 
         if state.state == "running":
             fail(f"hydra.run.dir={target!r} is not allowed with resume={resume!r}: the run {run_dir} "
                  f"{state.describe()}, and two trainers cannot write one run directory")
-
-
-def _run_dir_flag(argv_flags: Sequence[str]) -> str | None:
-    """The folder of a ``hydra.run.dir=`` flag, read as Hydra reads it (a quoted value
-    unquoted); ``None`` without one."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    flags = [flag for flag in argv_flags if flag.startswith("hydra.run.dir=")]
-    if not flags:
-        return None
-    return str(OverridesParser.create().parse_overrides(flags[-1:])[0].value())
 
 
 def check_backend(backend: str | None) -> None:
