@@ -262,6 +262,17 @@ def test_write_problem_names_a_read_only_filesystem_and_too_little_room(tmp_path
     assert _files(read_only) == {"old/kept.txt": "a file of the old set"}
 
 
+def test_write_problem_names_a_file_on_the_way_to_the_target(tmp_path):
+    (tmp_path / "taken").write_text("a file where a folder would be made")
+    for target in (tmp_path / "taken" / "out", tmp_path / "taken" / "a" / "b.json"):
+        assert write_problem(target, 0) == f"cannot be written: {tmp_path / 'taken'} is a file, not a folder"
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    assert write_problem(tmp_path / "dangling" / "out", 0) == (
+        f"cannot be written: {tmp_path / 'dangling'} is a file, not a folder")
+    assert write_problem(tmp_path / "free" / "a" / "out", 0) is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "taken"]
+
+
 @contextlib.contextmanager
 def _as_another_user(folder: Path):
     """Inside, this process writes as a user without permission on ``folder``: as root, with

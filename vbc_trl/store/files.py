@@ -297,11 +297,16 @@ def write_problem(path: str | os.PathLike, size: int) -> str | None:
     writable for this user, ``EACCES``: the kernel's own answer, which holds for root too);
     ``statvfs`` shows room for ``size`` bytes, plus, for a folder replaced by renames, the
     folders inside it that are copied into the new set (``f_bavail``: the room an
-    unprivileged writer may use). A quota (``EDQUOT``) is not visible before the write: it
-    surfaces as a ``WriteError`` while writing."""
+    unprivileged writer may use), and that nothing between that folder and ``path`` is a file
+    (its missing parents could not be made). A quota (``EDQUOT``) is not visible before the
+    write: it surfaces as a ``WriteError`` while writing."""
     target = Path(path)
     where = landing_folder(target)
     inside = where == target.absolute()
+    on_the_way = [] if inside else target.absolute().relative_to(where).parents[:-1]
+    for parent in on_the_way:
+        if (where / parent).exists() or (where / parent).is_symlink():
+            return f"cannot be written: {where / parent} is a file, not a folder"
     probe = _inside(where, "probe", f"{os.getpid()}-{uuid.uuid4().hex[:8]}") if inside else \
         where / f".{target.name}.probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
